@@ -1,0 +1,73 @@
+"""The `parafoil-rl` command line.
+
+Each subcommand lives in the module that does its job; that module exposes
+`configure_cli(parser)` (adds arguments) and `run_cli(args) -> int` (does the work).
+This file only dispatches and turns user errors into one clear line and a non-zero exit.
+Set PARAFOIL_DEBUG=1 to see the full traceback instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+
+# name -> (module, one-line help). Order is the order shown by --help.
+COMMANDS = {
+    "demo": ("parafoil_rl.demo", "the main job: shipped planners on the paper's cases, tables and a report"),
+    "plan": ("parafoil_rl.plan", "plan one flight from a start (learned policy or optimal control)"),
+    "train": ("parafoil_rl.train", "train DDPG, TD3 or improved TD3 on a scenario"),
+    "evaluate": ("parafoil_rl.evaluate", "score trained planners on random starts (the paper's table row)"),
+    "reproduce": ("parafoil_rl.reproduce", "regenerate the paper comparison: training, tables, figures"),
+    "simulate": ("parafoil_rl.guidance", "fly a simple geometric guidance law from a few starts and plot it"),
+}
+
+
+class UserError(Exception):
+    """A problem with what the user asked for (bad value, missing file, ...): shown as one line."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="parafoil-rl",
+        description="Real-time parafoil trajectory planning with DDPG, TD3 and improved TD3 "
+        "(Yu, Sun & Sun 2022). Scenarios are names (env1, env2) or paths to TOML files.",
+    )
+    from . import __version__
+
+    parser.add_argument("--version", action="version", version=f"parafoil-rl {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module_name, help_text) in COMMANDS.items():
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name == module_name:  # command not built yet
+                continue
+            raise
+        p = sub.add_parser(name, help=help_text, description=(module.__doc__ or help_text).strip().split("\n\n")[0])
+        module.configure_cli(p)
+        p.set_defaults(_run=module.run_cli)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "_run", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args._run(args) or 0)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except (UserError, ValueError, FileNotFoundError, OSError) as exc:
+        if os.environ.get("PARAFOIL_DEBUG"):
+            raise
+        print(f"parafoil-rl {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,260 @@
+"""The functional environment, in the gymnax style: pure `reset(key, params)` and
+`step(key, state, action, params)`, with the scenario as data (`EnvParams`).
+
+This is the one implementation of the dynamics and the reward; the Gymnasium env
+(`gym_env.py`), the batch rollout, the agents and the optimal-control check all call it.
+We do not subclass gymnax's `Environment`: gymnax depends on Flax, and its base class adds
+an auto-reset we do not want here (the training loop resets explicitly, and evaluation
+needs the terminal state).
+
+Actions are clipped to [-1, 1]. Under `jit` a NaN action cannot raise; the Gymnasium face and
+the CLI check for it and raise `ValueError` before it gets here.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .model import (
+    VehicleParams,
+    applied_turn_rate,
+    path_points,
+    points_leave_area,
+    propagate,
+    segments_hit_circles,
+    step_duration,
+)
+from .reward import distance_to_target, glide_mismatch, shaping_reward, terminal_reward
+from .scenario import Scenario, load_scenario
+
+# Outcome codes carried in the state.
+FLYING, LANDED, NO_FLY_ZONE, OUT_OF_AREA = 0, 1, 2, 3
+OUTCOMES = ("flying", "landed", "no_fly_zone", "out_of_area")
+
+N_SUBSTEPS = 8  # chords per step for the crash check (see model.path_points)
+N_ZONE_OBS = 4  # nearest no-fly zones in the observation; fewer are padded, more are ignored
+OBS_SCALE = 500.0  # m; fixed, so a metre means the same to a policy in every scenario
+FINE_SCALE = 25.0  # m; tanh(./25) features resolve the last metres of the approach
+OBS_SIZE = 16 + 3 * N_ZONE_OBS + 4
+OBS_NAMES = (
+    ["target_dx", "target_dy", "target_forward", "target_left", "target_distance",
+     "target_forward_fine", "target_left_fine", "glide_distance", "glide_mismatch",
+     "glide_mismatch_fine", "heading_cos", "heading_sin", "previous_action",
+     "turn_rate", "wind_x", "wind_y"]
+    + [f"zone{i}_{k}" for i in range(N_ZONE_OBS) for k in ("forward", "left", "clearance")]
+    + ["edge_west", "edge_east", "edge_south", "edge_north"]
+)
+assert len(OBS_NAMES) == OBS_SIZE
+
+
+class EnvParams(NamedTuple):
+    """A scenario as arrays: what `reset` and `step` need, and nothing they do not."""
+
+    vehicle: VehicleParams
+    area: jax.Array  # (4,) x_min, x_max, y_min, y_max
+    target: jax.Array  # (2,)
+    zones: jax.Array  # (Z, 3) x, y, radius; padded with radius -1 to Z >= N_ZONE_OBS
+    wind: jax.Array  # (2,)
+    altitude: jax.Array  # start altitude z0
+    K: jax.Array
+    M: jax.Array
+    wind_aware: jax.Array  # bool
+
+
+class EnvState(NamedTuple):
+    x: jax.Array
+    y: jax.Array
+    z: jax.Array
+    heading: jax.Array  # rad, in [0, 2 pi)
+    prev_action: jax.Array
+    turn_rate: jax.Array  # control turn rate flown in the last step (differs from command under lag)
+    time: jax.Array
+    done: jax.Array  # bool
+    outcome: jax.Array  # int32, one of the outcome codes
+    landing_error: jax.Array  # m; NaN until landed
+
+
+def make_params(scenario: Scenario | str) -> EnvParams:
+    """Turn a `Scenario` (or a scenario name / path) into `EnvParams`."""
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario)
+    v = scenario.vehicle
+    vehicle = VehicleParams(
+        airspeed=jnp.float32(v.airspeed),
+        sink_rate=jnp.float32(v.sink_rate),
+        max_turn_rate=jnp.float32(v.airspeed / v.min_turn_radius),
+        yaw_rate_bias=jnp.float32(v.yaw_rate_bias),
+        actuator_lag=jnp.float32(v.actuator_lag),
+        dt=jnp.float32(v.dt),
+    )
+    zones = np.full((max(N_ZONE_OBS, len(scenario.zones)), 3), [0.0, 0.0, -1.0], dtype=np.float32)
+    for i, z in enumerate(scenario.zones):
+        zones[i] = (z.x, z.y, z.radius)
+    return EnvParams(
+        vehicle=vehicle,
+        area=jnp.asarray(scenario.area, jnp.float32),
+        target=jnp.asarray(scenario.target, jnp.float32),
+        zones=jnp.asarray(zones),
+        wind=jnp.asarray(scenario.wind, jnp.float32),
+        altitude=jnp.float32(scenario.altitude),
+        K=jnp.float32(scenario.reward.K),
+        M=jnp.float32(scenario.reward.M),
+        wind_aware=jnp.asarray(scenario.reward.wind_aware),
+    )
+
+
+def max_steps(params: EnvParams) -> int:
+    """Number of steps of a full flight (the last one cut at landing). Needs concrete params."""
+    return int(np.ceil(float(params.altitude) / float(params.vehicle.sink_rate) / float(params.vehicle.dt) - 1e-6))
+
+
+# ---------------------------------------------------------------------------------------------
+# Reset
+
+
+def state_at(x, y, heading, params: EnvParams) -> EnvState:
+    """The state at the start of a flight from (x, y) with `heading` (rad), at the scenario altitude."""
+    f = jnp.float32
+    return EnvState(
+        x=f(x), y=f(y), z=params.altitude, heading=jnp.mod(f(heading), 2 * jnp.pi),
+        prev_action=f(0.0), turn_rate=f(0.0), time=f(0.0), done=jnp.bool_(False),
+        outcome=jnp.int32(FLYING), landing_error=f(jnp.nan),
+    )
+
+
+def in_zone(x, y, params: EnvParams):
+    d2 = (params.zones[:, 0] - x) ** 2 + (params.zones[:, 1] - y) ** 2
+    return jnp.any((d2 < params.zones[:, 2] ** 2) & (params.zones[:, 2] > 0))
+
+
+def sample_start(key, params: EnvParams):
+    """(x, y, heading): position uniform over the area outside every zone, heading uniform."""
+    a = params.area
+
+    def draw(k):
+        kx, ky = jax.random.split(k)
+        return (jax.random.uniform(kx, minval=a[0], maxval=a[1]),
+                jax.random.uniform(ky, minval=a[2], maxval=a[3]))
+
+    def cond(carry):
+        _, x, y = carry
+        return in_zone(x, y, params)
+
+    def body(carry):
+        k, _, _ = carry
+        k, sub = jax.random.split(k)
+        return (k, *draw(sub))
+
+    key, kpos, khead = jax.random.split(key, 3)
+    _, x, y = jax.lax.while_loop(cond, body, (key, *draw(kpos)))
+    heading = jax.random.uniform(khead, minval=0.0, maxval=2 * jnp.pi)
+    return x, y, heading
+
+
+def reset(key, params: EnvParams):
+    """Start a flight from a random start (SPEC section 2). Returns (obs, state)."""
+    state = state_at(*sample_start(key, params), params)
+    return observation(state, params), state
+
+
+# ---------------------------------------------------------------------------------------------
+# Step
+
+
+def _mismatch(x, y, z, params: EnvParams):
+    return glide_mismatch(x, y, z, params.target, params.wind, params.vehicle.airspeed,
+                          params.vehicle.sink_rate, params.wind_aware)
+
+
+def step(key, state: EnvState, action, params: EnvParams):
+    """Advance one decision period. Returns (obs, next_state, reward, done, info).
+
+    `key` is unused (the model is deterministic) and kept for the gymnax signature. A state
+    that is already done stays as it is, with reward 0, so fixed-length scans are safe.
+    """
+    del key
+    vehicle = params.vehicle
+    a = jnp.clip(jnp.reshape(action, ()).astype(jnp.float32), -1.0, 1.0)
+    h = step_duration(state.z, vehicle)
+    landed = state.z <= vehicle.sink_rate * vehicle.dt * (1.0 + 1e-6)  # this step reaches z = 0
+    rate = applied_turn_rate(a, state.turn_rate, h, vehicle)
+
+    x1, y1, z1, phi1 = propagate(state.x, state.y, state.z, state.heading, rate, h, params.wind, vehicle)
+    z1 = jnp.where(landed, 0.0, z1)
+    points = path_points(state.x, state.y, state.heading, rate, h, params.wind, vehicle, N_SUBSTEPS)
+    hit_zone = segments_hit_circles(points, params.zones[:, :2], params.zones[:, 2])
+    left_area = points_leave_area(points, params.area)
+    crashed = hit_zone | left_area
+
+    d_now = jnp.abs(_mismatch(state.x, state.y, state.z, params))
+    d_next = jnp.abs(_mismatch(x1, y1, z1, params))
+    error = distance_to_target(x1, y1, params.target)
+    r = shaping_reward(d_now, d_next, a, state.prev_action)
+    reward = jnp.where(crashed, params.M, jnp.where(landed, r + terminal_reward(error, params.K, params.M), r))
+
+    outcome = jnp.where(hit_zone, NO_FLY_ZONE, jnp.where(left_area, OUT_OF_AREA, jnp.where(landed, LANDED, FLYING)))
+    done = crashed | landed
+    moved = EnvState(
+        x=x1, y=y1, z=z1, heading=jnp.mod(phi1, 2 * jnp.pi), prev_action=a, turn_rate=rate,
+        time=state.time + h, done=done, outcome=outcome.astype(jnp.int32),
+        landing_error=jnp.where(outcome == LANDED, error, jnp.nan),
+    )
+    next_state = jax.tree_util.tree_map(lambda old, new: jnp.where(state.done, old, new), state, moved)
+    reward = jnp.where(state.done, 0.0, reward)
+    return observation(next_state, params), next_state, reward, next_state.done, info(next_state)
+
+
+def preview_reward(state: EnvState, action, params: EnvParams):
+    """The reward `action` would earn from `state`, without committing the step (ITD3's step 6).
+
+    `step` is pure, so this is only `step` with the next state thrown away.
+    """
+    return step(None, state, action, params)[2]
+
+
+def info(state: EnvState) -> dict:
+    return {
+        "position": jnp.stack([state.x, state.y, state.z]),
+        "heading": state.heading,
+        "outcome": state.outcome,
+        "landing_error": state.landing_error,
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# Observation
+
+
+def observation(state: EnvState, params: EnvParams):
+    """The policy's input (OBS_SIZE floats; docs/design.md lists each with its scaling)."""
+    L = OBS_SCALE
+    v = params.vehicle
+    c, s = jnp.cos(state.heading), jnp.sin(state.heading)
+    dx, dy = params.target[0] - state.x, params.target[1] - state.y
+    fwd, left = dx * c + dy * s, -dx * s + dy * c
+    dist = jnp.sqrt(dx**2 + dy**2)
+    mismatch = _mismatch(state.x, state.y, state.z, params)
+    glide = mismatch + dist
+
+    zx, zy, zr = params.zones[:, 0] - state.x, params.zones[:, 1] - state.y, params.zones[:, 2]
+    active = zr > 0
+    clearance = jnp.where(active, jnp.sqrt(zx**2 + zy**2) - zr, 2.0 * L)
+    order = jnp.argsort(clearance)[:N_ZONE_OBS]
+    zf = jnp.where(active, zx * c + zy * s, 0.0)[order]
+    zl = jnp.where(active, -zx * s + zy * c, 0.0)[order]
+    zones = jnp.stack([zf / L, zl / L, clearance[order] / L], axis=-1).reshape(-1)
+
+    a = params.area
+    edges = jnp.stack([state.x - a[0], a[1] - state.x, state.y - a[2], a[3] - state.y]) / L
+    head = jnp.stack([
+        dx / L, dy / L, fwd / L, left / L, dist / L,
+        jnp.tanh(fwd / FINE_SCALE), jnp.tanh(left / FINE_SCALE),
+        glide / L, mismatch / L, jnp.tanh(mismatch / FINE_SCALE),
+        c, s, state.prev_action, state.turn_rate / v.max_turn_rate,
+        params.wind[0] / v.airspeed, params.wind[1] / v.airspeed,
+    ])
+    return jnp.concatenate([head, zones, edges]).astype(jnp.float32)

@@ -1,0 +1,111 @@
+"""The 4-DOF parafoil model of Yu, Sun & Sun (2022), eq. 1, as pure JAX functions.
+
+    x' = v_xy cos(phi) + w_x,   y' = v_xy sin(phi) + w_y,   z' = -v_z,   phi' = omega + u
+
+The turn rate is held constant over a step, so the air-relative path is a circular arc and
+the step can be integrated exactly (SPEC section 1). Wind adds a straight drift on top.
+Everything here works under `jit` and `vmap`: no Python branching on traced values.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+
+class VehicleParams(NamedTuple):
+    """Vehicle constants (SPEC section 1). Fields are floats or 0-d arrays, so the tuple is a pytree."""
+
+    airspeed: float = 7.5  # horizontal airspeed v_xy, m/s
+    sink_rate: float = 3.7  # v_z, m/s
+    max_turn_rate: float = 7.5 / 20.0  # omega_max = v_xy / R_min, rad/s
+    yaw_rate_bias: float = 0.0  # omega in eq. 1, rad/s (robustness option)
+    actuator_lag: float = 0.0  # first-order lag time constant of the turn rate, s (0 = none)
+    dt: float = 1.0  # decision period, s
+
+
+def arc_displacement(phi, turn_rate, duration, airspeed):
+    """Air-relative displacement (dx, dy) of a constant-turn-rate arc, and the final heading.
+
+    The chord of an arc of angle theta = turn_rate * duration has length
+    v * duration * sinc(theta / 2) and points along phi + theta / 2. Written with jnp.sinc
+    this is exact and smooth at turn_rate = 0 (straight flight), with no division by zero.
+    """
+    theta = turn_rate * duration
+    chord = airspeed * duration * jnp.sinc(theta / (2.0 * jnp.pi))  # jnp.sinc(x) = sin(pi x)/(pi x)
+    mid = phi + 0.5 * theta
+    return chord * jnp.cos(mid), chord * jnp.sin(mid), phi + theta
+
+
+def applied_turn_rate(action, previous_rate, duration, vehicle: VehicleParams):
+    """Turn rate flown during a step for a normalised action in [-1, 1].
+
+    Without lag the command `action * omega_max` is flown at once. With a lag time constant
+    tau > 0 the rate moves toward the command by the exact first-order factor
+    1 - exp(-duration / tau) and is held over the step (zero-order hold of the lagged rate).
+    """
+    command = jnp.clip(action, -1.0, 1.0) * vehicle.max_turn_rate
+    lag = jnp.asarray(vehicle.actuator_lag, dtype=jnp.float32)
+    alpha = jnp.where(lag > 0.0, -jnp.expm1(-duration / jnp.maximum(lag, 1e-6)), 1.0)
+    return previous_rate + alpha * (command - previous_rate)
+
+
+def step_duration(z, vehicle: VehicleParams):
+    """Length of the next step: dt, or less when the parafoil reaches z = 0 within it (the landing cut)."""
+    return jnp.clip(z / vehicle.sink_rate, 0.0, vehicle.dt)
+
+
+def propagate(x, y, z, phi, control_rate, duration, wind, vehicle: VehicleParams):
+    """Fly `duration` seconds at constant control turn rate (plus the yaw bias) and wind drift."""
+    rate = control_rate + vehicle.yaw_rate_bias
+    dx, dy, phi_next = arc_displacement(phi, rate, duration, vehicle.airspeed)
+    return (
+        x + dx + wind[0] * duration,
+        y + dy + wind[1] * duration,
+        z - vehicle.sink_rate * duration,
+        phi_next,
+    )
+
+
+def path_points(x, y, phi, control_rate, duration, wind, vehicle: VehicleParams, n_sub: int):
+    """`n_sub + 1` exact points along the ground path of one step, start and end included.
+
+    The crash check tests the chords between consecutive points. With n_sub = 8 and dt = 1 s a
+    sub-arc is 0.94 m long; at the 20 m minimum radius its chord departs from the arc by at most
+    s^2 / (8 R) = 5.5 mm, so a zone is missed only if the path grazes it by less than that.
+    """
+    frac = jnp.linspace(0.0, 1.0, n_sub + 1)
+    rate = control_rate + vehicle.yaw_rate_bias
+    dx, dy, _ = arc_displacement(phi, rate, frac * duration, vehicle.airspeed)
+    px = x + dx + wind[0] * frac * duration
+    py = y + dy + wind[1] * frac * duration
+    return jnp.stack([px, py], axis=-1)
+
+
+def segments_hit_circles(points, centres, radii):
+    """Whether any chord between consecutive `points` (n+1, 2) comes inside any circle.
+
+    Exact point-to-segment distance, so a chord that clips a zone between its end points
+    counts. Circles with radius <= 0 are padding and never hit.
+    """
+    a = points[:-1, None, :]  # (n, 1, 2)
+    b = points[1:, None, :]
+    c = centres[None, :, :]  # (1, Z, 2)
+    ab = b - a
+    denom = jnp.maximum(jnp.sum(ab * ab, axis=-1), 1e-12)
+    s = jnp.clip(jnp.sum((c - a) * ab, axis=-1) / denom, 0.0, 1.0)
+    closest = a + s[..., None] * ab
+    dist2 = jnp.sum((closest - c) ** 2, axis=-1)  # (n, Z)
+    hit = (dist2 < radii[None, :] ** 2) & (radii[None, :] > 0.0)
+    return jnp.any(hit)
+
+
+def points_leave_area(points, area):
+    """Whether any point lies outside the rectangle area = (x_min, x_max, y_min, y_max).
+
+    The rectangle is convex, so a chord between two inside points stays inside; only the
+    arc's bulge past its chord (<= 5.5 mm, see `path_points`) is not seen.
+    """
+    x, y = points[:, 0], points[:, 1]
+    return jnp.any((x < area[0]) | (x > area[1]) | (y < area[2]) | (y > area[3]))

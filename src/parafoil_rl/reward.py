@@ -1,0 +1,59 @@
+"""The reward of paper Section 4.2 (eqs. 15-23), as read in SPEC section 3.
+
+Step reward    r_t = r_d + 0.5 r_u
+  r_u = 1 - |a_t| - |a_t - a_{t-1}|
+  r_d = 2                      if d_t < 1 and d_{t+1} < 1
+        0.1 (d_t - d_{t+1})    otherwise          <- departure: the paper prints d_{t+1} - d_t
+  d_t = | z_t / v_z * speed - D_t |   (remaining glide distance minus distance to go)
+Terminal       r_f = (K - D_f)/2, /4, /6 for D_f <= 5, 20, 50 m; M beyond 50 m
+Crash          M (no-fly zone entered or area left anywhere along the step's path)
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+
+def glide_speed(x, y, target, wind, airspeed, wind_aware):
+    """Speed used to turn remaining flight time into remaining glide distance.
+
+    The paper uses the airspeed v_xy. The wind-aware option uses the ground speed achieved
+    when heading straight for the target: sqrt(v^2 - w_perp^2) + w_par.
+    """
+    rel = target - jnp.stack([x, y], axis=-1)
+    dist = jnp.sqrt(jnp.sum(rel**2, axis=-1))
+    unit = rel / jnp.maximum(dist, 1e-6)[..., None]
+    w_par = jnp.sum(wind * unit, axis=-1)
+    w_perp2 = jnp.maximum(jnp.sum(wind**2, axis=-1) - w_par**2, 0.0)
+    ground = jnp.sqrt(jnp.maximum(airspeed**2 - w_perp2, 0.0)) + w_par
+    return jnp.where(wind_aware, jnp.maximum(ground, 0.0), airspeed)
+
+
+def distance_to_target(x, y, target):
+    return jnp.sqrt((x - target[0]) ** 2 + (y - target[1]) ** 2)
+
+
+def glide_mismatch(x, y, z, target, wind, airspeed, sink_rate, wind_aware):
+    """Signed mismatch z / v_z * speed - D (positive: spare altitude to burn). SPEC's d is its magnitude."""
+    speed = glide_speed(x, y, target, wind, airspeed, wind_aware)
+    return z / sink_rate * speed - distance_to_target(x, y, target)
+
+
+def shaping_reward(d_now, d_next, action, prev_action):
+    """r_t = r_d + 0.5 r_u, with the sign of r_d as SPEC section 3 reads it."""
+    r_d = jnp.where((d_now < 1.0) & (d_next < 1.0), 2.0, 0.1 * (d_now - d_next))
+    r_u = 1.0 - jnp.abs(action) - jnp.abs(action - prev_action)
+    return r_d + 0.5 * r_u
+
+
+def terminal_reward(landing_error, K, M):
+    """Eq. 21: tiers at 5, 20 and 50 m; M for a landing further than 50 m."""
+    return jnp.where(
+        landing_error <= 5.0,
+        (K - landing_error) / 2.0,
+        jnp.where(
+            landing_error <= 20.0,
+            (K - landing_error) / 4.0,
+            jnp.where(landing_error <= 50.0, (K - landing_error) / 6.0, M),
+        ),
+    )

@@ -1,0 +1,86 @@
+"""Batch rollout: fly a policy from N starts at once under `jit`/`vmap`.
+
+Evaluation, plots, the demo, the planners' comparison and the feasibility check all use it.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import env as E
+
+
+class Rollout(NamedTuple):
+    """Time-major trajectories of N flights over T steps (T + 1 states).
+
+    After a flight ends its state stays frozen, so `states[t]` for t past the end repeats
+    the final state; `alive[t]` says whether step t was still flown.
+    """
+
+    states: E.EnvState  # each field (T + 1, N)
+    actions: jax.Array  # (T, N), the clipped actions flown
+    rewards: jax.Array  # (T, N)
+    alive: jax.Array  # (T, N) bool
+    outcome: jax.Array  # (N,) outcome codes
+    landing_point: jax.Array  # (N, 2) position at the end (the landing point when landed)
+    landing_error: jax.Array  # (N,) m, NaN unless landed
+    returns: jax.Array  # (N,) undiscounted
+
+
+PolicyFn = Callable[[object, jax.Array], jax.Array]  # (policy_params, observation) -> action ()
+
+
+def starts_to_states(starts, params: E.EnvParams) -> E.EnvState:
+    """(N, 3) array of (x, y, heading_rad) -> batched EnvState."""
+    starts = jnp.asarray(starts, jnp.float32)
+    return jax.vmap(lambda s: E.state_at(s[0], s[1], s[2], params))(starts)
+
+
+def random_starts(key, n: int, params: E.EnvParams):
+    """(n, 3) starts from the training distribution (SPEC section 2)."""
+    keys = jax.random.split(key, n)
+    x, y, h = jax.vmap(lambda k: E.sample_start(k, params))(keys)
+    return jnp.stack([x, y, h], axis=-1)
+
+
+@partial(jax.jit, static_argnames=("policy", "n_steps"))
+def rollout(policy: PolicyFn, policy_params, params: E.EnvParams, states: E.EnvState, n_steps: int) -> Rollout:
+    """Fly `policy` from each of the batched `states` for `n_steps` steps (E.max_steps for a full flight).
+
+    `policy(policy_params, obs)` maps one observation to one action. It is a static argument
+    (a module-level function), and its weights `policy_params` are traced, so new weights do
+    not recompile.
+    """
+
+    def one_step(state, _):
+        obs = jax.vmap(E.observation, in_axes=(0, None))(state, params)
+        action = jax.vmap(policy, in_axes=(None, 0))(policy_params, obs)
+        _, nxt, reward, _, _ = jax.vmap(E.step, in_axes=(None, 0, 0, None))(None, state, action, params)
+        return nxt, (nxt, jnp.clip(jnp.reshape(action, (-1,)), -1, 1), reward, ~state.done)
+
+    final, (traj, actions, rewards, alive) = jax.lax.scan(one_step, states, None, length=n_steps)
+    all_states = jax.tree_util.tree_map(lambda s0, s: jnp.concatenate([s0[None], s], axis=0), states, traj)
+    return Rollout(
+        states=all_states,
+        actions=actions,
+        rewards=rewards,
+        alive=alive,
+        outcome=final.outcome,
+        landing_point=jnp.stack([final.x, final.y], axis=-1),
+        landing_error=final.landing_error,
+        returns=jnp.sum(rewards, axis=0),
+    )
+
+
+def fly(policy: PolicyFn, policy_params, params: E.EnvParams, starts) -> Rollout:
+    """Full flights of `policy` from (N, 3) starts (x, y, heading_rad)."""
+    return rollout(policy, policy_params, params, starts_to_states(starts, params), E.max_steps(params))
+
+
+def to_numpy(r: Rollout) -> Rollout:
+    return jax.tree_util.tree_map(np.asarray, r)

@@ -1,0 +1,245 @@
+"""Scenarios as data: TOML files that describe the area, target, no-fly zones, wind and vehicle.
+
+The paper's two environments ship as `scenarios/env1.toml` and `scenarios/env2.toml` inside
+the package. Anywhere a scenario name is accepted, a path to a user's own file works too.
+Loading validates every field and raises `ScenarioError` with one message that names the file,
+the field and the problem.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+SHIPPED = ("env1", "env2")
+
+
+class ScenarioError(ValueError):
+    """A scenario file is missing, malformed, or describes an impossible problem."""
+
+
+@dataclass(frozen=True)
+class Zone:
+    x: float
+    y: float
+    radius: float
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Reward constants of SPEC section 3 (see docs/design.md for the choice of K and M)."""
+
+    K: float = 100.0  # terminal reward scale, K > 50
+    M: float = -100.0  # crash / miss penalty, M < 0
+    wind_aware: bool = False  # mismatch d with ground speed toward the target instead of v_xy
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    airspeed: float = 7.5
+    sink_rate: float = 3.7
+    min_turn_radius: float = 20.0
+    yaw_rate_bias: float = 0.0
+    actuator_lag: float = 0.0
+    dt: float = 1.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    area: tuple[float, float, float, float]  # x_min, x_max, y_min, y_max
+    target: tuple[float, float]
+    altitude: float
+    wind: tuple[float, float]
+    zones: tuple[Zone, ...]
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    description: str = ""
+    source: str = "<memory>"
+
+    @property
+    def flight_time(self) -> float:
+        return self.altitude / self.vehicle.sink_rate
+
+    def replace(self, **changes: Any) -> "Scenario":
+        """A copy with some top-level fields changed (`vehicle=`, `reward=`, ...), re-validated."""
+        data = asdict(self)
+        data.update({k: (asdict(v) if hasattr(v, "__dataclass_fields__") else v) for k, v in changes.items()})
+        return _build(data, self.source)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+# ---------------------------------------------------------------------------------------------
+# Loading and validation
+
+_TOP_KEYS = {"name", "description", "area", "target", "start", "wind", "no_fly_zones", "vehicle", "reward"}
+_REQUIRED = {"area", "target", "start"}
+
+
+def scenario_path(name_or_path: str | Path) -> Path:
+    """Resolve a shipped scenario name (`env1`) or a file path to a path that exists."""
+    text = str(name_or_path)
+    if text in SHIPPED:
+        return Path(str(resources.files("parafoil_rl") / "scenarios" / f"{text}.toml"))
+    path = Path(text)
+    if not path.is_file():
+        raise ScenarioError(
+            f"scenario '{text}': no such file (shipped scenarios: {', '.join(SHIPPED)})"
+        )
+    return path
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load and validate a scenario by shipped name or path. Raises `ScenarioError`."""
+    path = scenario_path(name_or_path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{path}: cannot be read: {exc}") from None
+    # The on-disk layout nests start altitude and zones; flatten it to the dataclass layout.
+    flat = _from_file_layout(data, path)
+    return _build(flat, str(path), default_name=path.stem)
+
+
+def _fail(source: str, field_name: str, problem: str) -> None:
+    raise ScenarioError(f"{source}: field '{field_name}': {problem}")
+
+
+def _check_keys(source: str, where: str, table: Any, allowed: set[str], required: set[str]) -> dict:
+    if not isinstance(table, dict):
+        _fail(source, where, f"must be a table, got {type(table).__name__}")
+    for key in table:
+        if key not in allowed:
+            _fail(source, f"{where}.{key}" if where else key, f"unknown key (allowed: {', '.join(sorted(allowed))})")
+    for key in required:
+        if key not in table:
+            _fail(source, f"{where}.{key}" if where else key, "missing")
+    return table
+
+
+def _number(source: str, name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        _fail(source, name, f"must be a number, got {type(value).__name__} {value!r}")
+    if not math.isfinite(value):
+        _fail(source, name, f"must be finite, got {value}")
+    return float(value)
+
+
+def _from_file_layout(data: dict, path: Path) -> dict:
+    src = str(path)
+    _check_keys(src, "", data, _TOP_KEYS, _REQUIRED)
+    area = _check_keys(src, "area", data["area"], {"x_min", "x_max", "y_min", "y_max"}, {"x_min", "x_max", "y_min", "y_max"})
+    target = _check_keys(src, "target", data["target"], {"x", "y"}, {"x", "y"})
+    start = _check_keys(src, "start", data["start"], {"altitude"}, {"altitude"})
+    wind = _check_keys(src, "wind", data.get("wind", {}), {"x", "y", "z"}, set())
+    if _number(src, "wind.z", wind.get("z", 0.0)) != 0.0:
+        _fail(src, "wind.z", "vertical wind is not modelled (the sink rate is fixed); set it to 0")
+    zones = data.get("no_fly_zones", [])
+    if not isinstance(zones, list):
+        _fail(src, "no_fly_zones", "must be an array of tables ([[no_fly_zones]])")
+    for i, zone in enumerate(zones):
+        _check_keys(src, f"no_fly_zones[{i}]", zone, {"x", "y", "radius"}, {"x", "y", "radius"})
+    return {
+        "name": data.get("name", path.stem),
+        "description": data.get("description", ""),
+        "area": (area["x_min"], area["x_max"], area["y_min"], area["y_max"]),
+        "target": (target["x"], target["y"]),
+        "altitude": start["altitude"],
+        "wind": (wind.get("x", 0.0), wind.get("y", 0.0)),
+        "zones": [dict(z) for z in zones],
+        "vehicle": data.get("vehicle", {}),
+        "reward": data.get("reward", {}),
+    }
+
+
+def _build(data: dict, source: str, default_name: str = "scenario") -> Scenario:
+    src = source
+    name = data.get("name", default_name)
+    if not isinstance(name, str) or not name:
+        _fail(src, "name", "must be a non-empty string")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        _fail(src, "description", "must be a string")
+
+    x_min, x_max, y_min, y_max = (
+        _number(src, f"area.{k}", v) for k, v in zip(("x_min", "x_max", "y_min", "y_max"), data["area"])
+    )
+    if not (x_max > x_min):
+        _fail(src, "area.x_max", f"must be greater than area.x_min ({x_max} <= {x_min})")
+    if not (y_max > y_min):
+        _fail(src, "area.y_max", f"must be greater than area.y_min ({y_max} <= {y_min})")
+
+    def inside(px: float, py: float) -> bool:
+        return x_min <= px <= x_max and y_min <= py <= y_max
+
+    tx, ty = (_number(src, f"target.{k}", v) for k, v in zip("xy", data["target"]))
+    if not inside(tx, ty):
+        _fail(src, "target", f"({tx}, {ty}) lies outside the area")
+
+    altitude = _number(src, "start.altitude", data["altitude"])
+    if altitude <= 0:
+        _fail(src, "start.altitude", f"must be > 0, got {altitude}")
+    wx, wy = (_number(src, f"wind.{k}", v) for k, v in zip("xy", data["wind"]))
+
+    zones = []
+    for i, z in enumerate(data["zones"]):
+        if not isinstance(z, dict):
+            _fail(src, f"no_fly_zones[{i}]", "must be a table with x, y, radius")
+        zx = _number(src, f"no_fly_zones[{i}].x", z.get("x"))
+        zy = _number(src, f"no_fly_zones[{i}].y", z.get("y"))
+        zr = _number(src, f"no_fly_zones[{i}].radius", z.get("radius"))
+        if zr <= 0:
+            _fail(src, f"no_fly_zones[{i}].radius", f"must be > 0, got {zr}")
+        if not inside(zx, zy):
+            _fail(src, f"no_fly_zones[{i}]", f"centre ({zx}, {zy}) lies outside the area")
+        if math.hypot(tx - zx, ty - zy) <= zr:
+            _fail(src, "target", f"({tx}, {ty}) lies inside no_fly_zones[{i}]")
+        zones.append(Zone(zx, zy, zr))
+
+    vehicle_data = data.get("vehicle", {})
+    _check_keys(src, "vehicle", vehicle_data, set(VehicleConfig.__dataclass_fields__), set())
+    vehicle = VehicleConfig(**{k: _number(src, f"vehicle.{k}", v) for k, v in vehicle_data.items()})
+    for key in ("airspeed", "sink_rate", "min_turn_radius", "dt"):
+        if getattr(vehicle, key) <= 0:
+            _fail(src, f"vehicle.{key}", f"must be > 0, got {getattr(vehicle, key)}")
+    if vehicle.actuator_lag < 0:
+        _fail(src, "vehicle.actuator_lag", f"must be >= 0, got {vehicle.actuator_lag}")
+    if math.hypot(wx, wy) >= vehicle.airspeed:
+        _fail(src, "wind", f"wind speed {math.hypot(wx, wy):.2f} m/s must be below the airspeed {vehicle.airspeed} m/s")
+
+    reward_data = data.get("reward", {})
+    _check_keys(src, "reward", reward_data, set(RewardConfig.__dataclass_fields__), set())
+    reward_kwargs: dict[str, Any] = {}
+    for k, v in reward_data.items():
+        if k == "wind_aware":
+            if not isinstance(v, bool):
+                _fail(src, "reward.wind_aware", f"must be true or false, got {v!r}")
+            reward_kwargs[k] = v
+        else:
+            reward_kwargs[k] = _number(src, f"reward.{k}", v)
+    reward = RewardConfig(**reward_kwargs)
+    if reward.K <= 50:
+        _fail(src, "reward.K", f"must be > 50 (paper eq. 21), got {reward.K}")
+    if reward.M >= 0:
+        _fail(src, "reward.M", f"must be < 0 (paper eq. 21), got {reward.M}")
+
+    return Scenario(
+        name=name,
+        area=(x_min, x_max, y_min, y_max),
+        target=(tx, ty),
+        altitude=altitude,
+        wind=(wx, wy),
+        zones=tuple(zones),
+        vehicle=vehicle,
+        reward=reward,
+        description=description,
+        source=src,
+    )
