@@ -1,0 +1,235 @@
+"""One off-policy actor-critic learner; DDPG, TD3 and improved TD3 are configurations of it.
+
+    DDPG  one critic, actor updated every step, no target policy smoothing, fixed-std noise
+    TD3   two critics (min target), actor delayed by 3, target smoothing N(0, 0.2) clipped 0.5
+    ITD3  TD3 + the paper's step 6: the noise std is set by the previewed reward of mu(s)
+
+Everything here is pure and jittable; `train.py` runs it inside `lax.scan`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from . import networks as nets
+
+ALGOS = ("ddpg", "td3", "itd3")
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Every value a training run uses. Defaults are Table 2 of the paper plus our documented choices."""
+
+    algo: str = "itd3"
+    # Paper Table 2
+    episodes: int = 3000
+    gamma: float = 0.99
+    tau: float = 0.01
+    critic_lr: float = 5e-4
+    actor_lr: float = 1e-3
+    buffer_size: int = 500_000
+    batch_size: int = 256
+    # Structure (set by the algorithm preset)
+    n_critics: int = 2
+    policy_delay: int = 3
+    target_noise: float = 0.2
+    target_noise_clip: float = 0.5
+    # Exploration: "fixed" (Gaussian, std exploration_std) or "reward_preview" (ITD3 rule, eq. 12)
+    exploration: str = "reward_preview"
+    exploration_std: float = 0.1
+    # Noise decay (paper 5.2: "the noise decreases"): the std is multiplied by a factor that
+    # falls linearly from 1 to noise_final_scale over the first noise_decay_fraction of episodes.
+    noise_final_scale: float = 0.1
+    noise_decay_fraction: float = 1.0
+    # Our choices (docs/design.md)
+    hidden: tuple[int, ...] = (64, 64)
+    warmup_steps: int = 10_000  # uniform random actions, no updates, until the buffer holds this many
+    seed: int = 0
+
+    def validate(self) -> "AgentConfig":
+        problems = []
+        if self.algo not in ALGOS:
+            problems.append(f"algo must be one of {', '.join(ALGOS)}, got {self.algo!r}")
+        if self.exploration not in ("fixed", "reward_preview"):
+            problems.append(f"exploration must be 'fixed' or 'reward_preview', got {self.exploration!r}")
+        if self.n_critics not in (1, 2):
+            problems.append(f"n_critics must be 1 or 2, got {self.n_critics}")
+        for name in ("episodes", "buffer_size", "batch_size", "policy_delay"):
+            if getattr(self, name) < 1:
+                problems.append(f"{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("gamma", "tau", "noise_final_scale", "noise_decay_fraction"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                problems.append(f"{name} must lie in [0, 1], got {getattr(self, name)}")
+        for name in ("critic_lr", "actor_lr"):
+            if not getattr(self, name) > 0:
+                problems.append(f"{name} must be > 0, got {getattr(self, name)}")
+        for name in ("exploration_std", "target_noise", "target_noise_clip", "warmup_steps"):
+            if getattr(self, name) < 0:
+                problems.append(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not self.hidden or any(int(h) < 1 for h in self.hidden):
+            problems.append(f"hidden must be a list of positive widths, got {list(self.hidden)}")
+        if self.warmup_steps < self.batch_size:
+            problems.append(f"warmup_steps ({self.warmup_steps}) must be >= batch_size ({self.batch_size})")
+        if problems:
+            raise ValueError("invalid training config: " + "; ".join(problems))
+        return self
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d
+
+
+def config_path(algo: str):
+    return resources.files("parafoil_rl") / "configs" / f"{algo}.toml"
+
+
+def load_config(algo: str, overrides: dict[str, Any] | None = None, path: str | None = None) -> AgentConfig:
+    """The shipped config of `algo` (configs/ALGO.toml), or a user's TOML file, with overrides."""
+    if path is None and algo not in ALGOS:
+        raise ValueError(f"unknown algorithm {algo!r} (choose from {', '.join(ALGOS)})")
+    source = path or str(config_path(algo))
+    try:
+        text = open(source, encoding="utf-8").read() if path else config_path(algo).read_text()
+        data = tomllib.loads(text)
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ValueError(f"config {source}: {exc}") from None
+    data.update(overrides or {})
+    return config_from_dict(data, source)
+
+
+def config_from_dict(data: dict[str, Any], source: str = "config") -> AgentConfig:
+    known = {f.name: f for f in dataclasses.fields(AgentConfig)}
+    kwargs = {}
+    for key, value in data.items():
+        if key not in known:
+            raise ValueError(f"{source}: unknown config key {key!r} (known: {', '.join(known)})")
+        default = known[key].default
+        try:
+            if key == "hidden":
+                value = tuple(int(v) for v in value)
+            elif isinstance(default, bool):
+                value = bool(value)
+            elif isinstance(default, int):
+                if isinstance(value, float) and not value.is_integer():
+                    raise ValueError
+                value = int(value)
+            elif isinstance(default, float):
+                value = float(value)
+            elif isinstance(default, str):
+                value = str(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{source}: config key {key!r}: cannot use {value!r} as {type(default).__name__}") from None
+        kwargs[key] = value
+    return AgentConfig(**kwargs).validate()
+
+
+# ---------------------------------------------------------------------------------------------
+# The ITD3 noise rule
+
+
+def preview_sigma(r_predict):
+    """Paper eq. 12: sigma = 1 / (0.8 r + 0.5) for r > 0, else 2. Lies in (0, 2]; 0.4 at r = 2.5."""
+    safe = jnp.maximum(r_predict, 0.0)
+    return jnp.where(r_predict > 0.0, 1.0 / (0.8 * safe + 0.5), 2.0)
+
+
+def noise_scale(config: AgentConfig, episode):
+    """Decay factor of the exploration std at `episode` (linear to noise_final_scale)."""
+    span = jnp.maximum(config.noise_decay_fraction * config.episodes, 1.0)
+    progress = jnp.clip(episode / span, 0.0, 1.0)
+    return 1.0 + (config.noise_final_scale - 1.0) * progress
+
+
+# ---------------------------------------------------------------------------------------------
+# Learner state and update
+
+
+class LearnerState(NamedTuple):
+    actor: nets.Params
+    critics: nets.Params  # each leaf has a leading axis of size n_critics
+    target_actor: nets.Params
+    target_critics: nets.Params
+    actor_opt: Any
+    critic_opt: Any
+    updates: jax.Array  # number of critic updates done
+
+
+def optimizers(config: AgentConfig):
+    return optax.adam(config.actor_lr), optax.adam(config.critic_lr)
+
+
+def init_learner(key, config: AgentConfig, obs_size: int) -> LearnerState:
+    ka, kc = jax.random.split(key)
+    actor = nets.init_actor(ka, obs_size, config.hidden)
+    critics = jax.vmap(lambda k: nets.init_critic(k, obs_size, config.hidden))(jax.random.split(kc, config.n_critics))
+    actor_tx, critic_tx = optimizers(config)
+    return LearnerState(
+        actor=actor, critics=critics, target_actor=actor, target_critics=critics,
+        actor_opt=actor_tx.init(actor), critic_opt=critic_tx.init(critics), updates=jnp.int32(0),
+    )
+
+
+class Batch(NamedTuple):
+    obs: jax.Array
+    action: jax.Array
+    reward: jax.Array
+    done: jax.Array  # true terminal: landed or crashed; no bootstrap
+    next_obs: jax.Array
+
+
+def _all_critics(critics, obs, action):
+    return jax.vmap(nets.critic, in_axes=(0, None, None))(critics, obs, action)  # (n_critics, B)
+
+
+def update(key, state: LearnerState, batch: Batch, config: AgentConfig):
+    """One critic update, and every `policy_delay`-th call an actor update with soft target updates."""
+    actor_tx, critic_tx = optimizers(config)
+
+    # Critic: y = r + gamma (1 - done) min_j Q'_j(s', mu'(s') + clip(N(0, s), -c, c))
+    noise = jnp.clip(config.target_noise * jax.random.normal(key, batch.action.shape),
+                     -config.target_noise_clip, config.target_noise_clip)
+    next_action = jnp.clip(nets.actor(state.target_actor, batch.next_obs) + noise, -1.0, 1.0)
+    next_q = jnp.min(_all_critics(state.target_critics, batch.next_obs, next_action), axis=0)
+    target = jax.lax.stop_gradient(batch.reward + config.gamma * (1.0 - batch.done) * next_q)
+
+    def critic_loss(critics):
+        q = _all_critics(critics, batch.obs, batch.action)
+        return jnp.mean(jnp.sum((q - target[None]) ** 2, axis=0))
+
+    c_loss, c_grads = jax.value_and_grad(critic_loss)(state.critics)
+    c_updates, critic_opt = critic_tx.update(c_grads, state.critic_opt, state.critics)
+    critics = optax.apply_updates(state.critics, c_updates)
+    state = state._replace(critics=critics, critic_opt=critic_opt, updates=state.updates + 1)
+
+    def actor_step(s: LearnerState):
+        def actor_loss(actor):
+            first = jax.tree_util.tree_map(lambda x: x[0], s.critics)
+            return -jnp.mean(nets.critic(first, batch.obs, nets.actor(actor, batch.obs)))
+
+        grads = jax.grad(actor_loss)(s.actor)
+        a_updates, actor_opt = actor_tx.update(grads, s.actor_opt, s.actor)
+        actor = optax.apply_updates(s.actor, a_updates)
+        return s._replace(
+            actor=actor, actor_opt=actor_opt,
+            target_actor=optax.incremental_update(actor, s.target_actor, config.tau),
+            target_critics=optax.incremental_update(s.critics, s.target_critics, config.tau),
+        )
+
+    state = jax.lax.cond(state.updates % config.policy_delay == 0, actor_step, lambda s: s, state)
+    return state, c_loss
+
+
+def explore(key, config: AgentConfig, mean_action, r_predict, episode):
+    """The behaviour action clip(N(mu(s), sigma^2), -1, 1) and its sigma (before clipping)."""
+    base = preview_sigma(r_predict) if config.exploration == "reward_preview" else config.exploration_std
+    sigma = base * noise_scale(config, episode)
+    return jnp.clip(mean_action + sigma * jax.random.normal(key, ()), -1.0, 1.0), sigma
