@@ -1,0 +1,554 @@
+"""Optimal-control planner: the classical baseline of issue 5 (direct multiple shooting, CasADi + IPOPT).
+
+Problem (same model and scenario files as the simulator)
+    decision variables  a_0 .. a_{T-1} in [-1, 1], one per decision step (dt = 1 s, held
+                        over the step, exactly as `env.step` flies it), and the shooting
+                        nodes (x_k, y_k, phi_k), k = 1 .. T (plus the turn rate when the
+                        scenario has an actuator lag: it is an affine recursion in the a's)
+    step durations      h_k = clip(z_k / v_z, 0, dt): T = ceil(z0 / v_z / dt) steps, the last
+                        one cut at landing like `env.step`; the flight time z0 / v_z is fixed
+    dynamics            the exact arc of `model.arc_displacement`: chord v h sinc(theta / 2)
+                        along phi + theta / 2, theta = (rate + yaw bias) h, plus wind drift w h.
+                        sinc is a degree-24 Taylor polynomial (exact to 1e-13 for |theta| <= 2 pi,
+                        smooth and branch-free at theta = 0)
+    objective           |p_T - target|^2 + w_u sum_k (h_k/dt) (a_k^2 + (a_k - a_{k-1})^2),
+                        a smooth (squared) version of r_u = 1 - |a| - |a_t - a_{t-1}|, with
+                        a_{-1} the previous action (0 at the start of a flight). objective
+                        "survive" keeps only the effort term: any crash-free flight.
+    constraints         the no-fly zones and the area at every node AND at n_sub - 1 interior
+                        points of each step (exact arc points; n_sub = 2 by default), with a
+                        margin that covers what can happen between two checked points:
+                        the chord between two points outside a circle of radius rho dips in at
+                        most rho - sqrt(rho^2 - s^2/4), and the ground path leaves its chord by
+                        at most R_g - sqrt(R_g^2 - s^2/4), with s the longest ground distance
+                        between checked points ((v + |w|) dt / n_sub) and R_g = (v - |w|)^2 /
+                        (v omega_max) the tightest ground-path radius of curvature in wind.
+                        Zones get both terms, the (convex) area only the second, plus
+                        `extra_margin` (5 cm) for float32 rounding in the simulator and its
+                        8-chord crash check. env1: 0.17 m, env2: 0.41 m.
+
+Public API
+    plan(scenario, start, *, guess="geometric"|"policy"|array, policy_actions=None,
+         altitude=None, prev_action=0., turn_rate=0., max_iter=300, ...) -> OCPResult
+        `scenario`: a Scenario, a shipped name / TOML path, or EnvParams. `start` = (x, y,
+        heading_rad). Raises OCPError (a ValueError) when the start is inside a zone or outside
+        the area, and, unless raise_on_failure=False, "IPOPT did not converge: <status>".
+    check(result, params, start) -> CheckResult
+        flies result.actions in the simulator (`env.step` in a lax.scan) and returns the
+        simulator's landing point, landing error and outcome: the numbers to report.
+    fly_actions(params, start, actions, ...) -> dict of numpy arrays: the simulator flight.
+    geometric_guess(...) -> actions: the loiter-near-the-target guidance guess.
+    plan_cli_result(scenario, start, *, guess="geometric", policy_actions=None,
+                    max_iter=300, fallback=True) -> dict
+        for `parafoil-rl plan --planner ocp`: keys planner, scenario, start, landing_point
+        [x, y], landing_error_m, outcome ("landed", "no_fly_zone", "out_of_area"),
+        plan_time_s (guess + solve, solver build included on the first call), solve_time_s,
+        build_time_s, solver_status, iterations, guess, predicted_landing_error_m, and
+        trajectory: list of rows (t, x, y, z, heading, action) of the SIMULATOR flight (the
+        action of a row is the one flown from that row's state; NaN on the landing row).
+        With fallback=True a failed solve is retried from the other geometric guesses before
+        OCPError is raised.
+
+Solvers are cached per (scenario constants, T, options): the first plan for a scenario pays
+the symbolic build (reported as build_time_s), later plans only the IPOPT solve.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from . import env as E
+from .scenario import Scenario, load_scenario
+
+__all__ = [
+    "OCPError", "OCPResult", "CheckResult", "plan", "check", "fly_actions",
+    "geometric_guess", "plan_cli_result", "problem_for",
+]
+
+SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+class OCPError(ValueError):
+    """The start is infeasible (inside a zone, outside the area) or the solver failed."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Problem data (concrete floats from EnvParams)
+
+
+@dataclass(frozen=True)
+class Problem:
+    airspeed: float
+    sink_rate: float
+    max_turn_rate: float
+    yaw_rate_bias: float
+    actuator_lag: float
+    dt: float
+    area: tuple[float, float, float, float]
+    target: tuple[float, float]
+    wind: tuple[float, float]
+    zones: tuple[tuple[float, float, float], ...]
+    altitude: float
+
+    def n_steps(self, z: float) -> int:
+        return max(1, int(math.ceil(z / self.sink_rate / self.dt - 1e-6)))
+
+    def durations(self, z: float) -> np.ndarray:
+        n = self.n_steps(z)
+        zk = z - self.sink_rate * self.dt * np.arange(n)
+        return np.clip(zk / self.sink_rate, 0.0, self.dt)
+
+    def margins(self, n_sub: int, extra: float) -> tuple[float, float]:
+        """(zone margin, area margin) in metres; see the module docstring."""
+        w = math.hypot(*self.wind)
+        s = (self.airspeed + w) * self.dt / n_sub
+        omega = self.max_turn_rate + abs(self.yaw_rate_bias)
+        r_g = (self.airspeed - w) ** 2 / (self.airspeed * omega) if omega > 0 else math.inf
+        bulge = r_g - math.sqrt(max(r_g**2 - s**2 / 4, 0.0)) if s / 2 < r_g else s / 2
+        r_min = min((z[2] for z in self.zones), default=math.inf)
+        dip = r_min - math.sqrt(r_min**2 - s**2 / 4) if s / 2 < r_min else s / 2
+        return bulge + dip + extra, bulge + extra
+
+
+def problem_for(scenario: Scenario | E.EnvParams | str | Path) -> tuple[Problem, E.EnvParams]:
+    params = scenario if isinstance(scenario, E.EnvParams) else E.make_params(
+        scenario if isinstance(scenario, Scenario) else load_scenario(scenario))
+    v = params.vehicle
+    zones = tuple((float(z[0]), float(z[1]), float(z[2])) for z in np.asarray(params.zones) if z[2] > 0)
+    prob = Problem(
+        airspeed=float(v.airspeed), sink_rate=float(v.sink_rate), max_turn_rate=float(v.max_turn_rate),
+        yaw_rate_bias=float(v.yaw_rate_bias), actuator_lag=float(v.actuator_lag), dt=float(v.dt),
+        area=tuple(float(a) for a in np.asarray(params.area)),
+        target=tuple(float(t) for t in np.asarray(params.target)),
+        wind=tuple(float(w) for w in np.asarray(params.wind)), zones=zones,
+        altitude=float(params.altitude),
+    )
+    if (prob.max_turn_rate + abs(prob.yaw_rate_bias)) * prob.dt > 2 * math.pi:
+        raise OCPError("turn per step exceeds 2 pi: the sinc polynomial of the OCP is not valid there")
+    return prob, params
+
+
+def _check_start(prob: Problem, x: float, y: float) -> None:
+    a = prob.area
+    if not (a[0] <= x <= a[1] and a[2] <= y <= a[3]):
+        raise OCPError(f"infeasible start: ({x:.1f}, {y:.1f}) lies outside the area "
+                       f"x in [{a[0]:g}, {a[1]:g}], y in [{a[2]:g}, {a[3]:g}]")
+    for i, (zx, zy, zr) in enumerate(prob.zones):
+        if math.hypot(x - zx, y - zy) < zr:
+            raise OCPError(f"infeasible start: ({x:.1f}, {y:.1f}) lies inside no-fly zone {i} "
+                           f"(centre ({zx:g}, {zy:g}), radius {zr:g} m)")
+
+
+# ---------------------------------------------------------------------------------------------
+# The model in float64 numpy (guesses, predicted paths) and in CasADi (the NLP)
+
+_SINC_COEF = [(-1) ** n / math.factorial(2 * n + 1) for n in range(13)]  # sinc(t) = sum c_n t^(2n)
+
+
+def _sinc(t):
+    u = t * t
+    acc = _SINC_COEF[-1]
+    for c in reversed(_SINC_COEF[:-1]):
+        acc = acc * u + c
+    return acc
+
+
+def _arc(x, y, phi, rate, h, prob: Problem, cos, sin):
+    theta = (rate + prob.yaw_rate_bias) * h
+    chord = prob.airspeed * h * _sinc(0.5 * theta)
+    mid = phi + 0.5 * theta
+    return (x + chord * cos(mid) + prob.wind[0] * h, y + chord * sin(mid) + prob.wind[1] * h, phi + theta)
+
+
+def _lag_alpha(prob: Problem, h, exp):
+    return 1.0 if prob.actuator_lag <= 0 else 1.0 - exp(-h / prob.actuator_lag)
+
+
+def _predict(prob: Problem, x, y, phi, rate0, actions, h) -> np.ndarray:
+    """(T + 1, 3) nodes x, y, phi (unwrapped) for the actions, in float64."""
+    out = np.empty((len(h) + 1, 3))
+    out[0] = (x, y, phi)
+    rate = rate0
+    for k, (a, hk) in enumerate(zip(actions, h)):
+        cmd = float(np.clip(a, -1, 1)) * prob.max_turn_rate
+        rate = rate + _lag_alpha(prob, hk, math.exp) * (cmd - rate)
+        x, y, phi = _arc(x, y, phi, rate, hk, prob, math.cos, math.sin)
+        out[k + 1] = (x, y, phi)
+    return out
+
+
+def _clearance(prob: Problem, px, py) -> float:
+    """Smallest distance to a zone edge or the area edge (negative inside a zone / outside)."""
+    a = prob.area
+    c = min(px - a[0], a[1] - px, py - a[2], a[3] - py)
+    for zx, zy, zr in prob.zones:
+        c = min(c, math.hypot(px - zx, py - zy) - zr)
+    return c
+
+
+def geometric_guess(prob: Problem, x: float, y: float, phi: float, z: float, direction: float = 1.0,
+                    rate0: float = 0.0, lookahead: int = 6, clearance: float = 12.0) -> np.ndarray:
+    """Guidance-law guess: home on the target, burn spare altitude in full-rate circles
+    (`direction` +1 left / -1 right) once within ~3 turn radii, and turn away from a zone or
+    the area edge seen within `lookahead` steps. Ends near the target, typically with less
+    than one circle of spare glide distance left for the optimiser to absorb."""
+    h = prob.durations(z)
+    n = len(h)
+    radius = prob.airspeed / prob.max_turn_rate
+    circle = 2 * math.pi * radius
+    tx, ty = prob.target
+    actions = np.zeros(n)
+    rate = rate0
+
+    def ahead(xs, ys, ps, r, a, k0):
+        worst = math.inf
+        for j in range(k0, min(n, k0 + lookahead)):
+            cmd = a * prob.max_turn_rate
+            r = r + _lag_alpha(prob, h[j], math.exp) * (cmd - r)
+            xs, ys, ps = _arc(xs, ys, ps, r, h[j], prob, math.cos, math.sin)
+            worst = min(worst, _clearance(prob, xs, ys))
+        return worst
+
+    for k in range(n):
+        t_rem = float(h[k:].sum())
+        dx, dy = tx - x, ty - y
+        dist = math.hypot(dx, dy)
+        ux, uy = (dx / dist, dy / dist) if dist > 1e-9 else (0.0, 0.0)
+        ground = prob.airspeed + prob.wind[0] * ux + prob.wind[1] * uy
+        spare = ground * t_rem - dist
+        err = math.atan2(math.sin(math.atan2(dy, dx) - phi), math.cos(math.atan2(dy, dx) - phi))
+        if spare > 1.1 * circle and dist < 3 * radius:
+            a = direction
+        else:
+            a = float(np.clip(1.5 * err / (prob.max_turn_rate * prob.dt), -1, 1))
+        if ahead(x, y, phi, rate, a, k) < clearance:
+            options = [a, direction, -direction, 0.0, 0.5 * direction, -0.5 * direction]
+            a = max(options, key=lambda o: ahead(x, y, phi, rate, o, k))
+        actions[k] = a
+        cmd = a * prob.max_turn_rate
+        rate = rate + _lag_alpha(prob, h[k], math.exp) * (cmd - rate)
+        x, y, phi = _arc(x, y, phi, rate, h[k], prob, math.cos, math.sin)
+    return actions
+
+
+def _guess_score(prob: Problem, nodes: np.ndarray) -> float:
+    crash = sum(max(0.0, -_clearance(prob, px, py)) for px, py in nodes[:, :2])
+    return math.hypot(nodes[-1, 0] - prob.target[0], nodes[-1, 1] - prob.target[1]) + 100.0 * crash
+
+
+# ---------------------------------------------------------------------------------------------
+# The NLP, built once per (problem, T, options)
+
+_SOLVERS: dict[Any, dict[str, Any]] = {}
+
+
+def _build(prob: Problem, n: int, n_sub: int, extra_margin: float, effort_weight: float,
+           objective: str, max_iter: int, tol: float) -> dict[str, Any]:
+    import casadi as ca
+
+    key = (prob, n, n_sub, extra_margin, effort_weight, objective, max_iter, tol)
+    if key in _SOLVERS:
+        return _SOLVERS[key]
+    t0 = time.perf_counter()
+    lag = prob.actuator_lag > 0
+    nx = 4 if lag else 3
+    A = ca.SX.sym("a", n)
+    X = ca.SX.sym("X", nx, n)  # nodes 1..n
+    P = ca.SX.sym("p", 5 + n)  # x0, y0, phi0, prev_action, rate0, h_0..h_{n-1}
+    h = P[5:]
+    zone_margin, area_margin = prob.margins(n_sub, extra_margin)
+    ax0, ax1, ay0, ay1 = prob.area
+
+    g, lbg, ubg = [], [], []
+    cost_u = 0
+    prev = ca.vertcat(P[0], P[1], P[2])
+    rate_prev = P[4]
+    a_prev = P[3]
+    for k in range(n):
+        cmd = A[k] * prob.max_turn_rate
+        rate = rate_prev + (1 - ca.exp(-h[k] / prob.actuator_lag)) * (cmd - rate_prev) if lag else cmd
+        x, y, phi = prev[0], prev[1], prev[2]
+        nxt = _arc(x, y, phi, rate, h[k], prob, ca.cos, ca.sin)
+        g.append(X[0:3, k] - ca.vertcat(*nxt))
+        lbg += [0.0] * 3
+        ubg += [0.0] * 3
+        if lag:
+            g.append(X[3, k] - rate)
+            lbg.append(0.0)
+            ubg.append(0.0)
+        # checked points: interior sub-points of step k (from the exact arc) and node k+1
+        pts = [_arc(x, y, phi, rate, h[k] * j / n_sub, prob, ca.cos, ca.sin)[:2] for j in range(1, n_sub)]
+        pts.append((X[0, k], X[1, k]))
+        for px, py in pts:
+            for zx, zy, zr in prob.zones:
+                g.append((px - zx) ** 2 + (py - zy) ** 2)
+                lbg.append((zr + zone_margin) ** 2)
+                ubg.append(ca.inf)
+            g.append(ca.vertcat(px, py))
+            lbg += [ax0 + area_margin, ay0 + area_margin]
+            ubg += [ax1 - area_margin, ay1 - area_margin]
+        cost_u = cost_u + (h[k] / prob.dt) * (A[k] ** 2 + (A[k] - a_prev) ** 2)
+        a_prev = A[k]
+        prev = X[0:3, k]
+        rate_prev = X[3, k] if lag else rate
+    ex, ey = X[0, n - 1] - prob.target[0], X[1, n - 1] - prob.target[1]
+    landing = ex**2 + ey**2
+    J = effort_weight * cost_u + (landing if objective == "landing" else 0)
+
+    w = ca.vertcat(A, ca.vec(X))
+    nlp = {"x": w, "p": P, "f": J, "g": ca.vertcat(*g)}
+    opts = {
+        "print_time": False,
+        "ipopt": {"print_level": 0, "max_iter": max_iter, "tol": tol, "acceptable_tol": 1e-4,
+                  "acceptable_iter": 10, "sb": "yes", "mu_strategy": "adaptive"},
+    }
+    solver = ca.nlpsol("ocp", "ipopt", nlp, opts)
+    lbw = np.concatenate([-np.ones(n), np.full(nx * n, -np.inf)])
+    ubw = np.concatenate([np.ones(n), np.full(nx * n, np.inf)])
+    entry = {"solver": solver, "lbg": np.array(lbg, float), "ubg": np.array(ubg, float),
+             "lbw": lbw, "ubw": ubw, "nx": nx, "build_time_s": time.perf_counter() - t0,
+             "landing": ca.Function("landing", [w, P], [ca.sqrt(landing)])}
+    _SOLVERS[key] = entry
+    return entry
+
+
+# ---------------------------------------------------------------------------------------------
+# Planning
+
+
+@dataclass
+class OCPResult:
+    actions: np.ndarray  # (T,) actions for the T decision steps, the last cut at landing
+    path: np.ndarray  # (T + 1, 4) predicted x, y, z, heading (unwrapped) at the nodes
+    success: bool
+    status: str  # IPOPT return status
+    iterations: int
+    solve_time_s: float  # IPOPT wall time
+    build_time_s: float  # symbolic build paid by this call (0 when the solver was cached)
+    objective: float
+    predicted_landing_error: float  # m, from the OCP's own (float64) model
+    guess: str
+    start: tuple[float, float, float]
+    durations: np.ndarray = field(repr=False, default=None)
+    multipliers: dict | None = field(repr=False, default=None)
+
+
+def _resolve_guess(prob, guess, policy_actions, x, y, phi, z, rate0, n) -> tuple[str, np.ndarray]:
+    h = prob.durations(z)
+    if isinstance(guess, str):
+        if guess == "geometric":
+            cands = {f"geometric{'+' if d > 0 else '-'}": geometric_guess(prob, x, y, phi, z, d, rate0)
+                     for d in (1.0, -1.0)}
+            name = min(cands, key=lambda c: _guess_score(prob, _predict(prob, x, y, phi, rate0, cands[c], h)))
+            return name, cands[name]
+        if guess in ("geometric+", "geometric-"):
+            return guess, geometric_guess(prob, x, y, phi, z, 1.0 if guess[-1] == "+" else -1.0, rate0)
+        if guess == "policy":
+            if policy_actions is None:
+                raise OCPError("guess='policy' needs policy_actions (the actions of a policy rollout)")
+            guess, name = policy_actions, "policy"
+        elif guess == "straight":
+            return "straight", np.zeros(n)
+        else:
+            raise OCPError(f"unknown guess '{guess}' (geometric, geometric+, geometric-, policy, straight, or an array)")
+    else:
+        name = "array"
+    arr = np.clip(np.asarray(guess, float).reshape(-1), -1, 1)
+    arr = np.nan_to_num(arr)
+    if len(arr) < n:  # a rollout that crashed early: hold the last action
+        arr = np.concatenate([arr, np.full(n - len(arr), arr[-1] if len(arr) else 0.0)])
+    return name, arr[:n]
+
+
+def plan(scenario, start: Sequence[float], *, guess: str | np.ndarray = "geometric",
+         policy_actions=None, altitude: float | None = None, prev_action: float = 0.0,
+         turn_rate: float = 0.0, max_iter: int = 300, effort_weight: float = 0.1,
+         n_sub: int = 2, extra_margin: float = 0.05, objective: str = "landing", tol: float = 1e-6,
+         warm: dict | None = None, raise_on_failure: bool = True) -> OCPResult:
+    """Plan a flight from `start` = (x, y, heading_rad) at `altitude` (default: the scenario's).
+
+    `guess`: "geometric" (the better of the left/right loiter guidance guesses), "geometric+",
+    "geometric-", "policy" (uses `policy_actions`, e.g. a learned policy's rollout actions),
+    "straight", or an action array (warm start: e.g. the previous plan shifted by one step).
+    `warm`: the `multipliers` of an earlier result of the same size (dual warm start).
+    `prev_action` / `turn_rate` carry a flight in progress (replanning).
+    """
+    if objective not in ("landing", "survive"):
+        raise OCPError(f"unknown objective '{objective}' (landing or survive)")
+    prob, _ = problem_for(scenario)
+    x, y, phi = (float(s) for s in start)
+    z = prob.altitude if altitude is None else float(altitude)
+    if z <= 0:
+        raise OCPError(f"altitude must be > 0, got {z}")
+    _check_start(prob, x, y)
+    h = prob.durations(z)
+    n = len(h)
+    t_guess = time.perf_counter()
+    name, a0 = _resolve_guess(prob, guess, policy_actions, x, y, phi, z, turn_rate, n)
+    nodes = _predict(prob, x, y, phi, turn_rate, a0, h)
+    guess_time = time.perf_counter() - t_guess
+
+    cached = (prob, n, n_sub, extra_margin, effort_weight, objective, max_iter, tol) in _SOLVERS
+    s = _build(prob, n, n_sub, extra_margin, effort_weight, objective, max_iter, tol)
+    build_time = 0.0 if cached else s["build_time_s"]
+    if s["nx"] == 4:
+        rates = np.empty(n)
+        r = turn_rate
+        for k in range(n):
+            r = r + _lag_alpha(prob, h[k], math.exp) * (a0[k] * prob.max_turn_rate - r)
+            rates[k] = r
+        X0 = np.vstack([nodes[1:].T, rates])
+    else:
+        X0 = nodes[1:].T
+    w0 = np.concatenate([a0, X0.reshape(-1, order="F")])
+    p = np.concatenate([[x, y, phi, prev_action, turn_rate], h])
+    kwargs = dict(x0=w0, p=p, lbx=s["lbw"], ubx=s["ubw"], lbg=s["lbg"], ubg=s["ubg"])
+    if warm is not None and len(warm.get("lam_g", [])) == len(s["lbg"]):
+        kwargs.update(lam_g0=warm["lam_g"], lam_x0=warm["lam_x"])
+    t0 = time.perf_counter()
+    sol = s["solver"](**kwargs)
+    solve_time = time.perf_counter() - t0
+    st = s["solver"].stats()
+    status = str(st.get("return_status", "unknown"))
+    success = bool(st.get("success", False)) or status in SUCCESS_STATUSES
+    wopt = np.asarray(sol["x"]).reshape(-1)
+    actions = np.clip(wopt[:n], -1, 1)
+    pred = _predict(prob, x, y, phi, turn_rate, actions, h)
+    zs = np.concatenate([[z], np.maximum(z - prob.sink_rate * np.cumsum(h), 0.0)])
+    result = OCPResult(
+        actions=actions, path=np.column_stack([pred[:, :2], zs, pred[:, 2]]), success=success,
+        status=status, iterations=int(st.get("iter_count", -1)), solve_time_s=solve_time + guess_time,
+        build_time_s=build_time, objective=float(sol["f"]),
+        predicted_landing_error=float(math.hypot(pred[-1, 0] - prob.target[0], pred[-1, 1] - prob.target[1])),
+        guess=name, start=(x, y, phi), durations=h,
+        multipliers={"lam_g": np.asarray(sol["lam_g"]).reshape(-1), "lam_x": np.asarray(sol["lam_x"]).reshape(-1)},
+    )
+    if raise_on_failure and not success:
+        raise OCPError(f"IPOPT did not converge: {status} (after {result.iterations} iterations, "
+                       f"guess '{name}', start ({x:.1f}, {y:.1f}, {phi:.3f} rad))")
+    return result
+
+
+# ---------------------------------------------------------------------------------------------
+# Flying a plan in the simulator
+
+
+def _fly_scan():
+    import jax
+    import jax.numpy as jnp
+
+    @jax.jit
+    def run(params, state, actions):
+        def body(st, a):
+            _, nxt, _, _, _ = E.step(None, st, a, params)
+            return nxt, nxt
+
+        _, traj = jax.lax.scan(body, state, actions)
+        return jax.tree_util.tree_map(lambda s0, s: jnp.concatenate([s0[None], s]), state, traj)
+
+    return run
+
+
+_FLY = None
+
+
+def fly_actions(params: E.EnvParams, start, actions, *, altitude: float | None = None,
+                prev_action: float = 0.0, turn_rate: float = 0.0, time0: float = 0.0) -> dict:
+    """Fly an action sequence in the simulator (`env.step`, float32) from `start` = (x, y, heading).
+
+    Returns numpy arrays t, x, y, z, heading, action (per state; the action flown from it, NaN
+    after the end), outcome (str), landing_point, landing_error, n_flown. Steps beyond the
+    given actions hold the last action (a plan covers the whole flight, so normally none)."""
+    import jax.numpy as jnp
+
+    global _FLY
+    if _FLY is None:
+        _FLY = _fly_scan()
+    state = E.state_at(start[0], start[1], start[2], params)
+    f = jnp.float32
+    state = state._replace(prev_action=f(prev_action), turn_rate=f(turn_rate), time=f(time0))
+    if altitude is not None:
+        state = state._replace(z=f(altitude))
+    z = float(state.z)
+    n = max(1, int(math.ceil(z / float(params.vehicle.sink_rate) / float(params.vehicle.dt) - 1e-6)))
+    acts = np.asarray(actions, np.float32).reshape(-1)[:n]
+    if len(acts) < n:
+        acts = np.concatenate([acts, np.full(n - len(acts), acts[-1] if len(acts) else 0.0, np.float32)])
+    traj = {k: np.asarray(v) for k, v in _FLY(params, state, jnp.asarray(acts))._asdict().items()}
+    done = traj["done"]
+    end = int(np.argmax(done)) if done.any() else len(done) - 1
+    flown = np.full(len(done), np.nan)
+    flown[:end] = np.clip(acts[:end], -1, 1)
+    code = int(traj["outcome"][end])
+    return {
+        "t": traj["time"][: end + 1], "x": traj["x"][: end + 1], "y": traj["y"][: end + 1],
+        "z": traj["z"][: end + 1], "heading": traj["heading"][: end + 1], "action": flown[: end + 1],
+        "outcome": E.OUTCOMES[code], "landing_point": (float(traj["x"][end]), float(traj["y"][end])),
+        "landing_error": float(traj["landing_error"][end]), "n_flown": end,
+    }
+
+
+@dataclass
+class CheckResult:
+    landing_point: tuple[float, float]
+    landing_error: float  # m, NaN unless landed
+    outcome: str
+    flight: dict  # fly_actions output
+
+    @property
+    def landed(self) -> bool:
+        return self.outcome == "landed"
+
+
+def check(result: OCPResult, params, start=None, **kwargs) -> CheckResult:
+    """Fly `result.actions` in the simulator; its landing error is the one to report."""
+    if not isinstance(params, E.EnvParams):
+        params = problem_for(params)[1]
+    flight = fly_actions(params, result.start if start is None else start, result.actions, **kwargs)
+    return CheckResult(flight["landing_point"], flight["landing_error"], flight["outcome"], flight)
+
+
+# ---------------------------------------------------------------------------------------------
+# For `parafoil-rl plan --planner ocp`
+
+
+def plan_cli_result(scenario, start: Sequence[float], *, guess="geometric", policy_actions=None,
+                    max_iter: int = 300, fallback: bool = True, **plan_kwargs) -> dict:
+    """Plan with the OCP, fly the plan in the simulator, and return the CLI's result dict
+    (see the module docstring). Raises OCPError for an infeasible start or a failed solve."""
+    prob, params = problem_for(scenario)
+    t0 = time.perf_counter()
+    tries = [guess]
+    if fallback and isinstance(guess, str) and guess.startswith("geometric"):
+        tries += [g for g in ("geometric+", "geometric-", "straight") if g != guess]
+    res, error = None, None
+    for g in tries:
+        try:
+            res = plan(params, start, guess=g, policy_actions=policy_actions, max_iter=max_iter, **plan_kwargs)
+            break
+        except OCPError as exc:
+            if str(exc).startswith("infeasible start") or not fallback:
+                raise
+            error = exc
+    if res is None:
+        raise error
+    plan_time = time.perf_counter() - t0
+    chk = check(res, params, start)
+    fl = chk.flight
+    rows = [[float(fl["t"][i]), float(fl["x"][i]), float(fl["y"][i]), float(fl["z"][i]),
+             float(fl["heading"][i]), float(fl["action"][i])] for i in range(len(fl["t"]))]
+    name = scenario.name if isinstance(scenario, Scenario) else str(scenario) if not isinstance(scenario, E.EnvParams) else "params"
+    return {
+        "planner": "ocp", "scenario": name, "start": [float(s) for s in start],
+        "landing_point": list(chk.landing_point), "landing_error_m": chk.landing_error,
+        "outcome": chk.outcome, "plan_time_s": plan_time, "solve_time_s": res.solve_time_s,
+        "build_time_s": res.build_time_s, "solver_status": res.status, "iterations": res.iterations,
+        "guess": res.guess, "predicted_landing_error_m": res.predicted_landing_error,
+        "trajectory_columns": ["t", "x", "y", "z", "heading", "action"], "trajectory": rows,
+    }

@@ -1,0 +1,116 @@
+"""The optimal-control baseline (issue 5): every plan is checked by flying it in the simulator."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from parafoil_rl import env as E
+from parafoil_rl import ocp
+from parafoil_rl.scenario import load_scenario
+
+BASE = """
+name = "{name}"
+[area]
+x_min = 0.0
+x_max = 1000.0
+y_min = 0.0
+y_max = 1000.0
+[start]
+altitude = 200.0
+[target]
+x = 500.0
+y = 500.0
+[wind]
+x = {wx}
+y = {wy}
+"""
+ZONE = """
+[[no_fly_zones]]
+x = {x}
+y = {y}
+radius = {r}
+"""
+
+
+def _scenario(tmp_path, name, zones=(), wind=(0.0, 0.0)):
+    text = BASE.format(name=name, wx=wind[0], wy=wind[1]) + "".join(ZONE.format(x=x, y=y, r=r) for x, y, r in zones)
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return load_scenario(path)
+
+
+def test_obstacle_free_lands_within_1m(tmp_path):
+    sc = _scenario(tmp_path, "free")
+    params = E.make_params(sc)
+    start = (300.0, 420.0, 2.5)  # 215 m from the target, 405 m of glide: spare altitude to burn
+    res = ocp.plan(sc, start)
+    assert res.success, res.status
+    assert len(res.actions) == E.max_steps(params)
+    assert np.all(np.abs(res.actions) <= 1.0)
+    chk = ocp.check(res, params, start)
+    assert chk.outcome == "landed"
+    assert chk.landing_error < 1.0, chk.landing_error
+    # the predicted path is the flown one (float64 OCP model vs float32 simulator)
+    fl = chk.flight
+    assert np.allclose(res.path[: len(fl["x"]), 0], fl["x"], atol=0.05)
+    assert np.allclose(res.path[: len(fl["y"]), 1], fl["y"], atol=0.05)
+
+
+def test_wind_and_policy_guess(tmp_path):
+    sc = _scenario(tmp_path, "windy", wind=(-2.0, 1.0))
+    params = E.make_params(sc)
+    start = (700.0, 350.0, 0.0)
+    straight = np.zeros(E.max_steps(params))  # any rollout's actions serve as a "policy" guess
+    res = ocp.plan(sc, start, guess="policy", policy_actions=straight[:30])
+    assert res.guess == "policy" and res.success
+    chk = ocp.check(res, params, start)
+    assert chk.outcome == "landed" and chk.landing_error < 1.0, (chk.outcome, chk.landing_error)
+
+
+def test_zone_across_the_straight_line_is_avoided(tmp_path):
+    zx, zy, zr = 375.0, 500.0, 40.0
+    sc = _scenario(tmp_path, "zone", zones=[(zx, zy, zr)])
+    params = E.make_params(sc)
+    start = (250.0, 500.0, 0.0)  # heading straight at the zone and the target behind it
+    assert ocp.fly_actions(params, start, np.zeros(60))["outcome"] == "no_fly_zone"  # the test has teeth
+    res = ocp.plan(sc, start)
+    assert res.success, res.status
+    chk = ocp.check(res, params, start)
+    assert chk.outcome == "landed", chk.outcome
+    assert chk.landing_error < 1.0
+    fl = chk.flight
+    assert np.all(np.hypot(fl["x"] - zx, fl["y"] - zy) > zr)
+    # and between the states: dense points along each flown step (exact arcs, as the simulator flies them)
+    prob, _ = ocp.problem_for(sc)
+    for k in range(len(fl["x"]) - 1):
+        dense = ocp._predict(prob, float(fl["x"][k]), float(fl["y"][k]), float(res.path[k, 3]), 0.0,
+                             np.full(20, res.actions[k]), np.full(20, res.durations[k] / 20))
+        assert np.all(np.hypot(dense[:, 0] - zx, dense[:, 1] - zy) > zr)
+    # the plan hugs the zone (it is an optimum, not a wide detour), but within the stated margin
+    gap = np.min(np.hypot(fl["x"] - zx, fl["y"] - zy)) - zr
+    assert gap < 40.0
+
+
+def test_bad_starts_raise_clear_errors(tmp_path):
+    sc = _scenario(tmp_path, "bad", zones=[(375.0, 500.0, 40.0)])
+    with pytest.raises(ocp.OCPError, match="inside no-fly zone 0"):
+        ocp.plan(sc, (380.0, 510.0, 0.0))
+    with pytest.raises(ocp.OCPError, match="outside the area"):
+        ocp.plan(sc, (-5.0, 500.0, 0.0))
+    # 0.5 m from the zone edge, flying straight into it: no plan can avoid it
+    with pytest.raises(ocp.OCPError, match="IPOPT did not converge"):
+        ocp.plan(sc, (334.5, 500.0, 0.0), max_iter=100)
+    assert issubclass(ocp.OCPError, ValueError)
+
+
+def test_plan_cli_result(tmp_path):
+    sc = _scenario(tmp_path, "cli")
+    out = ocp.plan_cli_result(sc, (600.0, 650.0, math.pi))
+    assert out["outcome"] == "landed" and out["landing_error_m"] < 1.0
+    rows = np.asarray(out["trajectory"])
+    assert rows.shape[1] == 6 and rows[0, 3] == pytest.approx(200.0) and rows[-1, 3] == pytest.approx(0.0)
+    assert np.hypot(rows[-1, 1] - 500, rows[-1, 2] - 500) == pytest.approx(out["landing_error_m"], abs=1e-3)
+    assert out["plan_time_s"] > 0
