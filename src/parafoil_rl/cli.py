@@ -28,31 +28,35 @@ class UserError(Exception):
     """A problem with what the user asked for (bad value, missing file, ...): shown as one line."""
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser. Only the chosen subcommand's module is imported (JAX loads only when needed)."""
+    argv = sys.argv[1:] if argv is None else argv
+    chosen = next((a for a in argv if not a.startswith("-")), None)
     parser = argparse.ArgumentParser(
         prog="parafoil-rl",
         description="Real-time parafoil trajectory planning with DDPG, TD3 and improved TD3 "
-        "(Yu, Sun & Sun 2022). Scenarios are names (env1, env2) or paths to TOML files.",
+        "(Yu, Sun & Sun 2022). Scenarios are names (env1, env2) or paths to TOML files. "
+        "Run 'parafoil-rl COMMAND --help' for a command's options.",
     )
     from . import __version__
 
     parser.add_argument("--version", action="version", version=f"parafoil-rl {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module_name, help_text) in COMMANDS.items():
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if exc.name == module_name:  # command not built yet
-                continue
-            raise
-        p = sub.add_parser(name, help=help_text, description=(module.__doc__ or help_text).strip().split("\n\n")[0])
+        if name != chosen:
+            sub.add_parser(name, help=help_text)
+            continue
+        module = importlib.import_module(module_name)
+        doc = (module.__doc__ or help_text).strip()
+        p = sub.add_parser(name, help=help_text, description=doc,
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
         module.configure_cli(p)
         p.set_defaults(_run=module.run_cli)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     if not getattr(args, "_run", None):
         parser.print_help()

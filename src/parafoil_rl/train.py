@@ -59,17 +59,22 @@ class StepLog(NamedTuple):
     sigma_mean: jax.Array
 
 
-def make_train(config: A.AgentConfig, params: E.EnvParams, chunk_steps: int = CHUNK_STEPS):
-    """Returns (init(key) -> TrainState, run_chunk(TrainState) -> (TrainState, StepLog)); both jitted."""
+def make_train(config: A.AgentConfig, params, chunk_steps: int = CHUNK_STEPS, env=E):
+    """Returns (init(key) -> TrainState, run_chunk(TrainState) -> (TrainState, StepLog)); both jitted.
+
+    `env` is a functional environment module with `reset`, `step`, `preview_reward` and
+    `OBS_SIZE` (the parafoil env by default; `pendulum` for the sanity benchmark). Its `done`
+    is a true terminal (no bootstrap); an `info["truncated"]` flag, if present, only resets.
+    """
     preview = config.exploration == "reward_preview"
 
     def init(key):
         k_learner, k_env, k_run = jax.random.split(key, 3)
-        obs, env_state = E.reset(k_env, params)
+        obs, env_state = env.reset(k_env, params)
         f0 = jnp.float32(0.0)
         return TrainState(
-            learner=A.init_learner(k_learner, config, E.OBS_SIZE),
-            buffer=RB.init_buffer(config.buffer_size, E.OBS_SIZE),
+            learner=A.init_learner(k_learner, config, env.OBS_SIZE),
+            buffer=RB.init_buffer(config.buffer_size, env.OBS_SIZE),
             env_state=env_state, obs=obs, key=k_run, steps=jnp.int32(0), episodes=jnp.int32(0),
             ep_return=f0, ep_length=jnp.int32(0), ep_sigma=f0,
         )
@@ -77,13 +82,14 @@ def make_train(config: A.AgentConfig, params: E.EnvParams, chunk_steps: int = CH
     def live_step(ts: TrainState):
         key, k_act, k_rand, k_sample, k_update, k_reset = jax.random.split(ts.key, 6)
         mean_action = nets.actor(ts.learner.actor, ts.obs)
-        r_predict = E.preview_reward(ts.env_state, mean_action, params) if preview else jnp.float32(0.0)
+        r_predict = env.preview_reward(ts.env_state, mean_action, params) if preview else jnp.float32(0.0)
         noisy, sigma = A.explore(k_act, config, mean_action, r_predict, ts.episodes)
         warm = ts.steps < config.warmup_steps
         action = jnp.where(warm, jax.random.uniform(k_rand, minval=-1.0, maxval=1.0), noisy)
 
-        next_obs, env_state, reward, done, _ = E.step(None, ts.env_state, action, params)
+        next_obs, env_state, reward, done, info = env.step(None, ts.env_state, action, params)
         buffer = RB.add(ts.buffer, ts.obs, action, reward, done, next_obs)
+        done = done | info.get("truncated", False)  # ends the episode, but was stored as non-terminal
         learner = jax.lax.cond(
             warm,
             lambda l: l,
@@ -92,9 +98,11 @@ def make_train(config: A.AgentConfig, params: E.EnvParams, chunk_steps: int = CH
         )
 
         ep_return, ep_length, ep_sigma = ts.ep_return + reward, ts.ep_length + 1, ts.ep_sigma + sigma
-        log = StepLog(done=done, ret=ep_return, length=ep_length, outcome=env_state.outcome,
-                      landing_error=env_state.landing_error, sigma_mean=ep_sigma / ep_length)
-        reset_obs, reset_state = E.reset(k_reset, params)
+        log = StepLog(done=done, ret=ep_return, length=ep_length,
+                      outcome=info.get("outcome", jnp.int32(0)).astype(jnp.int32),
+                      landing_error=info.get("landing_error", jnp.float32(jnp.nan)).astype(jnp.float32),
+                      sigma_mean=ep_sigma / ep_length)
+        reset_obs, reset_state = env.reset(k_reset, params)
         pick = lambda fresh, cur: jnp.where(done, fresh, cur)  # noqa: E731
         zero = jnp.zeros_like
         ts = TrainState(
@@ -353,7 +361,21 @@ def train_seeds(args, base: A.AgentConfig, scenario: Scenario, out: Path) -> int
     running: dict[int, subprocess.Popen] = {}
     failed = []
     child_env = dict(os.environ, XLA_FLAGS="--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+    from tqdm import tqdm
+
     print(f"training {base.algo} on {scenario.name}, seeds {pending}, {workers} at a time -> {out}/seed_N")
+    seeds = list(args.seeds)
+    bar = tqdm(total=len(seeds) * base.episodes, unit="ep", desc=f"{base.algo} {scenario.name} {len(seeds)} seeds",
+               disable=args.no_progress, dynamic_ncols=True)
+
+    def episodes_logged(seed: int) -> int:
+        path = out / f"seed_{seed}" / "episodes.csv"
+        try:
+            with path.open() as f:
+                return max(sum(1 for _ in f) - 1, 0)
+        except OSError:
+            return 0
+
     while pending or running:
         while pending and len(running) < workers:
             seed = pending.pop(0)
@@ -377,5 +399,8 @@ def train_seeds(args, base: A.AgentConfig, scenario: Scenario, out: Path) -> int
                 status = "done" if proc.returncode == 0 else f"FAILED (exit {proc.returncode}, see train.log)"
                 if proc.returncode != 0:
                     failed.append(seed)
-                print(f"  seed {seed}: {status}", flush=True)
+                bar.write(f"  seed {seed}: {status}")
+        bar.update(sum(episodes_logged(s) for s in seeds) - bar.n)
+        bar.set_postfix(running=sorted(running), left=len(pending))
+    bar.close()
     return 1 if failed else 0

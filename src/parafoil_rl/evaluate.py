@@ -1,0 +1,119 @@
+"""Score trained planners on random starts: the paper's table row, with 95% bootstrap CIs.
+
+A test is one flight from a random start (SPEC section 2) with the deterministic policy.
+Every model is flown from the same starts (drawn from `--seed`), each start is labelled
+avoidable or unavoidable (feasibility.py), and several models (seeds) are aggregated with a
+hierarchical bootstrap (metrics.aggregate).
+
+    parafoil-rl evaluate --model itd3-env1 --scenario env1 --tests 1000 --seed 123
+    parafoil-rl evaluate --model runs/itd3-env1/seed_0 runs/itd3-env1/seed_1 --json out.json
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from . import env as E
+from . import metrics as M
+from . import rollout as R
+from .feasibility import unavoidable
+from .policy import Planner, default_planner_name, load_planner
+from .scenario import Scenario, load_scenario
+
+
+def test_starts(params: E.EnvParams, tests: int, seed: int) -> np.ndarray:
+    """The (tests, 3) starts of an evaluation: the same for every model given the seed."""
+    return np.asarray(R.random_starts(jax.random.PRNGKey(seed), tests, params))
+
+
+def run_tests(planner: Planner, params: E.EnvParams, starts: np.ndarray, labels: np.ndarray) -> dict[str, np.ndarray]:
+    """Fly `planner` from every start; per-test arrays for metrics.summarize / aggregate."""
+    result = R.fly(planner.apply, planner.params, params, starts)
+    return {
+        "outcome": np.asarray(result.outcome),
+        "landing_error": np.asarray(result.landing_error),
+        "unavoidable": labels,
+    }
+
+
+def expand_models(models: list[str]) -> list[str]:
+    """A run folder holding seed_N sub-folders stands for all its seeds."""
+    out = []
+    for m in models:
+        p = Path(m)
+        seeds = sorted(p.glob("seed_*/policy.json")) if p.is_dir() and not (p / "policy.json").exists() else []
+        out += [str(s.parent) for s in seeds] or [m]
+    return out
+
+
+def evaluate(models: list[str], scenario: Scenario, tests: int = 1000, seed: int = 123) -> dict[str, Any]:
+    """Evaluate one or more models on the same starts; returns the JSON-ready result."""
+    if tests < 1:
+        raise ValueError(f"--tests must be >= 1, got {tests}")
+    planners = [load_planner(m, scenario) for m in expand_models(models)]
+    params = E.make_params(scenario)
+    starts = test_starts(params, tests, seed)
+    labels = unavoidable(starts, params)
+    per_model = [run_tests(p, params, starts, labels) for p in planners]
+    summaries = [M.summarize(**r) for r in per_model]
+    result: dict[str, Any] = {
+        "scenario": scenario.name,
+        "tests": tests,
+        "seed": seed,
+        "models": [p.source for p in planners],
+        "per_model": summaries,
+    }
+    if len(planners) == 1:
+        result.update(summaries[0])
+        ci = M.aggregate(per_model)
+        result["ci95"] = {k: [v["lo"], v["hi"]] for k, v in ci.items()}
+    else:
+        agg = M.aggregate(per_model)
+        result.update({k: v["mean"] for k, v in agg.items()})
+        result["ci95"] = {k: [v["lo"], v["hi"]] for k, v in agg.items()}
+    result["tests"] = tests
+    return result
+
+
+def _clean(obj):
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        return None if math.isnan(float(obj)) else float(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
+def configure_cli(p) -> None:
+    p.add_argument("--model", nargs="+", help="policy: a shipped name (itd3-env1), a run folder (all its "
+                   "seed_N), or a policy.npz/json; several are aggregated (default: shipped itd3-SCENARIO)")
+    p.add_argument("--scenario", default="env1", help="scenario name or TOML path (default env1)")
+    p.add_argument("--tests", type=int, default=1000, help="random starts per model (default 1000)")
+    p.add_argument("--seed", type=int, default=123, help="seed of the test starts (default 123)")
+    p.add_argument("--json", help="also write the result to this JSON file")
+
+
+def run_cli(args) -> int:
+    scenario = load_scenario(args.scenario)
+    models = args.model or [default_planner_name(scenario)]
+    result = _clean(evaluate(models, scenario, args.tests, args.seed))
+    label = models[0] if len(models) == 1 else f"{len(result['models'])} models"
+    print(f"{scenario.name}: {label}, {args.tests} tests (seed {args.seed}), 95% bootstrap CIs")
+    print(M.format_table([{"label": label, **result}]))
+    if args.json:
+        path = Path(args.json)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(result, indent=2))
+        tmp.replace(path)
+        print(f"wrote {path}")
+    return 0

@@ -1,0 +1,107 @@
+"""Trained planners: load a policy checkpoint (a path or a shipped name such as `itd3-env1`).
+
+A planner is the actor network plus its manifest. Loading reads `.npz` arrays without pickle,
+checks the checksum, and checks the policy against the scenario it will fly (observation size,
+and a warning-free match of the scenario it was trained on when asked).
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import checkpoint as ckpt
+from . import env as E
+from . import networks as nets
+from .scenario import Scenario
+
+SHIPPED_DIR = "planners"
+
+
+class Planner(NamedTuple):
+    apply: Any  # (params, obs) -> action, jittable; pass to rollout.fly
+    params: Any
+    manifest: dict
+    source: str
+
+    def act(self, obs) -> float:
+        """One decision: the action for one observation (jitted)."""
+        return float(_act(self.params, jnp.asarray(obs, jnp.float32)))
+
+
+@jax.jit
+def _act(params, obs):
+    return nets.actor(params, obs)
+
+
+def actor_apply(params, obs):
+    """The deterministic policy mu(s); module-level so `rollout` compiles it once."""
+    return nets.actor(params, obs)
+
+
+def shipped_names() -> list[str]:
+    root = resources.files("parafoil_rl") / SHIPPED_DIR
+    if not root.is_dir():
+        return []
+    return sorted(p.name for p in root.iterdir() if (p / "policy.json").is_file())
+
+
+def default_planner_name(scenario: Scenario | str) -> str:
+    name = scenario.name if isinstance(scenario, Scenario) else str(scenario)
+    return f"itd3-{name}"
+
+
+def resolve(name_or_path: str | Path) -> Path:
+    """A shipped name -> its policy stem; a run folder or a policy file -> its stem."""
+    text = str(name_or_path)
+    if text in shipped_names():
+        return Path(str(resources.files("parafoil_rl") / SHIPPED_DIR / text / "policy"))
+    path = Path(text)
+    if path.is_dir():
+        for stem in (path / "policy", path / "seed_0" / "policy"):
+            if stem.with_suffix(".json").is_file():
+                return stem
+        raise ckpt.CheckpointError(f"model {text}: no policy.json in that folder")
+    if path.suffix in (".json", ".npz"):
+        path = path.with_suffix("")
+    if path.with_suffix(".json").is_file():
+        return path
+    shipped = ", ".join(shipped_names()) or "none installed"
+    raise ckpt.CheckpointError(f"model {text}: not found (a run folder, a policy.npz/.json, or a shipped name: {shipped})")
+
+
+def load_planner(name_or_path: str | Path, scenario: Scenario | None = None) -> Planner:
+    """Load a trained policy; with `scenario`, check that it can fly it."""
+    stem = resolve(name_or_path)
+    manifest = ckpt.read_manifest(stem)
+    if manifest.get("kind") != "policy":
+        raise ckpt.CheckpointError(f"model {name_or_path}: {stem}.json is a '{manifest.get('kind')}' checkpoint, not a policy")
+    obs_size = manifest.get("obs_size")
+    if obs_size != E.OBS_SIZE:
+        raise ckpt.CheckpointError(
+            f"model {name_or_path}: observation size {obs_size} does not match this version's {E.OBS_SIZE}"
+        )
+    hidden = tuple(manifest.get("hidden", ()))
+    template = nets.init_actor(jax.random.PRNGKey(0), E.OBS_SIZE, hidden)
+    template = jax.tree_util.tree_map(np.asarray, template)
+    params, manifest = ckpt.load(stem, template)
+    params = jax.tree_util.tree_map(jnp.asarray, params)
+    if scenario is not None:
+        check_scenario(manifest, scenario, str(name_or_path))
+    return Planner(apply=actor_apply, params=params, manifest=manifest, source=str(stem))
+
+
+def check_scenario(manifest: dict, scenario: Scenario, label: str) -> None:
+    """A policy flies any scenario with its observation size; refuse only a size mismatch, which
+    `load_planner` already checked. Report (do not refuse) a policy trained elsewhere."""
+    trained = manifest.get("scenario", {}).get("name")
+    if trained and trained != scenario.name:
+        import warnings
+
+        warnings.warn(f"model {label} was trained on scenario '{trained}', flying it on '{scenario.name}'",
+                      stacklevel=3)
