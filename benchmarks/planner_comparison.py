@@ -122,54 +122,122 @@ def summarize(rows) -> dict:
 
 def replanning(params, starts, base_plans, n_flights: int, kick_time: int, kick_deg: float,
                cold_every: int, max_iter: int) -> dict:
-    import jax.numpy as jnp  # noqa: F811
-
+    """Kick the heading at t = kick_time, then replan every second: warm (previous plan and its
+    multipliers shifted by one step, IPOPT warm_start_init_point), and every `cold_every`
+    replans also primal-only warm (shifted actions) and cold (geometric guess) on the same state."""
     step = jax.jit(E.step)
-    warm_t, warm_it, cold_t, cold_it, first_t, first_it, errors, outcomes, fails, builds = ([] for _ in range(10))
-    flights = 0
+    keys = ("first", "warm", "primal", "cold")
+    t = {k: [] for k in keys}
+    it = {k: [] for k in keys}
+    errors, outcomes, fails, builds = [], [], [], []
+    flights = flipped = 0
     for s, base in zip(starts, base_plans):
         if flights >= n_flights:
             break
         if base is None:
             continue
         flights += 1
-        fl = ocp.fly_actions(params, s, base.actions[:kick_time])
-        st = E.state_at(s[0], s[1], s[2], params)
+        st0 = E.state_at(s[0], s[1], s[2], params)
         for a in base.actions[:kick_time]:
-            _, st, _, _, _ = step(None, st, jnp.float32(a), params)
-        st = st._replace(heading=jnp.mod(st.heading + math.radians(kick_deg), 2 * math.pi))
-        prev_actions = base.actions[kick_time:]
+            _, st0, _, _, _ = step(None, st0, jnp.float32(a), params)
+        for sign in (1.0, -1.0):  # an optimal plan rides its constraints: a kick toward one can be unrecoverable
+            st = st0._replace(heading=jnp.mod(st0.heading + sign * math.radians(kick_deg), 2 * math.pi))
+            probe = ocp.plan(params, (float(st.x), float(st.y), float(st.heading)), altitude=float(st.z),
+                             prev_action=float(st.prev_action), turn_rate=float(st.turn_rate),
+                             guess="geometric", max_iter=max_iter, raise_on_failure=False)
+            if probe.success:
+                break
+        flipped += sign < 0
+        guess, warm = ocp.shifted(base, kick_time)
         k = 0
         while not bool(st.done):
             x, y, z, hd = float(st.x), float(st.y), float(st.z), float(st.heading)
             common = dict(altitude=z, prev_action=float(st.prev_action), turn_rate=float(st.turn_rate),
                           max_iter=max_iter, raise_on_failure=False)
-            res = ocp.plan(params, (x, y, hd), guess=prev_actions, **common)
-            if res.build_time_s > 0:
-                builds.append(res.build_time_s)
-                res = ocp.plan(params, (x, y, hd), guess=prev_actions, **common)  # time the cached solver
-            (first_t if k == 0 else warm_t).append(res.solve_time_s)
-            (first_it if k == 0 else warm_it).append(res.iterations)
+
+            def solve(**kw):
+                r = ocp.plan(params, (x, y, hd), **common, **kw)
+                if r.build_time_s > 0:  # one-off symbolic build: report apart, time the cached solver
+                    builds.append(r.build_time_s)
+                    r = ocp.plan(params, (x, y, hd), **common, **kw)
+                return r
+
+            res = solve(guess=guess, warm=warm)
+            name = "first" if k == 0 else "warm"
+            t[name].append(res.solve_time_s)
+            it[name].append(res.iterations)
             if not res.success:
                 fails.append(res.status)
             if cold_every and k % cold_every == 0:
-                cold = ocp.plan(params, (x, y, hd), guess="geometric", **common)
-                cold_t.append(cold.solve_time_s)
-                cold_it.append(cold.iterations)
+                for nm, kw in (("primal", {"guess": guess}), ("cold", {"guess": "geometric"})):
+                    r2 = solve(**kw)
+                    t[nm].append(r2.solve_time_s)
+                    it[nm].append(r2.iterations)
             _, st, _, _, _ = step(None, st, jnp.float32(res.actions[0]), params)
-            prev_actions = res.actions[1:] if len(res.actions) > 1 else res.actions
+            guess, warm = ocp.shifted(res, 1)
             k += 1
         outcomes.append(E.OUTCOMES[int(st.outcome)])
         errors.append(float(st.landing_error))
-        del fl
-    return {
-        "flights": flights, "kick": f"heading +{kick_deg:g} deg at t = {kick_time} s",
-        "first_replan_time": stats(first_t), "first_replan_iterations": stats(first_it),
-        "warm_replan_time": stats(warm_t), "warm_replan_iterations": stats(warm_it),
-        "cold_replan_time": stats(cold_t), "cold_replan_iterations": stats(cold_it),
-        "replans": len(first_t) + len(warm_t), "failed_replans": len(fails),
-        "landing_error": stats(errors), "outcomes": outcomes, "solver_builds": stats(builds),
-    }
+    out = {"flights": flights, "kick": f"heading +{kick_deg:g} deg at t = {kick_time} s (-{kick_deg:g} where + is unrecoverable)",
+           "kicks_flipped": int(flipped),
+           "replans": len(t["first"]) + len(t["warm"]), "failed_replans": len(fails),
+           "failed_statuses": sorted(set(fails)), "landing_error": stats(errors), "outcomes": outcomes,
+           "solver_builds": stats(builds)}
+    for k in keys:
+        out[f"{k}_replan_time"] = stats(t[k])
+        out[f"{k}_replan_iterations"] = stats(it[k])
+    return out
+
+
+def feasibility_check(params, n: int, seed: int, max_iter: int) -> dict:
+    """Survive-objective OCP (any crash-free flight) on near-boundary starts, against
+    `parafoil_rl.feasibility.unavoidable` when that module exists."""
+    prob, _ = ocp.problem_for(params)
+    rng = np.random.default_rng(seed)
+    starts = []
+    while len(starts) < n:  # within 0..15 m of a zone edge or the area edge, random heading
+        if rng.random() < 0.7 and prob.zones:
+            zx, zy, zr = prob.zones[rng.integers(len(prob.zones))]
+            ang, d = rng.uniform(0, 2 * np.pi), zr + rng.uniform(0.0, 15.0)
+            x, y = zx + d * np.cos(ang), zy + d * np.sin(ang)
+        else:
+            a = prob.area
+            side = rng.integers(4)
+            d = rng.uniform(0.0, 15.0)
+            x = [a[0] + d, a[1] - d][side] if side < 2 else rng.uniform(a[0], a[1])
+            y = [a[2] + d, a[3] - d][side - 2] if side >= 2 else rng.uniform(a[2], a[3])
+        try:
+            ocp._check_start(prob, x, y)
+        except ocp.OCPError:
+            continue
+        starts.append((x, y, rng.uniform(0, 2 * np.pi)))
+    starts = np.asarray(starts)
+    try:
+        from parafoil_rl.feasibility import unavoidable
+
+        labels = np.asarray(unavoidable(jnp.asarray(starts, jnp.float32), params), bool)
+        source = "parafoil_rl.feasibility.unavoidable"
+    except ImportError:
+        labels, source = None, "not available (parafoil_rl.feasibility missing)"
+    rows = []
+    for i, s in enumerate(starts):
+        res = ocp.plan(params, s, objective="survive", max_iter=max_iter, raise_on_failure=False)
+        chk = ocp.check(res, params, s)
+        verdict = ("feasible" if res.success and chk.outcome == "landed" else
+                   "infeasible" if res.status == "Infeasible_Problem_Detected" else "unknown")
+        rows.append({"start": s.tolist(), "status": res.status, "sim_outcome": chk.outcome, "ocp": verdict,
+                     "label_unavoidable": None if labels is None else bool(labels[i]),
+                     "time_s": res.solve_time_s})
+    out = {"n": len(rows), "label_source": source,
+           "ocp_verdicts": {v: sum(r["ocp"] == v for r in rows) for v in ("feasible", "infeasible", "unknown")},
+           "survive_time": stats([r["time_s"] for r in rows])}
+    if labels is not None:
+        out["agreement"] = {
+            f"label {'unavoidable' if lab else 'avoidable'} / ocp {v}": sum(
+                r["label_unavoidable"] == lab and r["ocp"] == v for r in rows)
+            for lab in (True, False) for v in ("feasible", "infeasible", "unknown")}
+    out["rows"] = rows
+    return out
 
 
 def main(argv=None) -> int:
@@ -184,6 +252,9 @@ def main(argv=None) -> int:
     ap.add_argument("--kick-deg", type=float, default=30.0)
     ap.add_argument("--cold-every", type=int, default=10)
     ap.add_argument("--timing-repeats", type=int, default=50)
+    ap.add_argument("--feasibility", type=int, default=0, help="near-boundary starts for the survive cross-check")
+    ap.add_argument("--skip-comparison", action="store_true", help="only the feasibility cross-check")
+    ap.add_argument("--replan-only", action="store_true", help="only the closed-loop replanning experiment")
     ap.add_argument("--json", default=None, help="write all results here")
     args = ap.parse_args(argv)
 
@@ -194,6 +265,27 @@ def main(argv=None) -> int:
         params = E.make_params(sc)
         starts = np.asarray(R.random_starts(jax.random.PRNGKey(args.seed), args.starts, params), np.float64)
         res: dict = {"starts": len(starts), "seed": args.seed}
+        if args.feasibility:
+            res["feasibility"] = feasibility_check(params, args.feasibility, args.seed, args.max_iter)
+            print(json.dumps({k: v for k, v in res["feasibility"].items() if k != "rows"}, indent=1), flush=True)
+        if args.skip_comparison:
+            report["scenarios"][name] = res
+            continue
+        if args.replan_only:
+            base = []
+            for s in starts:
+                try:
+                    r = ocp.plan(params, s, max_iter=args.max_iter)
+                    base.append(r if ocp.check(r, params, s).landed else None)
+                except ocp.OCPError:
+                    base.append(None)
+                if sum(b is not None for b in base) >= args.replan_flights:
+                    break
+            res["replanning"] = replanning(params, starts, base, args.replan_flights, args.kick_time,
+                                           args.kick_deg, args.cold_every, args.max_iter)
+            report["scenarios"][name] = res
+            print(json.dumps(res, indent=1, default=str), flush=True)
+            continue
 
         planner = None
         if args.policy:

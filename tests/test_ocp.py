@@ -114,3 +114,18 @@ def test_plan_cli_result(tmp_path):
     assert rows.shape[1] == 6 and rows[0, 3] == pytest.approx(200.0) and rows[-1, 3] == pytest.approx(0.0)
     assert np.hypot(rows[-1, 1] - 500, rows[-1, 2] - 500) == pytest.approx(out["landing_error_m"], abs=1e-3)
     assert out["plan_time_s"] > 0
+
+
+def test_warm_started_replan_is_cheap_and_consistent(tmp_path):
+    sc = _scenario(tmp_path, "replan")
+    params = E.make_params(sc)
+    start = (380.0, 600.0, -1.0)
+    res = ocp.plan(sc, start)
+    fl = ocp.check(res, params, start).flight
+    guess, warm = ocp.shifted(res, 1)
+    nxt = ocp.plan(sc, (float(fl["x"][1]), float(fl["y"][1]), float(fl["heading"][1])),
+                   altitude=float(fl["z"][1]), prev_action=float(res.actions[0]),
+                   turn_rate=float(res.actions[0]) * float(params.vehicle.max_turn_rate), guess=guess, warm=warm)
+    assert nxt.success and nxt.iterations <= 10, (nxt.status, nxt.iterations)
+    assert len(nxt.actions) == len(res.actions) - 1
+    assert np.allclose(nxt.actions, res.actions[1:], atol=2e-2)  # Bellman: the tail of an optimum is optimal

@@ -68,7 +68,7 @@ from .scenario import Scenario, load_scenario
 
 __all__ = [
     "OCPError", "OCPResult", "CheckResult", "plan", "check", "fly_actions",
-    "geometric_guess", "plan_cli_result", "problem_for",
+    "geometric_guess", "plan_cli_result", "problem_for", "shifted",
 ]
 
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -249,10 +249,10 @@ _SOLVERS: dict[Any, dict[str, Any]] = {}
 
 
 def _build(prob: Problem, n: int, n_sub: int, extra_margin: float, effort_weight: float,
-           objective: str, max_iter: int, tol: float) -> dict[str, Any]:
+           objective: str, max_iter: int, tol: float, warm_start: bool = False) -> dict[str, Any]:
     import casadi as ca
 
-    key = (prob, n, n_sub, extra_margin, effort_weight, objective, max_iter, tol)
+    key = (prob, n, n_sub, extra_margin, effort_weight, objective, max_iter, tol, warm_start)
     if key in _SOLVERS:
         return _SOLVERS[key]
     t0 = time.perf_counter()
@@ -308,12 +308,17 @@ def _build(prob: Problem, n: int, n_sub: int, extra_margin: float, effort_weight
         "ipopt": {"print_level": 0, "max_iter": max_iter, "tol": tol, "acceptable_tol": 1e-4,
                   "acceptable_iter": 10, "sb": "yes", "mu_strategy": "adaptive"},
     }
+    if warm_start:  # primal-dual warm start from a shifted earlier solution (replanning)
+        opts["ipopt"].update({"warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
+                              "warm_start_slack_bound_push": 1e-6, "warm_start_mult_bound_push": 1e-6,
+                              "mu_init": 1e-4})
     solver = ca.nlpsol("ocp", "ipopt", nlp, opts)
     lbw = np.concatenate([-np.ones(n), np.full(nx * n, -np.inf)])
     ubw = np.concatenate([np.ones(n), np.full(nx * n, np.inf)])
     entry = {"solver": solver, "lbg": np.array(lbg, float), "ubg": np.array(ubg, float),
              "lbw": lbw, "ubw": ubw, "nx": nx, "build_time_s": time.perf_counter() - t0,
-             "landing": ca.Function("landing", [w, P], [ca.sqrt(landing)])}
+             "landing": ca.Function("landing", [w, P], [ca.sqrt(landing)]),
+             "block": (nx + n_sub * (len(prob.zones) + 2))}  # constraints per step
     _SOLVERS[key] = entry
     return entry
 
@@ -376,7 +381,8 @@ def plan(scenario, start: Sequence[float], *, guess: str | np.ndarray = "geometr
     `guess`: "geometric" (the better of the left/right loiter guidance guesses), "geometric+",
     "geometric-", "policy" (uses `policy_actions`, e.g. a learned policy's rollout actions),
     "straight", or an action array (warm start: e.g. the previous plan shifted by one step).
-    `warm`: the `multipliers` of an earlier result of the same size (dual warm start).
+    `warm`: multipliers for this problem size (see `shifted`): IPOPT then starts from the
+    primal-dual point (warm_start_init_point), the cheap way to replan every second.
     `prev_action` / `turn_rate` carry a flight in progress (replanning).
     """
     if objective not in ("landing", "survive"):
@@ -394,8 +400,10 @@ def plan(scenario, start: Sequence[float], *, guess: str | np.ndarray = "geometr
     nodes = _predict(prob, x, y, phi, turn_rate, a0, h)
     guess_time = time.perf_counter() - t_guess
 
-    cached = (prob, n, n_sub, extra_margin, effort_weight, objective, max_iter, tol) in _SOLVERS
-    s = _build(prob, n, n_sub, extra_margin, effort_weight, objective, max_iter, tol)
+    use_warm = warm is not None and len(warm.get("lam_x", [])) == (1 + (4 if prob.actuator_lag > 0 else 3)) * n
+    key = (prob, n, n_sub, extra_margin, effort_weight, objective, max_iter, tol, use_warm)
+    cached = key in _SOLVERS
+    s = _build(*key)
     build_time = 0.0 if cached else s["build_time_s"]
     if s["nx"] == 4:
         rates = np.empty(n)
@@ -409,7 +417,7 @@ def plan(scenario, start: Sequence[float], *, guess: str | np.ndarray = "geometr
     w0 = np.concatenate([a0, X0.reshape(-1, order="F")])
     p = np.concatenate([[x, y, phi, prev_action, turn_rate], h])
     kwargs = dict(x0=w0, p=p, lbx=s["lbw"], ubx=s["ubw"], lbg=s["lbg"], ubg=s["ubg"])
-    if warm is not None and len(warm.get("lam_g", [])) == len(s["lbg"]):
+    if use_warm and len(warm.get("lam_g", [])) == len(s["lbg"]):
         kwargs.update(lam_g0=warm["lam_g"], lam_x0=warm["lam_x"])
     t0 = time.perf_counter()
     sol = s["solver"](**kwargs)
@@ -433,6 +441,19 @@ def plan(scenario, start: Sequence[float], *, guess: str | np.ndarray = "geometr
         raise OCPError(f"IPOPT did not converge: {status} (after {result.iterations} iterations, "
                        f"guess '{name}', start ({x:.1f}, {y:.1f}, {phi:.3f} rad))")
     return result
+
+
+def shifted(result: OCPResult, steps: int = 1) -> tuple[np.ndarray, dict | None]:
+    """(actions, warm) to replan `steps` decisions later from `result`: the plan and its
+    multipliers with the first steps dropped, for `plan(..., guess=actions, warm=warm)`."""
+    n = len(result.actions)
+    if n - steps < 1:
+        return result.actions[-1:], None
+    m = result.multipliers
+    nx = (len(m["lam_x"]) - n) // n
+    block = len(m["lam_g"]) // n
+    lam_x = np.concatenate([m["lam_x"][steps:n], m["lam_x"][n + nx * steps:]])
+    return result.actions[steps:], {"lam_g": m["lam_g"][block * steps:], "lam_x": lam_x}
 
 
 # ---------------------------------------------------------------------------------------------
