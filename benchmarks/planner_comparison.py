@@ -189,8 +189,9 @@ def replanning(params, starts, base_plans, n_flights: int, kick_time: int, kick_
     return out
 
 
-def feasibility_check(params, n: int, seed: int, max_iter: int) -> dict:
-    """Survive-objective OCP (any crash-free flight) on near-boundary starts, against
+def feasibility_check(params, n: int, seed: int, max_iter: int, extra=()) -> dict:
+    """Survive-objective OCP (any crash-free flight) on `n` near-boundary starts plus `extra`
+    starts (e.g. those where no landing plan converged), against
     `parafoil_rl.feasibility.unavoidable` when that module exists."""
     prob, _ = ocp.problem_for(params)
     rng = np.random.default_rng(seed)
@@ -211,7 +212,8 @@ def feasibility_check(params, n: int, seed: int, max_iter: int) -> dict:
         except ocp.OCPError:
             continue
         starts.append((x, y, rng.uniform(0, 2 * np.pi)))
-    starts = np.asarray(starts)
+    kinds = ["near-boundary"] * len(starts) + ["no landing plan"] * len(extra)
+    starts = np.asarray(list(starts) + [tuple(e) for e in extra], float).reshape(-1, 3)
     try:
         from parafoil_rl.feasibility import unavoidable
 
@@ -225,7 +227,7 @@ def feasibility_check(params, n: int, seed: int, max_iter: int) -> dict:
         chk = ocp.check(res, params, s)
         verdict = ("feasible" if res.success and chk.outcome == "landed" else
                    "infeasible" if res.status == "Infeasible_Problem_Detected" else "unknown")
-        rows.append({"start": s.tolist(), "status": res.status, "sim_outcome": chk.outcome, "ocp": verdict,
+        rows.append({"start": s.tolist(), "kind": kinds[i], "status": res.status, "sim_outcome": chk.outcome, "ocp": verdict,
                      "label_unavoidable": None if labels is None else bool(labels[i]),
                      "time_s": res.solve_time_s})
     out = {"n": len(rows), "label_source": source,
@@ -233,9 +235,10 @@ def feasibility_check(params, n: int, seed: int, max_iter: int) -> dict:
            "survive_time": stats([r["time_s"] for r in rows])}
     if labels is not None:
         out["agreement"] = {
-            f"label {'unavoidable' if lab else 'avoidable'} / ocp {v}": sum(
-                r["label_unavoidable"] == lab and r["ocp"] == v for r in rows)
-            for lab in (True, False) for v in ("feasible", "infeasible", "unknown")}
+            kind: {f"label {'unavoidable' if lab else 'avoidable'} / ocp {v}": sum(
+                r["kind"] == kind and r["label_unavoidable"] == lab and r["ocp"] == v for r in rows)
+                for lab in (True, False) for v in ("feasible", "infeasible", "unknown")}
+            for kind in sorted(set(kinds))}
     out["rows"] = rows
     return out
 
@@ -253,6 +256,8 @@ def main(argv=None) -> int:
     ap.add_argument("--cold-every", type=int, default=10)
     ap.add_argument("--timing-repeats", type=int, default=50)
     ap.add_argument("--feasibility", type=int, default=0, help="near-boundary starts for the survive cross-check")
+    ap.add_argument("--feasibility-extra", default=None,
+                    help="earlier --json results: add their no_guess_converged starts to the cross-check")
     ap.add_argument("--skip-comparison", action="store_true", help="only the feasibility cross-check")
     ap.add_argument("--replan-only", action="store_true", help="only the closed-loop replanning experiment")
     ap.add_argument("--json", default=None, help="write all results here")
@@ -266,7 +271,11 @@ def main(argv=None) -> int:
         starts = np.asarray(R.random_starts(jax.random.PRNGKey(args.seed), args.starts, params), np.float64)
         res: dict = {"starts": len(starts), "seed": args.seed}
         if args.feasibility:
-            res["feasibility"] = feasibility_check(params, args.feasibility, args.seed, args.max_iter)
+            extra = []
+            if args.feasibility_extra:
+                with open(args.feasibility_extra) as f:
+                    extra = json.load(f)["scenarios"].get(name, {}).get("no_guess_converged", [])
+            res["feasibility"] = feasibility_check(params, args.feasibility, args.seed, args.max_iter, extra)
             print(json.dumps({k: v for k, v in res["feasibility"].items() if k != "rows"}, indent=1), flush=True)
         if args.skip_comparison:
             report["scenarios"][name] = res
