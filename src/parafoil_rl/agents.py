@@ -52,6 +52,7 @@ class AgentConfig:
     # Our choices (docs/design.md)
     hidden: tuple[int, ...] = (64, 64)
     warmup_steps: int = 10_000  # uniform random actions, no updates, until the buffer holds this many
+    updates_per_step: int = 1  # gradient steps per environment step (1 = the paper's Algorithm 1)
     seed: int = 0
 
     def validate(self) -> "AgentConfig":
@@ -62,7 +63,7 @@ class AgentConfig:
             problems.append(f"exploration must be 'fixed' or 'reward_preview', got {self.exploration!r}")
         if self.n_critics not in (1, 2):
             problems.append(f"n_critics must be 1 or 2, got {self.n_critics}")
-        for name in ("episodes", "buffer_size", "batch_size", "policy_delay"):
+        for name in ("episodes", "buffer_size", "batch_size", "policy_delay", "updates_per_step"):
             if getattr(self, name) < 1:
                 problems.append(f"{name} must be >= 1, got {getattr(self, name)}")
         for name in ("gamma", "tau", "noise_final_scale", "noise_decay_fraction"):

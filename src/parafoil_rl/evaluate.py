@@ -69,15 +69,12 @@ def evaluate(models: list[str], scenario: Scenario, tests: int = 1000, seed: int
         "models": [p.source for p in planners],
         "per_model": summaries,
     }
-    if len(planners) == 1:
-        result.update(summaries[0])
-        ci = M.aggregate(per_model)
-        result["ci95"] = {k: [v["lo"], v["hi"]] for k, v in ci.items()}
-    else:
-        agg = M.aggregate(per_model)
-        result.update({k: v["mean"] for k, v in agg.items()})
-        result["ci95"] = {k: [v["lo"], v["hi"]] for k, v in agg.items()}
-    result["tests"] = tests
+    agg = M.aggregate(per_model)
+    # Flat keys are the point estimates: the single model's value, or the mean over models.
+    result.update({k: agg[k]["mean"] for k in M.METRICS if k != "tests"})
+    result["ci95"] = {k: [agg[k]["lo"], agg[k]["hi"]] for k in M.METRICS if k != "tests"}
+    result["aggregate"] = {k: {"mean": agg[k]["mean"], "lo": agg[k]["lo"], "hi": agg[k]["hi"]}
+                           for k in M.METRICS if k != "tests"}
     return result
 
 
@@ -108,7 +105,7 @@ def run_cli(args) -> int:
     result = _clean(evaluate(models, scenario, args.tests, args.seed))
     label = models[0] if len(models) == 1 else f"{len(result['models'])} models"
     print(f"{scenario.name}: {label}, {args.tests} tests (seed {args.seed}), 95% bootstrap CIs")
-    print(M.format_table([{"label": label, **result}]))
+    print(M.format_table([(label, result["aggregate"])]))
     if args.json:
         path = Path(args.json)
         path.parent.mkdir(parents=True, exist_ok=True)

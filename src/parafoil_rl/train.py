@@ -34,7 +34,8 @@ from . import replay as RB
 from .scenario import Scenario, load_scenario
 
 CHUNK_STEPS = 4096
-LOG_FIELDS = ("episode", "step", "return", "length", "outcome", "landing_error", "sigma_mean", "wall_s")
+LOG_FIELDS = ("episode", "step", "return", "length", "outcome", "landing_error", "sigma_mean", "start_x",
+              "start_y", "start_heading", "wall_s")
 
 
 class TrainState(NamedTuple):
@@ -48,6 +49,7 @@ class TrainState(NamedTuple):
     ep_return: jax.Array
     ep_length: jax.Array
     ep_sigma: jax.Array  # sum of sigma over the episode, for the log
+    ep_start: jax.Array  # (3,) x, y, heading at the episode's start, for the log (Fig. 8)
 
 
 class StepLog(NamedTuple):
@@ -57,6 +59,14 @@ class StepLog(NamedTuple):
     outcome: jax.Array
     landing_error: jax.Array
     sigma_mean: jax.Array
+    start: jax.Array
+
+
+def _start_of(env_state):
+    """(x, y, heading) of a state, or zeros for an env without positions (Pendulum)."""
+    if all(hasattr(env_state, k) for k in ("x", "y", "heading")):
+        return jnp.stack([env_state.x, env_state.y, env_state.heading]).astype(jnp.float32)
+    return jnp.zeros((3,), jnp.float32)
 
 
 def make_train(config: A.AgentConfig, params, chunk_steps: int = CHUNK_STEPS, env=E):
@@ -76,11 +86,11 @@ def make_train(config: A.AgentConfig, params, chunk_steps: int = CHUNK_STEPS, en
             learner=A.init_learner(k_learner, config, env.OBS_SIZE),
             buffer=RB.init_buffer(config.buffer_size, env.OBS_SIZE),
             env_state=env_state, obs=obs, key=k_run, steps=jnp.int32(0), episodes=jnp.int32(0),
-            ep_return=f0, ep_length=jnp.int32(0), ep_sigma=f0,
+            ep_return=f0, ep_length=jnp.int32(0), ep_sigma=f0, ep_start=_start_of(env_state),
         )
 
     def live_step(ts: TrainState):
-        key, k_act, k_rand, k_sample, k_update, k_reset = jax.random.split(ts.key, 6)
+        key, k_act, k_rand, k_update, k_reset = jax.random.split(ts.key, 5)
         mean_action = nets.actor(ts.learner.actor, ts.obs)
         r_predict = env.preview_reward(ts.env_state, mean_action, params) if preview else jnp.float32(0.0)
         noisy, sigma = A.explore(k_act, config, mean_action, r_predict, ts.episodes)
@@ -90,18 +100,20 @@ def make_train(config: A.AgentConfig, params, chunk_steps: int = CHUNK_STEPS, en
         next_obs, env_state, reward, done, info = env.step(None, ts.env_state, action, params)
         buffer = RB.add(ts.buffer, ts.obs, action, reward, done, next_obs)
         done = done | info.get("truncated", False)  # ends the episode, but was stored as non-terminal
-        learner = jax.lax.cond(
-            warm,
-            lambda l: l,
-            lambda l: A.update(k_update, l, RB.sample(k_sample, buffer, config.batch_size), config)[0],
-            ts.learner,
-        )
+        def learn(learner):
+            def one_update(i, l):
+                ks, ku = jax.random.split(jax.random.fold_in(k_update, i))
+                return A.update(ku, l, RB.sample(ks, buffer, config.batch_size), config)[0]
+
+            return jax.lax.fori_loop(0, config.updates_per_step, one_update, learner)
+
+        learner = jax.lax.cond(warm, lambda l: l, learn, ts.learner)
 
         ep_return, ep_length, ep_sigma = ts.ep_return + reward, ts.ep_length + 1, ts.ep_sigma + sigma
         log = StepLog(done=done, ret=ep_return, length=ep_length,
                       outcome=info.get("outcome", jnp.int32(0)).astype(jnp.int32),
                       landing_error=info.get("landing_error", jnp.float32(jnp.nan)).astype(jnp.float32),
-                      sigma_mean=ep_sigma / ep_length)
+                      sigma_mean=ep_sigma / ep_length, start=ts.ep_start)
         reset_obs, reset_state = env.reset(k_reset, params)
         pick = lambda fresh, cur: jnp.where(done, fresh, cur)  # noqa: E731
         zero = jnp.zeros_like
@@ -112,13 +124,14 @@ def make_train(config: A.AgentConfig, params, chunk_steps: int = CHUNK_STEPS, en
             episodes=ts.episodes + done.astype(jnp.int32),
             ep_return=pick(zero(ep_return), ep_return), ep_length=pick(zero(ep_length), ep_length),
             ep_sigma=pick(zero(ep_sigma), ep_sigma),
+            ep_start=pick(_start_of(reset_state), ts.ep_start),
         )
         return ts, log
 
     def idle_step(ts: TrainState):
         f = jnp.float32(jnp.nan)
         return ts, StepLog(done=jnp.bool_(False), ret=f, length=jnp.int32(0), outcome=jnp.int32(0),
-                           landing_error=f, sigma_mean=f)
+                           landing_error=f, sigma_mean=f, start=jnp.full((3,), jnp.nan))
 
     def scan_body(ts, _):
         return jax.lax.cond(ts.episodes < config.episodes, live_step, idle_step, ts)
@@ -237,6 +250,8 @@ def train(config: A.AgentConfig, scenario: Scenario, out_dir: str | Path, *, res
                     "episode": episodes_done, "step": step0 + i + 1, "return": float(log.ret[i]),
                     "length": int(log.length[i]), "outcome": E.OUTCOMES[int(log.outcome[i])],
                     "landing_error": float(log.landing_error[i]), "sigma_mean": float(log.sigma_mean[i]),
+                    "start_x": float(log.start[i, 0]), "start_y": float(log.start[i, 1]),
+                    "start_heading": float(log.start[i, 2]),
                     "wall_s": round(wall, 2),
                 }
                 writer.writerow(row)
