@@ -1,0 +1,161 @@
+"""Speed of the parafoil environment: vectorised steps/s and the cost of one Gymnasium step.
+
+Run pinned to one core, so the number means "per core":
+
+    taskset -c 0 .venv/bin/python benchmarks/env_speed.py            # print
+    taskset -c 0 .venv/bin/python benchmarks/env_speed.py --write    # also update docs/benchmarks.md
+
+XLA is pinned to one thread below (XLA_FLAGS is set before jax is imported); `taskset -c 0`
+additionally keeps the Python thread and XLA's helper threads on the same core.
+
+What is timed: `lax.scan` over T steps of `vmap(env.step)` for N parallel envs, with the
+observation of every next state computed and consumed (summed into the carry, so XLA cannot
+drop it), and a fixed pseudo-random action sequence (T, N) generated before timing. Finished
+envs are not reset (a done state is frozen by env.step, at the same cost), so every env-step
+does the full work. Steps/s = N * T / wall time, best of several repeats after compiling.
+The Gymnasium step cost is the mean wall time of `ParafoilEnv.step` over full episodes.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ["XLA_FLAGS"] = (
+    os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+).strip()
+
+import argparse  # noqa: E402
+import platform  # noqa: E402
+import re  # noqa: E402
+import subprocess  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from parafoil_rl import env as E  # noqa: E402
+from parafoil_rl import rollout as R  # noqa: E402
+
+
+def make_runner(params, n_steps):
+    @jax.jit
+    def run(states, actions):
+        def body(carry, a):
+            s, acc = carry
+            obs, s2, r, _, _ = jax.vmap(E.step, in_axes=(None, 0, 0, None))(None, s, a, params)
+            return (s2, acc + jnp.sum(obs, axis=0) + r.sum()), None
+
+        (s, acc), _ = jax.lax.scan(body, (states, jnp.zeros(E.OBS_SIZE)), actions, length=n_steps)
+        return s.x, acc
+
+    return run
+
+
+def vector_speed(params, n_envs, n_steps, repeats=3):
+    key = jax.random.PRNGKey(0)
+    starts = R.random_starts(key, n_envs, params)
+    states = R.starts_to_states(starts, params)
+    actions = jax.random.uniform(jax.random.PRNGKey(1), (n_steps, n_envs), minval=-1.0, maxval=1.0)
+    run = make_runner(params, n_steps)
+    jax.block_until_ready(run(states, actions))  # compile
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(run(states, actions))
+        best = min(best, time.perf_counter() - t0)
+    return n_envs * n_steps / best
+
+
+def gym_step_cost(scenario="env1", episodes=20):
+    from parafoil_rl.gym_env import ParafoilEnv
+
+    env = ParafoilEnv(scenario)
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    env.step(np.zeros(1, np.float32))  # compile
+    total, n = 0.0, 0
+    for ep in range(episodes):
+        env.reset(seed=ep)
+        done = False
+        while not done:
+            a = rng.uniform(-0.3, 0.3, size=1).astype(np.float32)
+            t0 = time.perf_counter()
+            _, _, done, _, _ = env.step(a)
+            total += time.perf_counter() - t0
+            n += 1
+    return total / n * 1e6, n
+
+
+def machine():
+    model, cores = platform.processor() or "unknown", os.cpu_count()
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
+        m = re.search(r"Model name:\s*(.+)", out)
+        model = m.group(1).strip() if m else model
+    except (OSError, subprocess.CalledProcessError):
+        pass
+    try:
+        affinity = len(os.sched_getaffinity(0))
+    except AttributeError:
+        affinity = cores
+    return model, cores, affinity
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scenario", default="env1")
+    ap.add_argument("--steps", type=int, default=136, help="scan length T (136 = one full flight)")
+    ap.add_argument("--write", action="store_true", help="rewrite the '## Environment' section of docs/benchmarks.md")
+    args = ap.parse_args(argv)
+    params = E.make_params(args.scenario)
+    rows = []
+    for n in (1, 1_000, 100_000):
+        sps = vector_speed(params, n, args.steps)
+        rows.append((n, sps))
+        print(f"{n:>7} envs: {sps:,.0f} steps/s", flush=True)
+    us, n_gym = gym_step_cost(args.scenario)
+    print(f"Gymnasium step: {us:.1f} us (mean over {n_gym} steps)")
+    model, cores, affinity = machine()
+    print(f"machine: {model}, {cores} cores ({affinity} usable by this process), jax {jax.__version__}")
+    if args.write:
+        write_doc(rows, us, n_gym, model, cores, affinity, args)
+
+
+def write_doc(rows, us, n_gym, model, cores, affinity, args):
+    path = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
+    table = "\n".join(f"| {n:,} | {sps:,.0f} | {sps / 1e6:.2f} M |" for n, sps in rows)
+    section = f"""## Environment
+
+Measured by `taskset -c 0 .venv/bin/python benchmarks/env_speed.py --write` (scenario
+{args.scenario}, `lax.scan` over {args.steps} steps of `vmap(env.step)` with the next
+observation computed, fixed random actions, XLA pinned to one thread; best of 3 after
+compiling).
+
+Machine: {model}, {cores} cores ({affinity} usable by the process; the run is pinned to one),
+jax {jax.__version__}, Python {platform.python_version()}. The machine was shared with other
+jobs while measuring, so the numbers are a lower bound.
+
+| parallel envs | env steps/s (one core) | |
+|---:|---:|---:|
+{table}
+
+One Gymnasium `ParafoilEnv.step`: **{us:.0f} µs** (mean over {n_gym} steps of full episodes:
+one jitted dispatch with the state packed in one float32 vector, plus the host copy).
+
+Target: > 10^7 vectorised steps/s on one core.
+"""
+    text = path.read_text(encoding="utf-8") if path.exists() else "# Benchmarks\n\n"
+    if "## Environment" in text:
+        start = text.index("## Environment")
+        nxt = text.find("\n## ", start + 1)
+        text = text[:start] + section + (text[nxt + 1:] if nxt >= 0 else "")
+    else:
+        text = text.rstrip("\n") + "\n\n" + section
+    path.write_text(text, encoding="utf-8")
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,226 @@
+"""Which starts cannot avoid a crash, whatever the controls (docs/design.md, "Unavoidable starts").
+
+A start (x, y, heading) is labelled **avoidable** when one of a family of Dubins-like escape
+manoeuvres survives; otherwise **unavoidable**. A manoeuvre is
+
+    full turn s1 in {left, right} for T1 s   (T1 = 0 .. T_circle; T1 = 0: no first turn)
+    straight for T2 s                       (T2 in 0, 2, .., 20)
+    full turn s2 in {left, right} for T_circle s
+
+with T_circle = ceil(2 pi R_min / v_xy / dt) (17 s for the paper's vehicle: one full circle).
+It survives when no step up to the end of the final circle crashes (the landing, if it comes
+first, also counts as survival). Without wind this is exact as a sufficient condition: a full
+circle flown without a crash returns to the same state, so it can be repeated until landing;
+with wind the horizon is an approximation that the validation in docs/design.md checks.
+Full-rate turns are the extremal (Dubins) controls for turning away from a wall or a zone, so
+the family is what a minimum-radius escape uses; the straight leg covers escapes along a
+corridor before there is room to circle.
+
+The manoeuvres are flown with env.step (the one implementation of the dynamics and the crash
+check) under jit/vmap/lax.scan, in two stages: four cheap manoeuvres (circle at once, or after
+8 s straight, either way) settle most starts, and only the rest fly the full family.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import env as E
+from . import rollout as R
+
+T2_CHOICES = tuple(range(0, 21, 2))
+
+
+def circle_steps(params: E.EnvParams) -> int:
+    """Steps of one full circle at the maximum turn rate (17 for the paper's vehicle)."""
+    v = params.vehicle
+    return int(math.ceil(2.0 * math.pi / float(v.max_turn_rate) / float(v.dt) - 1e-9))
+
+
+def manoeuvres(params: E.EnvParams, full: bool = True) -> np.ndarray:
+    """(M, 4) float32 rows (s1, T1, T2, s2) in steps; `full=False`: the four cheap ones."""
+    tc = circle_steps(params)
+    rows = []
+    if full:
+        for t1 in range(0, tc + 1):
+            for s1 in ((1.0,) if t1 == 0 else (-1.0, 1.0)):
+                for t2 in T2_CHOICES:
+                    for s2 in (-1.0, 1.0):
+                        rows.append((s1, t1, t2, s2))
+    else:
+        rows = [(1.0, 0, 0, -1.0), (1.0, 0, 0, 1.0), (1.0, 0, 8, -1.0), (1.0, 0, 8, 1.0)]
+    return np.asarray(rows, np.float32)
+
+
+@partial(jax.jit, static_argnames=("n_steps", "t_circle"))
+def _survives(starts, man, params: E.EnvParams, n_steps: int, t_circle: int):
+    """(N, M) bool: manoeuvre m flown from start n survives its horizon T1 + T2 + T_circle."""
+    n, m = starts.shape[0], man.shape[0]
+    states = R.starts_to_states(jnp.repeat(starts, m, axis=0), params)
+    s1, t1, t2, s2 = (jnp.tile(man[:, i], n) for i in range(4))
+    dt = params.vehicle.dt
+    vstep = jax.vmap(E.step, in_axes=(None, 0, 0, None))
+
+    horizon = (t1 + t2 + t_circle) * dt
+
+    def pending(state):  # still flying, not yet past its horizon, and its start not yet settled
+        flying = ~state.done & (state.time <= horizon + 1e-3 * dt)
+        survived = (~state.done | (state.outcome == E.LANDED)) & (state.time > horizon + 1e-3 * dt)
+        settled = jnp.any(survived.reshape(n, m), axis=1)
+        return flying & ~jnp.repeat(settled, m)
+
+    def cond(carry):
+        k, state = carry
+        return (k < n_steps) & jnp.any(pending(state))
+
+    def body(carry):  # stops early once every start is settled (some manoeuvre survived, or all crashed)
+        k, state = carry
+        kf = k.astype(jnp.float32)
+        a = jnp.where(kf < t1, s1, jnp.where(kf < t1 + t2, 0.0, s2))
+        _, nxt, _, _, _ = vstep(None, state, a, params)
+        return k + 1, nxt
+
+    _, final = jax.lax.while_loop(cond, body, (jnp.int32(0), states))
+    crashed = (final.outcome == E.NO_FLY_ZONE) | (final.outcome == E.OUT_OF_AREA)
+    ok = ~crashed | (final.time > horizon + 1e-3 * dt)
+    return ok.reshape(n, m)
+
+
+STAGE1_CHUNK = 1024  # starts per call of the cheap stage (fixed shapes: one compile each)
+STAGE2_CHUNK = 64  # starts per call of the full family (64 x 804 manoeuvres)
+
+
+def unavoidable(starts, params: E.EnvParams) -> np.ndarray:
+    """(N,) bool: True where no manoeuvre of the family avoids a crash from the (N, 3) starts
+    (x, y, heading_rad), at the scenario's altitude. Starts inside a zone or outside the area
+    are unavoidable (the first step already crashes).
+
+    Calls are padded to fixed chunk sizes, so each stage compiles once (per vehicle turn
+    rate); the scenario's numbers are traced, so env1 and env2 share the compiled code."""
+    starts = np.asarray(starts, np.float32).reshape(-1, 3)
+    n = starts.shape[0]
+    if n == 0:
+        return np.zeros(0, bool)
+    tc = circle_steps(params)
+    result = np.ones(n, bool)
+
+    def run(idx, man, per):
+        """Survival of the starts `idx` under any of `man`, in padded chunks of `per`."""
+        ok = np.zeros(idx.size, bool)
+        n_steps = int(np.max(man[:, 1] + man[:, 2])) + tc
+        man_j = jnp.asarray(man)
+        for lo in range(0, idx.size, per):
+            part = idx[lo:lo + per]
+            padded = np.repeat(starts[part[:1]], per, axis=0)
+            padded[:part.size] = starts[part]
+            surv = np.asarray(_survives(jnp.asarray(padded), man_j, params, n_steps, tc))
+            ok[lo:lo + part.size] = surv[:part.size].any(axis=1)
+        return ok
+
+    all_idx = np.arange(n)
+    ok1 = run(all_idx, manoeuvres(params, full=False), STAGE1_CHUNK)
+    result[ok1] = False
+    rest = all_idx[~ok1]
+    if rest.size:
+        ok2 = run(rest, manoeuvres(params, full=True), STAGE2_CHUNK)
+        result[rest[ok2]] = False
+    return result
+
+
+def random_search_escapes(starts, params: E.EnvParams, key, n_seq: int = 4096, horizon: int = 60,
+                          hold_max: int = 4, levels=(-1.0, -0.5, 0.0, 0.5, 1.0)) -> np.ndarray:
+    """(N,) bool: whether any of `n_seq` random piecewise-constant action sequences (levels
+    held for 1..hold_max steps) survives `horizon` steps from each start. A denser, unstructured
+    check of the manoeuvre family (used to validate `unavoidable`)."""
+    starts = np.asarray(starts, np.float32).reshape(-1, 3)
+    levels = jnp.asarray(levels, jnp.float32)
+    found = np.zeros(starts.shape[0], bool)
+    for i, start in enumerate(starts):
+        key, k1, k2 = jax.random.split(key, 3)
+        found[i] = bool(_random_search_one(jnp.asarray(start), params, k1, n_seq, horizon, hold_max, levels))
+    return found
+
+
+@partial(jax.jit, static_argnames=("n_seq", "horizon", "hold_max"))
+def _random_search_one(start, params, key, n_seq, horizon, hold_max, levels):
+    k1, k2 = jax.random.split(key)
+    lv = jax.random.randint(k1, (n_seq, horizon), 0, levels.shape[0])
+    hold = jax.random.randint(k2, (n_seq, horizon), 1, hold_max + 1)
+    # piecewise constant: switch to a new level when the running hold counter expires
+    switch = jnp.cumsum(hold, axis=1)
+    t = jnp.arange(horizon)
+
+    def seq_actions(lv_row, sw_row):
+        idx = jnp.clip(jnp.searchsorted(sw_row, t, side="right"), 0, horizon - 1)
+        return levels[lv_row[idx]]
+
+    actions = jax.vmap(seq_actions)(lv, switch)  # (n_seq, horizon)
+    states = R.starts_to_states(jnp.repeat(start[None], n_seq, axis=0), params)
+    vstep = jax.vmap(E.step, in_axes=(None, 0, 0, None))
+
+    def body(state, a):
+        _, nxt, _, _, _ = vstep(None, state, a, params)
+        return nxt, None
+
+    final, _ = jax.lax.scan(body, states, actions.T)
+    crashed = (final.outcome == E.NO_FLY_ZONE) | (final.outcome == E.OUT_OF_AREA)
+    return jnp.any(~crashed)
+
+
+def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """95% Wilson score interval of a proportion k / n."""
+    p = k / n
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return centre - half, centre + half
+
+
+def measure(scenario: str, n: int = 20_000, seed: int = 0) -> dict:
+    """Unavoidable share over `n` uniform random starts (SPEC section 2), with a Wilson 95% CI."""
+    import time
+
+    params = E.make_params(scenario)
+    starts = np.asarray(R.random_starts(jax.random.PRNGKey(seed), n, params))
+    unavoidable(starts[:64], params)  # compile
+    t0 = time.perf_counter()
+    lab = unavoidable(starts, params)
+    dt = time.perf_counter() - t0
+    k = int(lab.sum())
+    lo, hi = wilson(k, n)
+    return {"scenario": scenario, "starts": n, "unavoidable": k, "share": k / n, "lo": lo, "hi": hi,
+            "seconds": dt, "labels": lab, "start_array": starts}
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(description="Measure the unavoidable share of uniform random starts.")
+    ap.add_argument("--scenario", action="append", default=None)
+    ap.add_argument("--starts", type=int, default=20_000)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--validate", type=int, default=0, help="random-search check of this many labelled starts per class")
+    args = ap.parse_args(argv)
+    for sc in args.scenario or ["env1", "env2"]:
+        r = measure(sc, args.starts, args.seed)
+        print(f"{sc}: {r['unavoidable']}/{r['starts']} unavoidable = {100 * r['share']:.2f}% "
+              f"[95% CI {100 * r['lo']:.2f}, {100 * r['hi']:.2f}] in {r['seconds']:.2f} s", flush=True)
+        if args.validate:
+            params = E.make_params(sc)
+            rng = np.random.default_rng(args.seed)
+            lab, st = r["labels"], r["start_array"]
+            un = rng.permutation(np.nonzero(lab)[0])[: args.validate]
+            esc = random_search_escapes(st[un], params, jax.random.PRNGKey(args.seed + 1))
+            print(f"  random search (4096 seqs x 60 s) escapes from {int(esc.sum())}/{un.size} starts labelled unavoidable", flush=True)
+            if esc.any():
+                print("  disagreements:", st[un][esc].round(2).tolist())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,162 @@
+"""The Gymnasium face: contract, registration, determinism, equivalence with the functional env."""
+
+import math
+
+import gymnasium as gym
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import parafoil_rl  # noqa: F401  (registers the ids)
+from parafoil_rl import env as E
+from parafoil_rl.gym_env import ParafoilEnv
+
+
+@pytest.fixture(scope="module")
+def env():
+    return ParafoilEnv("env1")
+
+
+def test_check_env_passes():
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the infinite Box bounds are intended
+        check_env(ParafoilEnv("env2"), skip_render_check=True)
+
+
+def test_registered_ids(tmp_path):
+    e1 = gym.make("parafoil_rl/Env1-v0")
+    e2 = gym.make("parafoil_rl/Env2-v0")
+    assert e1.unwrapped.scenario.name == "env1" and e2.unwrapped.scenario.name == "env2"
+    p = tmp_path / "mine.toml"
+    p.write_text(open(parafoil_rl.scenario.scenario_path("env2")).read().replace('name = "env2"', 'name = "mine"'))
+    e3 = gym.make("parafoil_rl/Parafoil-v0", scenario=str(p))
+    assert e3.unwrapped.scenario.name == "mine"
+    assert e1.observation_space.shape == (E.OBS_SIZE,) and e1.action_space.shape == (1,)
+
+
+def _episode(env, seed, actions):
+    obs, info = env.reset(seed=seed)
+    out = [obs]
+    for a in actions:
+        obs, r, term, trunc, info = env.step(np.array([a], np.float32))
+        out.append(np.append(obs, r))
+        assert trunc is False
+        if term:
+            break
+    return out
+
+
+def test_same_seed_same_episode(env):
+    acts = np.sin(np.arange(60) * 0.3)
+    a, b = _episode(env, 7, acts), _episode(env, 7, acts)
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)
+    c = _episode(env, 8, acts)
+    assert not np.array_equal(a[0], c[0])
+
+
+def test_functional_and_gym_faces_agree(env):
+    params = E.make_params("env1")
+    start = (150.0, 150.0, 0.4)
+    acts = np.clip(np.cos(np.arange(E.max_steps(params)) * 0.1), -1, 1).astype(np.float32)
+    obs, info = env.reset(options={"start": start})
+    s = E.state_at(*start, params)
+    np.testing.assert_allclose(obs, np.asarray(jax.jit(E.observation)(s, params)), atol=1e-5)
+    step = jax.jit(lambda s, a: E.step(None, s, a, params))
+    for a in acts:
+        o_f, s, r_f, d_f, _ = step(s, jnp.float32(a))
+        o_g, r_g, term, _, info = env.step(np.array([a]))
+        np.testing.assert_allclose(info["position"], [float(s.x), float(s.y), float(s.z)], atol=1e-4)
+        np.testing.assert_allclose(o_g, np.asarray(o_f), atol=1e-5)
+        assert r_g == pytest.approx(float(r_f), abs=1e-4)
+        assert term == bool(d_f)
+        if term:
+            break
+    assert term
+
+
+def test_nan_and_inf_actions_raise(env):
+    env.reset(seed=0)
+    for bad in (np.nan, np.inf, -np.inf):
+        with pytest.raises(ValueError, match="finite"):
+            env.step(np.array([bad], np.float32))
+    with pytest.raises(ValueError, match="single number"):
+        env.step(np.array([0.1, 0.2]))
+
+
+def test_out_of_range_actions_are_clipped(env):
+    start = {"start": (250.0, 250.0, 0.0)}
+    env.reset(options=start)
+    o1, r1, *_ , i1 = env.step(np.array([5.0]))
+    env.reset(options=start)
+    o2, r2, *_ , i2 = env.step(np.array([1.0]))
+    np.testing.assert_array_equal(o1, o2)
+    assert r1 == r2 and o1[E.OBS_NAMES.index("previous_action")] == 1.0
+
+
+def test_reset_start_option_and_bad_starts(env):
+    obs, info = env.reset(options={"start": (123.0, 456.0, 3 * math.pi)})
+    np.testing.assert_allclose(info["position"], [123.0, 456.0, 500.0], atol=1e-4)
+    assert info["heading"] == pytest.approx(math.pi, abs=1e-5)
+    with pytest.raises(ValueError, match="inside no-fly zone"):
+        env.reset(options={"start": (100.0, 200.0, 0.0)})
+    with pytest.raises(ValueError, match="outside the area"):
+        env.reset(options={"start": (600.0, 200.0, 0.0)})
+    with pytest.raises(ValueError, match="finite"):
+        env.reset(options={"start": (float("nan"), 200.0, 0.0)})
+    with pytest.raises(ValueError):
+        env.reset(options={"start": (1.0, 2.0)})
+
+
+def test_info_keys_and_final_outcome(env):
+    obs, info = env.reset(options={"start": (396.25, 150.0, math.pi / 2)})
+    assert set(info) == {"position", "heading"}
+    term = False
+    n = 0
+    while not term:
+        obs, r, term, trunc, info = env.step(np.array([0.0]))
+        n += 1
+        assert isinstance(info["position"], np.ndarray) and info["position"].shape == (3,)
+        assert isinstance(info["heading"], float)
+        if not term:
+            assert "outcome" not in info
+    # straight north for 135 s from y = 150 leaves the area at y = 500 after ~47 s
+    assert info["outcome"] == "out_of_area" and "landing_error" not in info and n < 60
+    with pytest.raises(RuntimeError):
+        env.step(np.array([0.0]))
+    # a circling flight in the open lands
+    env.reset(options={"start": (400.0, 300.0, 0.0)})
+    term = False
+    while not term:
+        obs, r, term, trunc, info = env.step(np.array([1.0]))
+    assert info["outcome"] == "landed" and info["landing_error"] == pytest.approx(
+        math.hypot(info["position"][0] - 400, info["position"][1] - 400), abs=1e-3)
+    assert info["position"][2] == 0.0
+
+
+def test_preview_reward_does_not_change_state(env):
+    env.reset(options={"start": (200.0, 300.0, 1.0)})
+    before = env.state
+    pr = env.preview_reward(np.array([0.4]))
+    after = env.state
+    for a, b in zip(before, after):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    _, r, *_ = env.step(np.array([0.4]))
+    assert pr == pytest.approx(r, abs=1e-6)
+    with pytest.raises(ValueError):
+        env.preview_reward(np.array([np.nan]))
+
+
+def test_render_rgb_array():
+    e = ParafoilEnv("env1", render_mode="rgb_array")
+    e.reset(seed=1)
+    e.step(np.array([0.0]))
+    img = e.render()
+    assert img.ndim == 3 and img.shape[2] == 3 and img.dtype == np.uint8
+    with pytest.raises(ValueError):
+        ParafoilEnv("env1", render_mode="human")
