@@ -66,12 +66,13 @@ def stats(values) -> dict:
 
 def time_calls(fn, repeats: int) -> dict:
     fn()  # compile / warm
-    ts = []
+    ts, cs = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
         ts.append(time.perf_counter() - t0)
-    return stats(ts)
+        cs.append(time.process_time() - c0)
+    return {**stats(ts), "cpu": stats(cs)}
 
 
 def rollout_actions(roll, i: int) -> np.ndarray:
@@ -89,7 +90,7 @@ def ocp_runs(params, starts, guesses: dict, max_iter: int) -> dict:
             chk = ocp.check(res, params, s)
             out[name].append({
                 "success": res.success, "status": res.status, "iterations": res.iterations,
-                "solve_time_s": res.solve_time_s, "outcome": chk.outcome, "error": chk.landing_error,
+                "solve_time_s": res.solve_time_s, "cpu_time_s": res.cpu_time_s, "outcome": chk.outcome, "error": chk.landing_error,
                 "predicted_error": res.predicted_landing_error,
             })
         if (i + 1) % 25 == 0:
@@ -100,7 +101,8 @@ def ocp_runs(params, starts, guesses: dict, max_iter: int) -> dict:
         good = [c for c in cands if c["success"] and c["outcome"] == "landed"]
         pick = min(good, key=lambda c: c["error"]) if good else min(
             cands, key=lambda c: (c["outcome"] != "landed", np.nan_to_num(c["error"], nan=1e9)))
-        best.append({**pick, "solve_time_s": sum(c["solve_time_s"] for c in cands)})
+        best.append({**pick, "solve_time_s": sum(c["solve_time_s"] for c in cands),
+                     "cpu_time_s": sum(c["cpu_time_s"] for c in cands)})
     out["best of guesses"] = best
     return out
 
@@ -115,6 +117,7 @@ def summarize(rows) -> dict:
         "error": stats(landed),
         "error_converged": stats([r["error"] for r in rows if r["outcome"] == "landed" and r["success"]]),
         "time": stats([r["solve_time_s"] for r in rows]),
+        "cpu_time": stats([r.get("cpu_time_s", float("nan")) for r in rows]),
         "iterations": stats([r["iterations"] for r in rows]),
         "statuses": {s: sum(r["status"] == s for r in rows) for s in sorted({r["status"] for r in rows})},
     }
@@ -128,6 +131,7 @@ def replanning(params, starts, base_plans, n_flights: int, kick_time: int, kick_
     step = jax.jit(E.step)
     keys = ("first", "warm", "primal", "cold")
     t = {k: [] for k in keys}
+    c = {k: [] for k in keys}
     it = {k: [] for k in keys}
     errors, outcomes, fails, builds = [], [], [], []
     flights = flipped = 0
@@ -165,6 +169,7 @@ def replanning(params, starts, base_plans, n_flights: int, kick_time: int, kick_
             res = solve(guess=guess, warm=warm)
             name = "first" if k == 0 else "warm"
             t[name].append(res.solve_time_s)
+            c[name].append(res.cpu_time_s)
             it[name].append(res.iterations)
             if not res.success:
                 fails.append(res.status)
@@ -172,6 +177,7 @@ def replanning(params, starts, base_plans, n_flights: int, kick_time: int, kick_
                 for nm, kw in (("primal", {"guess": guess}), ("cold", {"guess": "geometric"})):
                     r2 = solve(**kw)
                     t[nm].append(r2.solve_time_s)
+                    c[nm].append(r2.cpu_time_s)
                     it[nm].append(r2.iterations)
             _, st, _, _, _ = step(None, st, jnp.float32(res.actions[0]), params)
             guess, warm = ocp.shifted(res, 1)
@@ -185,6 +191,7 @@ def replanning(params, starts, base_plans, n_flights: int, kick_time: int, kick_
            "solver_builds": stats(builds)}
     for k in keys:
         out[f"{k}_replan_time"] = stats(t[k])
+        out[f"{k}_replan_cpu_time"] = stats(c[k])
         out[f"{k}_replan_iterations"] = stats(it[k])
     return out
 
@@ -229,10 +236,11 @@ def feasibility_check(params, n: int, seed: int, max_iter: int, extra=()) -> dic
                    "infeasible" if res.status == "Infeasible_Problem_Detected" else "unknown")
         rows.append({"start": s.tolist(), "kind": kinds[i], "status": res.status, "sim_outcome": chk.outcome, "ocp": verdict,
                      "label_unavoidable": None if labels is None else bool(labels[i]),
-                     "time_s": res.solve_time_s})
+                     "time_s": res.solve_time_s, "cpu_time_s": res.cpu_time_s})
     out = {"n": len(rows), "label_source": source,
            "ocp_verdicts": {v: sum(r["ocp"] == v for r in rows) for v in ("feasible", "infeasible", "unknown")},
-           "survive_time": stats([r["time_s"] for r in rows])}
+           "survive_time": stats([r["time_s"] for r in rows]),
+           "survive_cpu_time": stats([r["cpu_time_s"] for r in rows])}
     if labels is not None:
         out["agreement"] = {
             kind: {f"label {'unavoidable' if lab else 'avoidable'} / ocp {v}": sum(
@@ -263,7 +271,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None, help="write all results here")
     args = ap.parse_args(argv)
 
-    report = {"machine": machine(), "args": vars(args), "scenarios": {}}
+    report = {"machine": machine(), "args": vars(args), "scenarios": {}, "loadavg_start": os.getloadavg()}
     for name in args.scenario:
         print(f"== {name}", file=sys.stderr, flush=True)
         sc = load_scenario(name)
@@ -351,6 +359,7 @@ def main(argv=None) -> int:
                                        args.kick_deg, args.cold_every, args.max_iter)
         report["scenarios"][name] = res
         print(json.dumps({k: v for k, v in res.items() if k != "no_guess_converged"}, indent=1, default=str), flush=True)
+    report["loadavg_end"] = os.getloadavg()
     if args.json:
         with open(args.json, "w") as f:
             json.dump(report, f, indent=1, default=str)

@@ -334,7 +334,8 @@ class OCPResult:
     success: bool
     status: str  # IPOPT return status
     iterations: int
-    solve_time_s: float  # IPOPT wall time
+    solve_time_s: float  # guess + IPOPT wall time
+    cpu_time_s: float  # the same in process CPU time (robust to other jobs on a shared machine)
     build_time_s: float  # symbolic build paid by this call (0 when the solver was cached)
     objective: float
     predicted_landing_error: float  # m, from the OCP's own (float64) model
@@ -395,10 +396,10 @@ def plan(scenario, start: Sequence[float], *, guess: str | np.ndarray = "geometr
     _check_start(prob, x, y)
     h = prob.durations(z)
     n = len(h)
-    t_guess = time.perf_counter()
+    t_guess, c_guess = time.perf_counter(), time.process_time()
     name, a0 = _resolve_guess(prob, guess, policy_actions, x, y, phi, z, turn_rate, n)
     nodes = _predict(prob, x, y, phi, turn_rate, a0, h)
-    guess_time = time.perf_counter() - t_guess
+    guess_time, guess_cpu = time.perf_counter() - t_guess, time.process_time() - c_guess
 
     use_warm = warm is not None and len(warm.get("lam_x", [])) == (1 + (4 if prob.actuator_lag > 0 else 3)) * n
     key = (prob, n, n_sub, extra_margin, effort_weight, objective, max_iter, tol, use_warm)
@@ -419,9 +420,9 @@ def plan(scenario, start: Sequence[float], *, guess: str | np.ndarray = "geometr
     kwargs = dict(x0=w0, p=p, lbx=s["lbw"], ubx=s["ubw"], lbg=s["lbg"], ubg=s["ubg"])
     if use_warm and len(warm.get("lam_g", [])) == len(s["lbg"]):
         kwargs.update(lam_g0=warm["lam_g"], lam_x0=warm["lam_x"])
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     sol = s["solver"](**kwargs)
-    solve_time = time.perf_counter() - t0
+    solve_time, solve_cpu = time.perf_counter() - t0, time.process_time() - c0
     st = s["solver"].stats()
     status = str(st.get("return_status", "unknown"))
     success = bool(st.get("success", False)) or status in SUCCESS_STATUSES
@@ -432,6 +433,7 @@ def plan(scenario, start: Sequence[float], *, guess: str | np.ndarray = "geometr
     result = OCPResult(
         actions=actions, path=np.column_stack([pred[:, :2], zs, pred[:, 2]]), success=success,
         status=status, iterations=int(st.get("iter_count", -1)), solve_time_s=solve_time + guess_time,
+        cpu_time_s=solve_cpu + guess_cpu,
         build_time_s=build_time, objective=float(sol["f"]),
         predicted_landing_error=float(math.hypot(pred[-1, 0] - prob.target[0], pred[-1, 1] - prob.target[1])),
         guess=name, start=(x, y, phi), durations=h,
@@ -568,7 +570,7 @@ def plan_cli_result(scenario, start: Sequence[float], *, guess="geometric", poli
     return {
         "planner": "ocp", "scenario": name, "start": [float(s) for s in start],
         "landing_point": list(chk.landing_point), "landing_error_m": chk.landing_error,
-        "outcome": chk.outcome, "plan_time_s": plan_time, "solve_time_s": res.solve_time_s,
+        "outcome": chk.outcome, "plan_time_s": plan_time, "solve_time_s": res.solve_time_s, "cpu_time_s": res.cpu_time_s,
         "build_time_s": res.build_time_s, "solver_status": res.status, "iterations": res.iterations,
         "guess": res.guess, "predicted_landing_error_m": res.predicted_landing_error,
         "trajectory_columns": ["t", "x", "y", "z", "heading", "action"], "trajectory": rows,
