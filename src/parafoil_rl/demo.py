@@ -1,0 +1,396 @@
+"""The main job on the shipped defaults: the shipped planners on the paper's cases and on random
+tests, the tables, and a report folder with figures.
+
+    parafoil-rl demo                      # -> ./parafoil-report/report.md (+ report.html, PNGs)
+    parafoil-rl demo --tests 1000 --seed 123 --out my-report
+    parafoil-rl demo --planners runs/ship  # planners from a folder of NAME/policy.{npz,json}
+
+It loads every shipped planner (itd3-env1 and itd3-env2 are required; td3-*, ddpg-* and others
+are used when present), flies the paper's case starts (Figs 10-17 and Table 5; the start heading
+points at the target, rounded to a whole degree, since the paper gives none), evaluates --tests
+random starts per scenario with every planner (parafoil_rl.evaluate: the same starts for all),
+prints the tables, finds a failure case among the tests (an avoidable crash, else the worst
+landing), and writes report.md, report.html, report.json and the PNG figures into --out. The
+folder is replaced only when the report is complete.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import os
+import shutil
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import jax
+import numpy as np
+
+from . import __version__
+from . import cases as C
+from . import env as E
+from . import plots as P
+from . import policy as POL
+from . import report as REP
+from . import rollout as R
+from .scenario import Scenario, load_scenario
+
+SCENARIOS = ("env1", "env2")
+ALGO_ORDER = ("itd3", "td3", "ddpg")
+CASE_BATCH = 8  # case starts are flown in batches of this size, so every scenario shares one compile
+
+
+class Progress:
+    def __init__(self, quiet: bool = False):
+        self.t0 = time.perf_counter()
+        self.quiet = quiet
+
+    def __call__(self, msg: str) -> None:
+        if not self.quiet:
+            print(f"[{time.perf_counter() - self.t0:5.1f} s] {msg}", flush=True)
+
+    @property
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t0
+
+
+# ---------------------------------------------------------------------------------------------
+# Planners
+
+
+def discover(planners_dir: str | Path | None = None) -> dict[str, Path]:
+    """name -> policy stem: the shipped planners, or those in `planners_dir` (NAME/policy.json)."""
+    if planners_dir is None:
+        return {n: POL.resolve(n) for n in POL.shipped_names()}
+    root = Path(planners_dir)
+    if not root.is_dir():
+        raise ValueError(f"--planners {root}: not a folder")
+    return {p.name: p / "policy" for p in sorted(root.iterdir()) if (p / "policy.json").is_file()}
+
+
+def _algo_of(name: str, manifest: dict) -> str:
+    return str(manifest.get("algo") or name.split("-")[0])
+
+
+def _sort_key(name: str) -> tuple:
+    algo = name.split("-")[0]
+    return (ALGO_ORDER.index(algo) if algo in ALGO_ORDER else len(ALGO_ORDER), name)
+
+
+def planners_for(scenario: Scenario, available: dict[str, Path]) -> list[tuple[str, POL.Planner]]:
+    """The planners named ALGO-<scenario name>, default (ITD3) first."""
+    names = sorted((n for n in available if n.endswith(f"-{scenario.name}")), key=_sort_key)
+    out = []
+    for n in names:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            out.append((n, POL.load_planner(available[n], scenario)))
+    return out
+
+
+def check_required(available: dict[str, Path], scenarios: list[Scenario], where: str) -> None:
+    missing = [POL.default_planner_name(s) for s in scenarios if POL.default_planner_name(s) not in available]
+    if missing:
+        have = ", ".join(sorted(available)) or "none"
+        raise ValueError(f"shipped planner(s) missing: {', '.join(missing)} (looked in {where}; found: {have}). "
+                         f"Train one with `parafoil-rl train --algo itd3 --scenario SCENARIO` and pass "
+                         f"--planners, or reinstall the package")
+
+
+# ---------------------------------------------------------------------------------------------
+# Evaluation: evaluate.py's procedure for one model, kept per planner so the per-test results
+# also give the failure case: the same starts (evaluate.test_starts) for every planner, the
+# feasibility labels once per scenario, metrics.aggregate for the 95% bootstrap CIs.
+
+
+_random_starts = jax.jit(R.random_starts, static_argnums=1)
+
+
+def test_starts(params: E.EnvParams, tests: int, seed: int) -> np.ndarray:
+    """evaluate.test_starts, jitted (the same draws: same key, same ops)."""
+    return np.asarray(_random_starts(jax.random.PRNGKey(seed), tests, params))
+
+
+def evaluate_planners(named: list[tuple[str, POL.Planner]], scenario: Scenario, tests: int, seed: int,
+                      extra_starts=()):
+    """Fly every planner from the same `tests` random starts (then `extra_starts`, in the same batch,
+    so one compile serves both).
+
+    Returns (starts, labels, per-planner numpy rollouts of all starts, per-planner metrics of the
+    tests in metrics.aggregate form, the table as Markdown)."""
+    from . import metrics as M
+
+    params = E.make_params(scenario)
+    starts = test_starts(params, tests, seed)
+    labels = C.unavoidable_labels(starts, params)
+    batch = np.concatenate([starts, np.asarray(extra_starts, np.float32).reshape(-1, 3)]).astype(np.float32)
+    flown, rows = {}, []
+    for name, pl in named:
+        r = R.to_numpy(R.fly(pl.apply, pl.params, params, batch))
+        flown[name] = r
+        per_test = {"outcome": r.outcome[:tests], "landing_error": r.landing_error[:tests], "unavoidable": labels}
+        agg = M.aggregate([per_test])
+        rows.append((name, {k: v for k, v in agg.items() if isinstance(v, dict)}))
+    return starts, labels, flown, rows, M.format_table(rows)
+
+
+# ---------------------------------------------------------------------------------------------
+# One scenario
+
+
+def _fly_padded(planner, params, starts: list, label: str) -> list[C.Flight]:
+    """Fly starts in batches of CASE_BATCH (padding with the first start) so the compile is shared."""
+    out = []
+    for i in range(0, len(starts), CASE_BATCH):
+        chunk = list(starts[i:i + CASE_BATCH])
+        n = len(chunk)
+        chunk += [chunk[0]] * (CASE_BATCH - n)
+        out += C.fly_starts(planner.apply, planner.params, params, chunk, label)[:n]
+    return out
+
+
+def _guidance_baseline():
+    """A planner-like object for parafoil_rl.guidance's geometric law, when that module is installed."""
+    try:
+        from .guidance import guidance_policy
+    except ImportError:
+        return None
+    return SimpleNamespace(apply=guidance_policy, params=np.zeros((), np.float32))  # params are ignored
+
+
+def run_scenario(scenario: Scenario, named: list[tuple[str, POL.Planner]], folder: Path, tests: int, seed: int,
+                 log: Progress, ocp: bool = False) -> dict[str, Any]:
+    params = E.make_params(scenario)
+    default_name, default = named[0]
+    cases = C.paper_cases(scenario)
+    starts = [c.start for c in cases]
+    figures: list[dict] = []
+
+    log(f"{scenario.name}: flying {len(cases)} case starts and {tests} random tests (seed {seed}) with "
+        f"{', '.join(n for n, _ in named)}")
+    padded = starts + [starts[0]] * (-len(starts) % CASE_BATCH)  # same batch shape for every scenario
+    tstarts, labels, flown, rows, table = evaluate_planners(named, scenario, tests, seed, padded)
+    flights = {name: C.flights_from_rollout(_take(flown[name], slice(tests, tests + len(starts))), name)
+               for name, _ in named}
+    g = _guidance_baseline()
+    if g is not None:
+        try:
+            flights["guidance"] = _fly_padded(g, params, starts, "guidance")
+        except Exception as exc:  # another engineer's module: never let it sink the demo
+            log(f"{scenario.name}: guidance baseline skipped ({type(exc).__name__}: {exc})")
+    if ocp:
+        from .plan import plan_ocp
+
+        ocp_flights = []
+        for c in cases:
+            try:
+                ocp_flights.append(plan_ocp(scenario, c.start)[0])
+            except ValueError as exc:
+                log(f"{scenario.name}: OCP failed on {c.label}: {exc}")
+                ocp_flights.append(None)
+        if any(f is not None for f in ocp_flights):
+            flights["ocp"] = ocp_flights
+
+    case_rows = []
+    for name, fl in flights.items():
+        for c, f in zip(cases, fl):
+            if f is None:
+                continue
+            case_rows.append({
+                "source": c.source, "x": c.x, "y": c.y, "heading_deg": c.heading_deg, "planner": name,
+                "outcome": f.outcome, "landing_x": f.landing_point[0], "landing_y": f.landing_point[1],
+                "landing_error_m": f.landing_error, "flight_time_s": float(f.t[-1]),
+            })
+
+    how = ("95% bootstrap CIs (metrics.aggregate); crashes split by feasibility.unavoidable" if labels is not None
+           else "95% bootstrap CIs (metrics.aggregate); no avoidable/unavoidable split (feasibility unavailable)")
+
+    # Failure case among the same tests, for the default planner.
+    r = flown[default_name]
+    fail = C.find_failure(r.outcome[:tests], r.landing_error[:tests], tstarts, labels)
+
+    log(f"{scenario.name}: drawing figures")
+    # Per-case figures (Figs 10-17): the default planner alone.
+    fig_cases = [i for i, c in enumerate(cases) if c.source.startswith("Fig")]
+    for i in fig_cases:
+        c = cases[i]
+        path = f"{c.slug}.png"
+        P.plot_case(flights[default_name][i], scenario, folder / path, title=f"{scenario.name}, {c.label}",
+                    labels=[default_name])
+        figures.append({"caption": f"{c.source} case, {scenario.name}: start ({c.x:g}, {c.y:g}), heading "
+                                   f"{c.heading_deg:g}° (toward the target), planner {default_name}", "path": path})
+    # Comparison (Figs 18-22 style): every planner on each figure case, when there are several.
+    others = [n for n in flights if n != default_name]
+    if others:
+        for i in fig_cases:
+            c = cases[i]
+            names = [n for n in flights if flights[n][i] is not None]
+            path = f"{c.slug}-compare.png"
+            P.plot_case([flights[n][i] for n in names], scenario, folder / path,
+                        title=f"{scenario.name}, {c.label}: planners compared", labels=names)
+            figures.append({"caption": f"Comparison on the {c.source} case ({scenario.name}, heading "
+                                       f"{c.heading_deg:g}°): {', '.join(names)}", "path": path})
+    # All case starts on one map (Table 5 and the figure cases).
+    path = f"{scenario.name}-cases.png"
+    P.plot_paths(flights[default_name], scenario, folder / path,
+                 title=f"{scenario.name}: {default_name} from the paper's case starts (heading toward the target)",
+                 labels=[c.label for c in cases])
+    figures.append({"caption": f"All case starts of {scenario.name} (Figs 10-17 and Table 5), planner {default_name}",
+                    "path": path})
+    # Failure case (Figs 23-24).
+    failure = None
+    if fail.index >= 0:
+        ff = C.flights_from_rollout(_take(r, slice(fail.index, fail.index + 1)), default_name)[0]
+        path = f"{scenario.name}-failure.png"
+        P.plot_case(ff, scenario, folder / path, title=f"{scenario.name}, failure case: {fail.label}",
+                    labels=[default_name])
+        figures.append({"caption": f"Failure case of {default_name} among the {tests} tests: {fail.label}"
+                                   + ("" if labels is not None else " (avoidability not labelled: "
+                                      "parafoil_rl.feasibility unavailable)"), "path": path})
+        failure = {"label": fail.label, "kind": fail.kind, "index": fail.index, "start": list(fail.start),
+                   "heading_deg": fail.heading_deg, "outcome": fail.outcome, "landing_error_m": fail.landing_error}
+    # Starts (Fig. 8): the test starts, drawn from the training distribution.
+    path = f"{scenario.name}-starts.png"
+    P.plot_training_starts(tstarts[:, :2], scenario, folder / path,
+                           title=f"{scenario.name}: {tests} random starts (the training start distribution)")
+    figures.append({"caption": f"{tests} random starts of {scenario.name} drawn from the training start "
+                               "distribution (Fig. 8 style; the tests above)", "path": path})
+    # Reward curves (Fig. 9), when the planners ship their training log.
+    logs = {}
+    for name, pl in named:
+        csv_path = Path(pl.source).parent / "episodes.csv"
+        if csv_path.is_file():
+            logs.setdefault(_algo_of(name, pl.manifest), []).append(csv_path)
+    if logs:
+        path = f"{scenario.name}-reward.png"
+        P.plot_reward_curves(logs, folder / path, window=50,
+                             title=f"{scenario.name}: training return of the shipped planners (50-episode mean)")
+        figures.append({"caption": f"Training return of the shipped planners on {scenario.name} (Fig. 9 style; "
+                                   "one seed each, so no band)", "path": path})
+
+    return {
+        "name": scenario.name, "description": getattr(scenario, "description", "") or "",
+        "wind": list(scenario.wind), "tests": tests, "seed": seed, "table": table,
+        "evaluation": [{"label": n, **m} for n, m in rows],
+        "evaluation_method": how, "paper": REP.PAPER.get(scenario.name), "cases": case_rows,
+        "failure": failure, "figures": figures,
+    }
+
+
+def _take(r: R.Rollout, i: slice) -> R.Rollout:
+    """The flights `i` (a slice) of a numpy rollout."""
+    states = E.EnvState(*[np.asarray(v)[:, i] for v in r.states])
+    return R.Rollout(states=states, actions=r.actions[:, i], rewards=r.rewards[:, i], alive=r.alive[:, i],
+                     outcome=r.outcome[i], landing_point=r.landing_point[i], landing_error=r.landing_error[i],
+                     returns=r.returns[i])
+
+
+# ---------------------------------------------------------------------------------------------
+# The command
+
+
+def run_demo(out: str | Path = "parafoil-report", tests: int = 1000, seed: int = 123,
+             planners_dir: str | Path | None = None, scenarios: list[str] | None = None, ocp: bool = False,
+             quiet: bool = False, command: str = "parafoil-rl demo") -> Path:
+    if tests < 1:
+        raise ValueError(f"--tests must be >= 1, got {tests}")
+    log = Progress(quiet)
+    scens = [load_scenario(s) for s in (scenarios or SCENARIOS)]
+    available = discover(planners_dir)
+    where = str(planners_dir) if planners_dir else f"the package's {POL.SHIPPED_DIR}/ folder"
+    check_required(available, scens, where)
+    per = {s.name: planners_for(s, available) for s in scens}
+    log(f"loaded {sum(len(v) for v in per.values())} planner(s): "
+        + ", ".join(n for v in per.values() for n, _ in v))
+
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    try:
+        sections = [run_scenario(s, per[s.name], tmp, tests, seed, log, ocp) for s in scens]
+        rep = {
+            "title": "parafoil-rl demo: the shipped planners on the paper's cases and random tests",
+            "command": command, "created": _dt.datetime.now().isoformat(timespec="seconds"),
+            "version": __version__, "wall_s": 0.0, "heading_rule": C.HEADING_RULE,
+            "notes": [
+                "Landing rates LR10/LR20/LR50: share of all tests that land within 10/20/50 m; crashes count "
+                "against them.",
+                "Case starts are the paper's (Table 5, Figs 10-17); their headings are ours: " + C.HEADING_RULE + ".",
+                f"Evaluation: {sections[0]['evaluation_method']}." if sections else "",
+                "Plan any start yourself: parafoil-rl plan --scenario env1 --start 150 150 --heading 45.",
+            ],
+            "planners": [
+                {"name": n, "algo": _algo_of(n, p.manifest), "seed": p.manifest.get("seed"),
+                 "episode": p.manifest.get("episode"), "scenario": (p.manifest.get("scenario") or {}).get("name"),
+                 "source": p.source}
+                for v in per.values() for n, p in v
+            ],
+            "scenarios": sections,
+        }
+        for s in sections:
+            print(f"\n{s['name']}: {s['tests']} random tests (seed {s['seed']}); {s['evaluation_method']}")
+            print(s["table"])
+            print(f"{s['name']}: the paper's case starts ({C.HEADING_RULE})")
+            for c in s["cases"]:
+                err = c["landing_error_m"]
+                err = f"{err:6.2f} m" if err is not None and math.isfinite(err) else "     -  "
+                print(f"  {c['source']:<8} ({c['x']:5.0f}, {c['y']:5.0f}) {c['heading_deg']:5.0f}°  "
+                      f"{c['planner']:<12} {c['outcome']:<12} error {err}")
+            if s["failure"]:
+                print(f"  failure case: {s['failure']['label']}")
+        rep["wall_s"] = log.elapsed
+        REP.write_report(tmp, rep)
+        old = None
+        if out.exists():
+            old = out.with_name(f".{out.name}.old-{os.getpid()}")
+            os.replace(out, old)
+        os.replace(tmp, out)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    log(f"done in {log.elapsed:.1f} s")
+    print(f"report: {out / 'report.md'} (also report.html, report.json and {sum(len(s['figures']) for s in sections)} "
+          f"PNG figures in {out}/)")
+    return out
+
+
+def configure_cli(p) -> None:
+    p.add_argument("--out", default="parafoil-report", help="report folder (default ./parafoil-report)")
+    p.add_argument("--tests", type=int, default=1000, help="random tests per scenario and planner (default 1000)")
+    p.add_argument("--seed", type=int, default=123, help="seed of the random tests (default 123)")
+    p.add_argument("--planners", metavar="DIR", help="use the planners in DIR/NAME/policy.{npz,json} "
+                   "instead of the shipped ones (names like itd3-env1)")
+    p.add_argument("--scenario", nargs="+", choices=SCENARIOS, help="only these scenarios (default: both)")
+    p.add_argument("--ocp", action="store_true", help="also plan each case start with the OCP (slower)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def enable_compile_cache() -> str | None:
+    """Keep JAX's compiled programs on disk (~/.cache/parafoil-rl/jax, or $XDG_CACHE_HOME), so a
+    second `demo` skips most of the JIT compile. Off with PARAFOIL_NO_JAX_CACHE=1; an explicit
+    JAX_COMPILATION_CACHE_DIR wins. Returns the folder used, or None."""
+    if os.environ.get("PARAFOIL_NO_JAX_CACHE") or os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return os.environ.get("JAX_COMPILATION_CACHE_DIR")
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    folder = base / "parafoil-rl" / "jax"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        jax.config.update("jax_compilation_cache_dir", str(folder))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
+    except Exception:  # an unwritable home or an old JAX: just compile every time
+        return None
+    return str(folder)
+
+
+def run_cli(args) -> int:
+    enable_compile_cache()
+    cmd = "parafoil-rl " + " ".join(sys.argv[1:]) if sys.argv and "demo" in sys.argv else "parafoil-rl demo"
+    run_demo(args.out, args.tests, args.seed, args.planners, args.scenario, args.ocp, args.quiet, cmd)
+    return 0

@@ -1,0 +1,242 @@
+"""Plan one flight from a start, with a trained policy (default) or the optimal-control planner.
+
+    parafoil-rl plan --scenario env1 --start 150 150 --heading 45
+    parafoil-rl plan --scenario env2 --start 198 432 --heading 0 --model runs/itd3-env2/seed_0 --out out/
+    parafoil-rl plan --scenario env1 --start 150 150 --heading 45 --planner ocp
+
+The heading is in degrees, counter-clockwise from the +x axis (0 = east, 90 = north); without
+--heading the flight starts heading toward the target (the rule the paper's case figures use
+here). The default model is the shipped ITD3 planner of the scenario (itd3-SCENARIO).
+
+It prints the landing point, the landing error, the outcome and the time taken, and writes
+into --out (default ./plan-out): trajectory.csv and trajectory.json (rows t, x, y, z, heading,
+action: t in s, positions in m, heading in degrees CCW from +x in [0, 360), action the
+normalised turn command in [-1, 1] flown from that row's state, empty/null on the landing row),
+and plan.png (path, 3-D path, control input, yaw). The JSON also holds landing_point,
+landing_error_m, outcome, plan_time_s and what was timed. Files are replaced only once all three
+are written; on any error nothing is written.
+
+Time taken (plan_time_s): for a policy, the wall time of one full-trajectory rollout (every
+decision until landing) after a JIT warm-up call, the compile time reported separately; for the
+OCP, the solver's guess + IPOPT solve (plus its one-off symbolic build on the first plan).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import shutil
+import tempfile
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from . import env as E
+from . import rollout as R
+from .cases import Flight, flights_from_rollout, heading_toward
+from .policy import default_planner_name, load_planner
+from .scenario import Scenario, load_scenario
+
+COLUMNS = ("t", "x", "y", "z", "heading", "action")
+UNITS = {"t": "s", "x": "m", "y": "m", "z": "m", "heading": "deg, counter-clockwise from +x, [0, 360)",
+         "action": "normalised turn command in [-1, 1], flown from this row's state (null on the landing row)"}
+
+
+def check_start(scenario: Scenario, x: float, y: float, heading_deg: float) -> None:
+    """Raise ValueError (one line) unless (x, y, heading) is a start the simulator can fly."""
+    for name, v in (("x", x), ("y", y), ("heading", heading_deg)):
+        if not math.isfinite(v):
+            raise ValueError(f"start {name} must be a finite number, got {v}")
+    x0, x1, y0, y1 = scenario.area
+    if not (x0 <= x <= x1 and y0 <= y <= y1):
+        raise ValueError(f"start ({x:g}, {y:g}) is outside the area of {scenario.name}: "
+                         f"x in [{x0:g}, {x1:g}], y in [{y0:g}, {y1:g}]")
+    for i, z in enumerate(scenario.zones):
+        d = math.hypot(x - z.x, y - z.y)
+        if d < z.radius:
+            raise ValueError(f"start ({x:g}, {y:g}) is inside no-fly zone {i + 1} of {scenario.name} "
+                             f"(centre ({z.x:g}, {z.y:g}), radius {z.radius:g} m; {z.radius - d:.1f} m inside)")
+
+
+def _trained_on(manifest: dict) -> str | None:
+    return (manifest.get("scenario") or {}).get("name")
+
+
+def load_for(model: str, scenario: Scenario, any_scenario: bool = False):
+    """load_planner, refusing (unless any_scenario) a policy trained on another scenario."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        planner = load_planner(model, scenario)
+    trained = _trained_on(planner.manifest)
+    if trained and trained != scenario.name and not any_scenario:
+        raise ValueError(f"model {model} was trained on scenario '{trained}', not '{scenario.name}' "
+                         f"(pass --any-scenario to fly it anyway)")
+    return planner
+
+
+def plan_policy(planner, scenario: Scenario, start) -> tuple[Flight, dict[str, Any]]:
+    """Fly `planner` from `start` = (x, y, heading_rad); returns the flight and its timings."""
+    params = E.make_params(scenario)
+    starts = np.asarray([start], np.float32)
+    t0 = time.perf_counter()
+    jax.block_until_ready(R.fly(planner.apply, planner.params, params, starts))  # compile (or cache hit)
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    result = jax.block_until_ready(R.fly(planner.apply, planner.params, params, starts))
+    plan_s = time.perf_counter() - t0
+    flight = flights_from_rollout(result)[0]
+    n = len(flight.t) - 1
+    timing = {
+        "plan_time_s": plan_s,
+        "compile_time_s": compile_s,
+        "timed": f"one full-trajectory rollout of the policy ({n} decisions until the end of the flight, "
+                 "batch of 1, jitted), after a JIT warm-up call; compile time reported separately",
+    }
+    return flight, timing
+
+
+def plan_ocp(scenario: Scenario, start, guess: str = "geometric", planner=None) -> tuple[Flight, dict[str, Any]]:
+    """Plan with the optimal-control planner (parafoil_rl.ocp) and fly the plan in the simulator."""
+    try:
+        from . import ocp
+    except ImportError as exc:
+        raise ValueError(f"OCP planner not available ({exc})") from None
+    if not hasattr(ocp, "plan_cli_result"):
+        raise ValueError("OCP planner not available (parafoil_rl.ocp has no plan_cli_result)")
+    policy_actions = None
+    if guess == "policy":
+        if planner is None:
+            raise ValueError("--ocp-guess policy needs a policy (--model)")
+        f, _ = plan_policy(planner, scenario, start)
+        policy_actions = f.action[:-1]
+    res = ocp.plan_cli_result(scenario, tuple(float(s) for s in start), guess=guess, policy_actions=policy_actions)
+    flight = Flight.from_rows(res["trajectory"], res["outcome"], res["landing_point"], res["landing_error_m"],
+                              label="ocp", heading_unit="rad")
+    timing = {
+        "plan_time_s": float(res["plan_time_s"]),
+        "solve_time_s": res.get("solve_time_s"),
+        "build_time_s": res.get("build_time_s"),
+        "solver_status": res.get("solver_status"),
+        "iterations": res.get("iterations"),
+        "guess": res.get("guess"),
+        "predicted_landing_error_m": res.get("predicted_landing_error_m"),
+        "timed": "OCP initial guess + IPOPT solve (symbolic build included on the first plan of a scenario: "
+                 "build_time_s); the plan is then flown in the simulator (not timed)",
+    }
+    return flight, timing
+
+
+def _num(v: float) -> float | None:
+    return None if v is None or not math.isfinite(v) else float(v)
+
+
+def result_dict(flight: Flight, scenario: Scenario, model: str, planner_kind: str, heading_deg: float,
+                timing: dict[str, Any], source: str = "") -> dict[str, Any]:
+    rows = flight.rows()
+    return {
+        "scenario": scenario.name,
+        "planner": planner_kind,
+        "model": model,
+        "model_source": source,
+        "start": [float(flight.x[0]), float(flight.y[0])],
+        "heading_deg": float(heading_deg),
+        "landing_point": [float(flight.landing_point[0]), float(flight.landing_point[1])],
+        "landing_error_m": _num(flight.landing_error),
+        "outcome": flight.outcome,
+        "flight_time_s": float(flight.t[-1]),
+        **{k: (_num(v) if isinstance(v, float) else v) for k, v in timing.items()},
+        "columns": list(COLUMNS),
+        "units": UNITS,
+        "trajectory": [[_num(v) for v in r] for r in rows],
+    }
+
+
+def trajectory_csv(flight: Flight) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(COLUMNS)
+    for r in flight.rows():
+        w.writerow(["" if not math.isfinite(v) else repr(round(v, 6)) for v in r])
+    return buf.getvalue()
+
+
+def write_outputs(out_dir: str | Path, flight: Flight, result: dict, scenario: Scenario, title: str) -> list[Path]:
+    """Write trajectory.csv, trajectory.json and plan.png into out_dir; all three or none."""
+    from .plots import plot_case
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".plan-", dir=out))
+    names = ("trajectory.csv", "trajectory.json", "plan.png")
+    try:
+        (tmp / names[0]).write_text(trajectory_csv(flight))
+        (tmp / names[1]).write_text(json.dumps(result, indent=1, allow_nan=False))
+        plot_case(flight, scenario, tmp / names[2], title=title, labels=[result["model"]])
+        for n in names:
+            os.replace(tmp / n, out / n)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return [out / n for n in names]
+
+
+def configure_cli(p) -> None:
+    p.add_argument("--scenario", default="env1", help="scenario name or TOML path (default env1)")
+    p.add_argument("--start", nargs=2, type=float, required=True, metavar=("X", "Y"), help="start position (m)")
+    p.add_argument("--heading", type=float, default=None,
+                   help="start heading in degrees, counter-clockwise from the +x axis (default: toward the target)")
+    p.add_argument("--model", help="policy: a shipped name (itd3-env1), a run folder or a policy.npz/json "
+                   "(default: the shipped itd3-SCENARIO)")
+    p.add_argument("--planner", choices=("policy", "ocp"), default="policy",
+                   help="policy: the trained policy (default); ocp: optimal control (CasADi/IPOPT)")
+    p.add_argument("--ocp-guess", choices=("geometric", "policy"), default="geometric",
+                   help="initial guess of the OCP (policy: the --model policy's rollout)")
+    p.add_argument("--any-scenario", action="store_true", help="fly a policy trained on another scenario")
+    p.add_argument("--out", default="plan-out", help="output folder (default ./plan-out)")
+
+
+def run_cli(args) -> int:
+    scenario = load_scenario(args.scenario)
+    x, y = args.start
+    check_start(scenario, x, y, 0.0 if args.heading is None else args.heading)
+    heading = heading_toward(x, y, scenario.target) if args.heading is None else args.heading
+    check_start(scenario, x, y, heading)
+    heading = heading % 360.0
+    start = (x, y, math.radians(heading))
+    planner = None
+    model = args.model or default_planner_name(scenario)
+    if args.planner == "policy" or args.ocp_guess == "policy":
+        planner = load_for(model, scenario, args.any_scenario)
+    if args.planner == "policy":
+        flight, timing = plan_policy(planner, scenario, start)
+        label, source = model, planner.source
+    else:
+        flight, timing = plan_ocp(scenario, start, args.ocp_guess, planner)
+        label, source = "ocp", f"parafoil_rl.ocp (guess: {timing.get('guess')})"
+    result = result_dict(flight, scenario, label, args.planner, heading, timing, source)
+    how = "" if args.heading is not None else " (toward the target)"
+    title = f"{scenario.name}: start ({x:g}, {y:g}), heading {heading:g}°{how}, planner {label}"
+    paths = write_outputs(args.out, flight, result, scenario, title)
+
+    lx, ly = flight.landing_point
+    err = "-" if not math.isfinite(flight.landing_error) else f"{flight.landing_error:.2f} m"
+    print(title)
+    print(f"  outcome        {flight.outcome}")
+    print(f"  landing point  ({lx:.2f}, {ly:.2f}) m   target ({scenario.target[0]:g}, {scenario.target[1]:g})")
+    print(f"  landing error  {err}" + ("" if flight.landed else f" (did not land; {math.hypot(lx - scenario.target[0], ly - scenario.target[1]):.1f} m from the target where it ended)"))
+    print(f"  flight time    {flight.t[-1]:.1f} s, {len(flight.t) - 1} decisions")
+    pt = timing["plan_time_s"]
+    extra = ""
+    if "compile_time_s" in timing:
+        extra = f"; JIT compile {timing['compile_time_s']:.2f} s not counted"
+    elif timing.get("build_time_s"):
+        extra = f"; includes {timing['build_time_s']:.2f} s solver build"
+    print(f"  plan time      {pt * 1e3:.2f} ms ({timing['timed'].split(';')[0]}{extra})")
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0

@@ -1,0 +1,289 @@
+"""Figures of the paper, drawn by our code (matplotlib, Agg; no pyplot state, no display needed).
+
+- `plot_case`: one case, four panels like Figs 10-17: (a) horizontal path with the area, the
+  no-fly zones, the target, the start and the landing point; (b) 3-D path; (c) control input
+  over time; (d) yaw (heading, degrees in [0, 360)) over time. Given several flights of the same
+  start (several planners), the same panels compare them (Figs 18-22 style).
+- `plot_paths`: several flights (e.g. all case starts of a scenario) on one horizontal map.
+- `plot_training_starts`: the starts of training episodes over the scenario (Fig. 8).
+- `plot_reward_curves`: smoothed episode return against episode, mean and a band over seeds,
+  one colour per algorithm (Fig. 9), read from run folders' `episodes.csv`.
+
+Each function writes one PNG atomically (temporary name, then rename) and returns its path.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from pathlib import Path
+from typing import Iterable, Mapping, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg", force=False)  # no-op when a backend is already in use; Figure() below needs none
+
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle, Rectangle
+
+from .cases import Flight
+from .scenario import Scenario
+
+COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf")
+ALGO_COLORS = {"itd3": "#d62728", "td3": "#1f77b4", "ddpg": "#2ca02c", "ocp": "#9467bd", "guidance": "#7f7f7f"}
+OUTCOME_TEXT = {"landed": "landed", "no_fly_zone": "entered a no-fly zone", "out_of_area": "left the area",
+                "flying": "still flying"}
+
+
+def _save(fig: Figure, out: str | Path, dpi: int = 110) -> Path:
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.stem}.tmp{os.getpid()}.png")
+    try:
+        fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
+        os.replace(tmp, out)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return out
+
+
+def _color(i: int, label: str = "") -> str:
+    key = label.split("-")[0].split(" ")[0].lower()
+    return ALGO_COLORS.get(key, COLORS[i % len(COLORS)])
+
+
+def draw_scenario(ax, scenario: Scenario, *, wind_arrow: bool = True) -> None:
+    """Area, no-fly zones (circles), target, and the wind as an arrow, on a 2-D axes."""
+    x0, x1, y0, y1 = scenario.area
+    ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="k", lw=1.2))
+    for i, z in enumerate(scenario.zones):
+        ax.add_patch(Circle((z.x, z.y), z.radius, fc="#f4b6b6", ec="#b22222", lw=1.0, alpha=0.8,
+                            label="no-fly zone" if i == 0 else None))
+    tx, ty = scenario.target
+    ax.plot([tx], [ty], marker="*", ms=14, color="gold", mec="k", ls="none", zorder=5, label="target")
+    ax.add_patch(Circle((tx, ty), 10.0, fill=False, ec="goldenrod", ls=":", lw=0.8))
+    wx, wy = scenario.wind
+    if wind_arrow and math.hypot(wx, wy) > 0:  # a legend entry whose arrow points downwind
+        ang = math.atan2(wy, wx)
+        arrow = np.array([(-1, -0.12), (0.3, -0.12), (0.3, -0.4), (1, 0), (0.3, 0.4), (0.3, 0.12), (-1, 0.12)])
+        rot = np.array([[math.cos(ang), -math.sin(ang)], [math.sin(ang), math.cos(ang)]])
+        ax.plot([], [], marker=[tuple(p) for p in arrow @ rot.T], ms=12, color="steelblue", ls="none",
+                label=f"wind ({wx:g}, {wy:g}) m/s")
+    pad = 0.04 * max(x1 - x0, y1 - y0)
+    ax.set_xlim(x0 - pad, x1 + pad)
+    ax.set_ylim(y0 - pad, y1 + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+
+
+def _outcome_text(f: Flight) -> str:
+    if f.landed:
+        return f"landed, error {f.landing_error:.1f} m"
+    return OUTCOME_TEXT.get(f.outcome, f.outcome)
+
+
+def _draw_horizontal(ax, flights: Sequence[Flight], scenario: Scenario, labels: Sequence[str]) -> None:
+    draw_scenario(ax, scenario)
+    for i, (f, lab) in enumerate(zip(flights, labels)):
+        c = _color(i, lab)
+        ax.plot(f.x, f.y, color=c, lw=1.4, label=lab)
+        lx, ly = f.landing_point
+        ax.plot([lx], [ly], marker="x" if f.landed else "X", ms=9 if f.landed else 11, mew=2,
+                color=c if f.landed else "k", ls="none", zorder=6)
+    f0 = flights[0]
+    ax.plot([f0.x[0]], [f0.y[0]], marker="o", ms=7, color="k", ls="none", zorder=6, label="start")
+    # An arrow for the start heading, 30 m long.
+    h = f0.heading[0]
+    ax.annotate("", xy=(f0.x[0] + 30 * math.cos(h), f0.y[0] + 30 * math.sin(h)), xytext=(f0.x[0], f0.y[0]),
+                arrowprops=dict(arrowstyle="->", color="k", lw=1.2))
+    ax.plot([], [], marker="x", color="gray", ls="none", mew=2, label="landing point")
+    if any(not f.landed for f in flights):
+        ax.plot([], [], marker="X", color="k", ls="none", ms=9, label="crash point")
+
+
+def _yaw_deg(f: Flight) -> tuple[np.ndarray, np.ndarray]:
+    """(yaw, t): heading in degrees in [0, 360), with NaN breaks where it wraps (no jump lines)."""
+    deg = np.degrees(np.asarray(f.heading, float)) % 360.0
+    out = deg.copy()
+    jumps = np.flatnonzero(np.abs(np.diff(deg)) > 180.0)
+    return np.insert(out, jumps + 1, np.nan), np.insert(np.asarray(f.t, float), jumps + 1, np.nan)
+
+
+def plot_case(flights: Flight | Sequence[Flight], scenario: Scenario, out: str | Path, *, title: str = "",
+              labels: Sequence[str] | None = None) -> Path:
+    """The four-panel case figure (Figs 10-17), or with several flights the comparison (Figs 18-22)."""
+    flights = [flights] if isinstance(flights, Flight) else list(flights)
+    if not flights:
+        raise ValueError("plot_case needs at least one flight")
+    labels = list(labels) if labels is not None else [f.label or f"flight {i + 1}" for i, f in enumerate(flights)]
+    fig = Figure(figsize=(11, 9))
+    ax = fig.add_subplot(2, 2, 1)
+    _draw_horizontal(ax, flights, scenario, labels)
+    ax.set_title("(a) horizontal path", fontsize=10)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0), framealpha=0.9)
+
+    ax3 = fig.add_subplot(2, 2, 2, projection="3d")
+    x0, x1, y0, y1 = scenario.area
+    theta = np.linspace(0, 2 * np.pi, 60)
+    for z in scenario.zones:  # the zones as cylinders' outlines, top and bottom
+        for hz in (0.0, scenario.altitude):
+            ax3.plot(z.x + z.radius * np.cos(theta), z.y + z.radius * np.sin(theta), hz, color="#b22222", lw=0.6,
+                     alpha=0.6)
+    for i, (f, lab) in enumerate(zip(flights, labels)):
+        ax3.plot(f.x, f.y, f.z, color=_color(i, lab), lw=1.3)
+        ax3.plot(f.x, f.y, 0 * f.z, color=_color(i, lab), lw=0.5, alpha=0.3)
+        ax3.scatter([f.landing_point[0]], [f.landing_point[1]], [f.z[-1]], color=_color(i, lab) if f.landed else "k",
+                    marker="x" if f.landed else "X", s=30 if f.landed else 50)
+    ax3.scatter([flights[0].x[0]], [flights[0].y[0]], [flights[0].z[0]], color="k", s=20)
+    ax3.scatter([scenario.target[0]], [scenario.target[1]], [0.0], marker="*", s=120, color="gold",
+                edgecolors="k")
+    ax3.set_xlim(x0, x1)
+    ax3.set_ylim(y0, y1)
+    ax3.set_zlim(0, scenario.altitude)
+    ax3.set_xlabel("x (m)", fontsize=8)
+    ax3.set_ylabel("y (m)", fontsize=8)
+    ax3.set_zlabel("z (m)", fontsize=8)
+    ax3.tick_params(labelsize=7)
+    ax3.set_title("(b) 3-D path", fontsize=10)
+
+    axu = fig.add_subplot(2, 2, 3)
+    for i, (f, lab) in enumerate(zip(flights, labels)):
+        n = len(f.t) - 1  # the action of row k is held over [t_k, t_{k+1}]
+        if n > 0:
+            axu.step(f.t[: n + 1], np.append(f.action[:n], f.action[n - 1]), where="post", color=_color(i, lab),
+                     lw=1.1, label=lab)
+    axu.axhline(0.0, color="gray", lw=0.6)
+    axu.set_ylim(-1.1, 1.1)
+    axu.set_xlabel("time (s)")
+    axu.set_ylabel("control input a (normalised)")
+    axu.set_title("(c) control input", fontsize=10)
+    axu.grid(alpha=0.3)
+
+    axy = fig.add_subplot(2, 2, 4)
+    for i, (f, lab) in enumerate(zip(flights, labels)):
+        yaw, t = _yaw_deg(f)
+        axy.plot(t, yaw, color=_color(i, lab), lw=1.2, label=lab)
+    axy.set_ylim(0, 360)
+    axy.set_yticks(range(0, 361, 60))
+    axy.set_xlabel("time (s)")
+    axy.set_ylabel("yaw (deg, CCW from +x)")
+    axy.set_title("(d) yaw angle", fontsize=10)
+    axy.grid(alpha=0.3)
+
+    summary = "; ".join(f"{lab}: {_outcome_text(f)}" for f, lab in zip(flights, labels))
+    fig.suptitle((title + "\n" if title else "") + summary, fontsize=10)
+    return _save(fig, out)
+
+
+def plot_paths(flights: Sequence[Flight], scenario: Scenario, out: str | Path, *, title: str = "",
+               labels: Sequence[str] | None = None) -> Path:
+    """Several flights (different starts) on one horizontal map, each with its start and landing point."""
+    labels = list(labels) if labels is not None else [f.label for f in flights]
+    fig = Figure(figsize=(6.5, 6.5))
+    ax = fig.add_subplot(1, 1, 1)
+    draw_scenario(ax, scenario)
+    for i, (f, lab) in enumerate(zip(flights, labels)):
+        c = COLORS[i % len(COLORS)]
+        ax.plot(f.x, f.y, color=c, lw=1.2, label=f"{lab} ({_outcome_text(f)})")
+        ax.plot([f.x[0]], [f.y[0]], marker="o", ms=5, color=c, ls="none")
+        ax.plot([f.landing_point[0]], [f.landing_point[1]], marker="x" if f.landed else "X", ms=8, mew=2,
+                color=c if f.landed else "k", ls="none")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), framealpha=0.9)
+    ax.set_title(title, fontsize=10)
+    return _save(fig, out)
+
+
+def plot_training_starts(starts_xy, scenario: Scenario, out: str | Path, *, title: str = "") -> Path:
+    """Fig. 8: the (x, y) starts of training episodes, as dots over the scenario."""
+    xy = np.asarray(starts_xy, dtype=float).reshape(-1, 2)
+    fig = Figure(figsize=(6, 6))
+    ax = fig.add_subplot(1, 1, 1)
+    draw_scenario(ax, scenario)
+    ax.scatter(xy[:, 0], xy[:, 1], s=4, color="#1f77b4", alpha=0.5, linewidths=0, label=f"{len(xy)} starts")
+    ax.legend(fontsize=7, loc="lower left", framealpha=0.85)
+    ax.set_title(title or f"{scenario.name}: episode starts", fontsize=10)
+    return _save(fig, out)
+
+
+# ---------------------------------------------------------------------------------------------
+# Fig. 9: reward curves over seeds
+
+# Two-sided 95% Student t quantiles for 1..30 degrees of freedom (then 1.96).
+_T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
+        2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048,
+        2.045, 2.042)
+
+
+def t95(dof: int) -> float:
+    return _T95[dof - 1] if 1 <= dof <= len(_T95) else 1.96
+
+
+def read_returns(run_dir: str | Path) -> np.ndarray:
+    """The `return` column of a run folder's episodes.csv (or of that csv file), in episode order."""
+    path = Path(run_dir)
+    if path.is_dir():
+        path = path / "episodes.csv"
+    with path.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    if rows and "return" not in rows[0]:
+        raise ValueError(f"{path}: no 'return' column")
+    rows.sort(key=lambda r: int(r["episode"]))
+    return np.array([float(r["return"]) for r in rows], dtype=float)
+
+
+def smooth(values: np.ndarray, window: int) -> np.ndarray:
+    """Trailing moving average (the first points average what exists so far)."""
+    v = np.asarray(values, float)
+    if window <= 1 or len(v) == 0:
+        return v
+    c = np.cumsum(np.insert(v, 0, 0.0))
+    idx = np.arange(1, len(v) + 1)
+    lo = np.maximum(idx - window, 0)
+    return (c[idx] - c[lo]) / (idx - lo)
+
+
+def reward_bands(curves: Sequence[np.ndarray], window: int = 50, band: str = "ci95"):
+    """(episodes, mean, lo, hi) of smoothed returns over seeds, cut to the shortest run."""
+    if not curves:
+        raise ValueError("no runs")
+    n = min(len(c) for c in curves)
+    if n == 0:
+        raise ValueError("a run has no episodes")
+    m = np.stack([smooth(c[:n], window) for c in curves])
+    mean = m.mean(axis=0)
+    if band == "minmax":
+        lo, hi = m.min(axis=0), m.max(axis=0)
+    elif band == "ci95":
+        if len(m) > 1:
+            half = t95(len(m) - 1) * m.std(axis=0, ddof=1) / math.sqrt(len(m))
+        else:
+            half = np.zeros(n)
+        lo, hi = mean - half, mean + half
+    else:
+        raise ValueError(f"band must be 'ci95' or 'minmax', got {band!r}")
+    return np.arange(1, n + 1), mean, lo, hi
+
+
+def plot_reward_curves(runs: Mapping[str, Iterable[str | Path]], out: str | Path, *, window: int = 50,
+                       band: str = "ci95", title: str = "") -> Path:
+    """Fig. 9: for each algorithm (key) its run folders (one per seed) -> mean smoothed return
+    with a band: the 95% CI of the mean over seeds (Student t) or the min-max over seeds."""
+    fig = Figure(figsize=(7.5, 4.5))
+    ax = fig.add_subplot(1, 1, 1)
+    for i, (algo, dirs) in enumerate(runs.items()):
+        curves = [read_returns(d) for d in dirs]
+        ep, mean, lo, hi = reward_bands(curves, window, band)
+        c = _color(i, algo)
+        ax.plot(ep, mean, color=c, lw=1.4, label=f"{algo} ({len(curves)} seed{'s' if len(curves) != 1 else ''})")
+        ax.fill_between(ep, lo, hi, color=c, alpha=0.2, lw=0)
+    what = "95% CI of the mean over seeds" if band == "ci95" else "min-max over seeds"
+    ax.set_xlabel("episode")
+    ax.set_ylabel(f"episode return ({window}-episode moving average)")
+    ax.set_title(title or f"Mean reward, band: {what}", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, out)

@@ -1,0 +1,81 @@
+"""`parafoil-rl demo` end to end on a temporary planners folder (random actors), and its errors."""
+
+from __future__ import annotations
+
+import json
+
+import jax
+import pytest
+
+from parafoil_rl import agents, checkpoint, cli, networks, policy, train
+from parafoil_rl import env as E
+from parafoil_rl.scenario import load_scenario
+
+
+def make_policy(stem, scenario_name, seed=0, algo="itd3"):
+    scenario = load_scenario(scenario_name)
+    config = agents.load_config(algo, {"episodes": 20, "warmup_steps": 1000, "buffer_size": 5000})
+    actor = networks.init_actor(jax.random.PRNGKey(seed), E.OBS_SIZE, tuple(config.hidden))
+    checkpoint.save(stem, actor, train.policy_manifest(config, scenario, 0))
+
+
+def test_demo_end_to_end(tmp_path, capsys, monkeypatch):
+    import numpy as np
+
+    from parafoil_rl import cases, demo
+
+    # Keep the test fast on a busy 2-core machine: stand-in feasibility labels (every 5th start
+    # "unavoidable") and no guidance baseline; both are other modules' work with their own tests.
+    monkeypatch.setattr(cases, "unavoidable_labels", lambda starts, params: np.arange(len(starts)) % 5 == 0)
+    monkeypatch.setattr(demo, "_guidance_baseline", lambda: None)
+    monkeypatch.setenv("PARAFOIL_NO_JAX_CACHE", "1")  # no global JAX config change inside pytest
+    planners = tmp_path / "planners"
+    make_policy(planners / "itd3-env1" / "policy", "env1", 0)
+    make_policy(planners / "td3-env1" / "policy", "env1", 1, "td3")
+    out = tmp_path / "report"
+    rc = cli.main(["demo", "--planners", str(planners), "--tests", "50", "--seed", "7", "--scenario", "env1",
+                   "--out", str(out)])
+    cap = capsys.readouterr()
+    assert rc == 0, cap.err
+    assert f"report: {out / 'report.md'}" in cap.out  # names the folder at the end
+    assert "| itd3-env1 |" in cap.out and "| td3-env1 |" in cap.out  # the table was printed
+    assert "[" in cap.out and "s]" in cap.out  # progress lines
+    md = (out / "report.md").read_text()
+    for word in ("itd3-env1", "td3-env1", "LR10", "Fig. 10", "Table 5", "(434, 299)", "heading toward the target",
+                 "Failure case", "The paper's numbers"):
+        assert word in md, word
+    rep = json.loads((out / "report.json").read_text())
+    sec = rep["scenarios"][0]
+    assert sec["tests"] == 50 and len(sec["evaluation"]) == 2
+    assert {c["planner"] for c in sec["cases"]} >= {"itd3-env1", "td3-env1"}
+    assert len([c for c in sec["cases"] if c["planner"] == "itd3-env1"]) == 7
+    pngs = sorted(out.glob("*.png"))
+    assert len(pngs) >= 8 and all(p.stat().st_size > 10_000 for p in pngs)
+    for fig in sec["figures"]:  # every figure the report links exists
+        assert (out / fig["path"]).is_file()
+        assert f"]({fig['path']})" in md
+    assert (out / "report.html").read_text().count("<img") == len(sec["figures"])
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # temporary folder gone
+
+
+def test_demo_missing_planners_clear_error(tmp_path, capsys, monkeypatch):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    make_policy(empty / "itd3-env1" / "policy", "env1")
+    rc = cli.main(["demo", "--planners", str(empty), "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "itd3-env2" in err and "missing" in err and "itd3-env1," not in err
+    assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "r").exists()
+    monkeypatch.setattr(policy, "shipped_names", lambda: [])
+    rc = cli.main(["demo", "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "itd3-env1, itd3-env2" in err
+
+
+@pytest.mark.skipif(not {"itd3-env1", "itd3-env2"} <= set(policy.shipped_names()), reason="no shipped planners yet")
+def test_demo_on_shipped_planners(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("PARAFOIL_NO_JAX_CACHE", "1")
+    rc = cli.main(["demo", "--tests", "50", "--out", str(tmp_path / "r"), "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    assert (tmp_path / "r" / "report.md").is_file()
