@@ -38,13 +38,15 @@ Public API
         simulator's landing point, landing error and outcome: the numbers to report.
     fly_actions(params, start, actions, ...) -> dict of numpy arrays: the simulator flight.
     geometric_guess(...) -> actions: the loiter-near-the-target guidance guess.
+    shifted(result, steps=1) -> (actions, warm): the plan and its multipliers shifted for a
+        replan `steps` decisions later: plan(..., guess=actions, warm=warm, altitude=z, ...).
     plan_cli_result(scenario, start, *, guess="geometric", policy_actions=None,
                     max_iter=300, fallback=True) -> dict
         for `parafoil-rl plan --planner ocp`: keys planner, scenario, start, landing_point
         [x, y], landing_error_m, outcome ("landed", "no_fly_zone", "out_of_area"),
         plan_time_s (guess + solve, solver build included on the first call), solve_time_s,
-        build_time_s, solver_status, iterations, guess, predicted_landing_error_m, and
-        trajectory: list of rows (t, x, y, z, heading, action) of the SIMULATOR flight (the
+        cpu_time_s (process CPU time of guess + solve), build_time_s, solver_status,
+        iterations, guess, predicted_landing_error_m, and trajectory: list of rows (t, x, y, z, heading, action) of the SIMULATOR flight (the
         action of a row is the one flown from that row's state; NaN on the landing row).
         With fallback=True a failed solve is retried from the other geometric guesses before
         OCPError is raised.
