@@ -45,6 +45,17 @@ ALGO_ORDER = ("itd3", "td3", "ddpg")
 CASE_BATCH = 8  # case starts are flown in batches of this size, so every scenario shares one compile
 
 
+def process_age() -> float | None:
+    """Seconds since this process started (Linux /proc; None elsewhere): the wall time a user
+    sees, Python and JAX start-up included."""
+    try:
+        start_ticks = int(Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()[19])
+        uptime = float(Path("/proc/uptime").read_text().split()[0])
+        return uptime - start_ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, AttributeError):
+        return None
+
+
 class Progress:
     def __init__(self, quiet: bool = False):
         self.t0 = time.perf_counter()
@@ -296,7 +307,7 @@ def _take(r: R.Rollout, i: slice) -> R.Rollout:
 
 def run_demo(out: str | Path = "parafoil-report", tests: int = 1000, seed: int = 123,
              planners_dir: str | Path | None = None, scenarios: list[str] | None = None, ocp: bool = False,
-             quiet: bool = False, command: str = "parafoil-rl demo") -> Path:
+             quiet: bool = False, command: str = "parafoil-rl demo", compile_cache: str | None = None) -> Path:
     if tests < 1:
         raise ValueError(f"--tests must be >= 1, got {tests}")
     log = Progress(quiet)
@@ -344,6 +355,9 @@ def run_demo(out: str | Path = "parafoil-report", tests: int = 1000, seed: int =
             if s["failure"]:
                 print(f"  failure case: {s['failure']['label']}")
         rep["wall_s"] = log.elapsed
+        rep["process_wall_s"] = process_age()
+        rep["cpu_s"] = time.process_time()
+        rep["compile_cache"] = compile_cache
         REP.write_report(tmp, rep)
         old = None
         if out.exists():
@@ -355,7 +369,9 @@ def run_demo(out: str | Path = "parafoil-report", tests: int = 1000, seed: int =
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
-    log(f"done in {log.elapsed:.1f} s")
+    age = process_age()
+    log(f"done in {log.elapsed:.1f} s" + (f" ({age:.1f} s since the process started, imports included; "
+                                          f"{time.process_time():.1f} s CPU)" if age else ""))
     print(f"report: {out / 'report.md'} (also report.html, report.json and {sum(len(s['figures']) for s in sections)} "
           f"PNG figures in {out}/)")
     return out
@@ -390,7 +406,7 @@ def enable_compile_cache() -> str | None:
 
 
 def run_cli(args) -> int:
-    enable_compile_cache()
+    cache = enable_compile_cache()
     cmd = "parafoil-rl " + " ".join(sys.argv[1:]) if sys.argv and "demo" in sys.argv else "parafoil-rl demo"
-    run_demo(args.out, args.tests, args.seed, args.planners, args.scenario, args.ocp, args.quiet, cmd)
+    run_demo(args.out, args.tests, args.seed, args.planners, args.scenario, args.ocp, args.quiet, cmd, cache)
     return 0
