@@ -182,3 +182,27 @@ def test_find_failure_prefers_avoidable_crash_then_worst_landing():
     assert f.start == (6.0, 7.0, 8.0)
     f = C.find_failure(outcome, err, starts)
     assert (f.kind, f.index) == ("crash", 1)
+
+
+def test_plan_ocp_same_output(tmp_path, capsys):
+    out = tmp_path / "ocp"
+    rc, stdout, err = _plan(["--scenario", "env1", "--start", "300", "300", "--heading", "45", "--planner", "ocp",
+                             "--out", str(out)], capsys)
+    assert rc == 0, err
+    data = json.loads((out / "trajectory.json").read_text())
+    assert data["planner"] == "ocp" and data["columns"] == ["t", "x", "y", "z", "heading", "action"]
+    assert data["outcome"] == "landed" and data["landing_error_m"] < 1.0  # simulator-checked
+    assert data["trajectory"][-1][1:3] == pytest.approx(data["landing_point"], abs=1e-4)
+    assert data["trajectory"][0][4] == pytest.approx(45.0, abs=1e-3)  # degrees in the files for both planners
+    assert "IPOPT" in stdout and (out / "plan.png").is_file()
+
+
+def test_plan_ocp_unavailable_is_a_clear_error(tmp_path, capsys, monkeypatch):
+    import sys
+
+    import parafoil_rl
+
+    monkeypatch.setitem(sys.modules, "parafoil_rl.ocp", None)  # import now raises ImportError
+    monkeypatch.delattr(parafoil_rl, "ocp", raising=False)
+    rc, _, err = _plan(["--start", "300", "300", "--planner", "ocp", "--out", str(tmp_path / "o")], capsys)
+    assert rc == 2 and "OCP planner not available" in err and len(err.strip().splitlines()) == 1

@@ -13,7 +13,7 @@ into --out (default ./plan-out): trajectory.csv and trajectory.json (rows t, x, 
 action: t in s, positions in m, heading in degrees CCW from +x in [0, 360), action the
 normalised turn command in [-1, 1] flown from that row's state, empty/null on the landing row),
 and plan.png (path, 3-D path, control input, yaw). The JSON also holds landing_point,
-landing_error_m, outcome, plan_time_s and what was timed. Files are replaced only once all three
+landing_error_m, outcome, plan_time_s (wall), cpu_time_s and what was timed. Files are replaced only once all three
 are written; on any error nothing is written.
 
 Time taken (plan_time_s): for a policy, the wall time of one full-trajectory rollout (every
@@ -88,13 +88,14 @@ def plan_policy(planner, scenario: Scenario, start) -> tuple[Flight, dict[str, A
     t0 = time.perf_counter()
     jax.block_until_ready(R.fly(planner.apply, planner.params, params, starts))  # compile (or cache hit)
     compile_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     result = jax.block_until_ready(R.fly(planner.apply, planner.params, params, starts))
-    plan_s = time.perf_counter() - t0
+    plan_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
     flight = flights_from_rollout(result)[0]
     n = len(flight.t) - 1
     timing = {
         "plan_time_s": plan_s,
+        "cpu_time_s": cpu_s,
         "compile_time_s": compile_s,
         "timed": f"one full-trajectory rollout of the policy ({n} decisions until the end of the flight, "
                  "batch of 1, jitted), after a JIT warm-up call; compile time reported separately",
@@ -121,6 +122,7 @@ def plan_ocp(scenario: Scenario, start, guess: str = "geometric", planner=None) 
                               label="ocp", heading_unit="rad")
     timing = {
         "plan_time_s": float(res["plan_time_s"]),
+        "cpu_time_s": res.get("cpu_time_s"),
         "solve_time_s": res.get("solve_time_s"),
         "build_time_s": res.get("build_time_s"),
         "solver_status": res.get("solver_status"),
@@ -178,12 +180,18 @@ def write_outputs(out_dir: str | Path, flight: Flight, result: dict, scenario: S
     try:
         (tmp / names[0]).write_text(trajectory_csv(flight))
         (tmp / names[1]).write_text(json.dumps(result, indent=1, allow_nan=False))
-        plot_case(flight, scenario, tmp / names[2], title=title, labels=[result["model"]])
+        plot_case(flight, scenario, tmp / names[2], title=title, labels=[_short(result["model"])])
         for n in names:
             os.replace(tmp / n, out / n)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return [out / n for n in names]
+
+
+def _short(model: str) -> str:
+    """A shipped name as it is; a path as its last two parts (for titles and legends)."""
+    parts = Path(model).parts
+    return model if len(parts) <= 2 else str(Path(*parts[-2:]))
 
 
 def configure_cli(p) -> None:
@@ -215,11 +223,12 @@ def run_cli(args) -> int:
         planner = load_for(model, scenario, args.any_scenario)
     if args.planner == "policy":
         flight, timing = plan_policy(planner, scenario, start)
-        label, source = model, planner.source
+        label, source = _short(model), planner.source
     else:
         flight, timing = plan_ocp(scenario, start, args.ocp_guess, planner)
         label, source = "ocp", f"parafoil_rl.ocp (guess: {timing.get('guess')})"
-    result = result_dict(flight, scenario, label, args.planner, heading, timing, source)
+    result = result_dict(flight, scenario, model if args.planner == "policy" else "ocp", args.planner, heading,
+                         timing, source)
     how = "" if args.heading is not None else " (toward the target)"
     title = f"{scenario.name}: start ({x:g}, {y:g}), heading {heading:g}°{how}, planner {label}"
     paths = write_outputs(args.out, flight, result, scenario, title)
@@ -237,6 +246,8 @@ def run_cli(args) -> int:
         extra = f"; JIT compile {timing['compile_time_s']:.2f} s not counted"
     elif timing.get("build_time_s"):
         extra = f"; includes {timing['build_time_s']:.2f} s solver build"
-    print(f"  plan time      {pt * 1e3:.2f} ms ({timing['timed'].split(';')[0]}{extra})")
+    cpu = timing.get("cpu_time_s")
+    cpu = f", {cpu * 1e3:.2f} ms CPU" if isinstance(cpu, float) else ""
+    print(f"  plan time      {pt * 1e3:.2f} ms wall{cpu} ({timing['timed'].split(';')[0]}{extra})")
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
