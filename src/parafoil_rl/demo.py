@@ -8,10 +8,15 @@ tests, the tables, and a report folder with figures.
 It loads every shipped planner (itd3-env1 and itd3-env2 are required; td3-*, ddpg-* and others
 are used when present), flies the paper's case starts (Figs 10-17 and Table 5; the start heading
 points at the target, rounded to a whole degree, since the paper gives none), evaluates --tests
-random starts per scenario with every planner (parafoil_rl.evaluate: the same starts for all),
-prints the tables, finds a failure case among the tests (an avoidable crash, else the worst
-landing), and writes report.md, report.html, report.json and the PNG figures into --out. The
-folder is replaced only when the report is complete.
+random starts per scenario with every planner (evaluate.py's procedure: the same starts for all,
+feasibility labels, metrics.aggregate CIs: the numbers `parafoil-rl evaluate` gives), prints the
+tables, finds a failure case among the tests (an avoidable crash, else the worst landing), and
+writes report.md, report.html, report.json and the PNG figures into --out. The case figures
+compare the planners with each other and with the geometric guidance law (guidance.py) when
+present. The folder is replaced only when the report is complete.
+
+Compiled JAX programs are kept in ~/.cache/parafoil-rl/jax, so a rerun compiles less
+(PARAFOIL_NO_JAX_CACHE=1 turns that off). The report states the wall time, JIT compile included.
 """
 
 from __future__ import annotations
