@@ -60,12 +60,13 @@ def vector_speed(params, n_envs, n_steps, repeats=3):
     actions = jax.random.uniform(jax.random.PRNGKey(1), (n_steps, n_envs), minval=-1.0, maxval=1.0)
     run = make_runner(params, n_steps)
     jax.block_until_ready(run(states, actions))  # compile
-    best = float("inf")
+    best, best_cpu = float("inf"), float("inf")
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         jax.block_until_ready(run(states, actions))
         best = min(best, time.perf_counter() - t0)
-    return n_envs * n_steps / best
+        best_cpu = min(best_cpu, time.process_time() - c0)
+    return n_envs * n_steps / best, n_envs * n_steps / best_cpu
 
 
 def gym_step_cost(scenario="env1", episodes=20):
@@ -75,17 +76,18 @@ def gym_step_cost(scenario="env1", episodes=20):
     rng = np.random.default_rng(0)
     env.reset(seed=0)
     env.step(np.zeros(1, np.float32))  # compile
-    total, n = 0.0, 0
+    total, total_cpu, n = 0.0, 0.0, 0
     for ep in range(episodes):
         env.reset(seed=ep)
         done = False
         while not done:
             a = rng.uniform(-0.3, 0.3, size=1).astype(np.float32)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             _, _, done, _, _ = env.step(a)
             total += time.perf_counter() - t0
+            total_cpu += time.process_time() - c0
             n += 1
-    return total / n * 1e6, n
+    return total / n * 1e6, total_cpu / n * 1e6, n
 
 
 def machine():
@@ -112,20 +114,21 @@ def main(argv=None):
     params = E.make_params(args.scenario)
     rows = []
     for n in (1, 1_000, 100_000):
-        sps = vector_speed(params, n, args.steps)
-        rows.append((n, sps))
-        print(f"{n:>7} envs: {sps:,.0f} steps/s", flush=True)
-    us, n_gym = gym_step_cost(args.scenario)
-    print(f"Gymnasium step: {us:.1f} us (mean over {n_gym} steps)")
+        sps, sps_cpu = vector_speed(params, n, args.steps)
+        rows.append((n, sps, sps_cpu))
+        print(f"{n:>7} envs: {sps:,.0f} steps/s wall, {sps_cpu:,.0f} steps per CPU-second", flush=True)
+    us, us_cpu, n_gym = gym_step_cost(args.scenario)
+    print(f"Gymnasium step: {us:.1f} us wall, {us_cpu:.1f} us CPU (mean over {n_gym} steps)")
     model, cores, affinity = machine()
     print(f"machine: {model}, {cores} cores ({affinity} usable by this process), jax {jax.__version__}")
     if args.write:
-        write_doc(rows, us, n_gym, model, cores, affinity, args)
+        write_doc(rows, us, us_cpu, n_gym, model, cores, affinity, args)
 
 
-def write_doc(rows, us, n_gym, model, cores, affinity, args):
+def write_doc(rows, us, us_cpu, n_gym, model, cores, affinity, args):
     path = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
-    table = "\n".join(f"| {n:,} | {sps:,.0f} | {sps / 1e6:.2f} M |" for n, sps in rows)
+    table = "\n".join(f"| {n:,} | {sps:,.0f} | {cpu:,.0f} |" for n, sps, cpu in rows)
+    load = os.getloadavg()[0]
     section = f"""## Environment
 
 Measured by `taskset -c 0 .venv/bin/python benchmarks/env_speed.py --write` (scenario
@@ -135,16 +138,32 @@ compiling).
 
 Machine: {model}, {cores} cores ({affinity} usable by the process; the run is pinned to one),
 jax {jax.__version__}, Python {platform.python_version()}. The machine was shared with other
-jobs while measuring, so the numbers are a lower bound.
+jobs while measuring (load average {load:.1f} on {cores} cores), so the wall-clock rates are
+a lower bound; the per-CPU-second rates (`time.process_time`, one XLA thread) estimate what
+the single core delivers when it is not time-sliced.
 
-| parallel envs | env steps/s (one core) | |
+| parallel envs | env steps/s (wall) | env steps per CPU-second |
 |---:|---:|---:|
 {table}
 
-One Gymnasium `ParafoilEnv.step`: **{us:.0f} µs** (mean over {n_gym} steps of full episodes:
-one jitted dispatch with the state packed in one float32 vector, plus the host copy).
+One Gymnasium `ParafoilEnv.step`: **{us:.0f} µs wall, {us_cpu:.0f} µs CPU** (mean over {n_gym}
+steps of full episodes: one jitted dispatch with the state packed in one float32 vector,
+plus the host copy).
 
-Target: > 10^7 vectorised steps/s on one core.
+Target: > 10^7 vectorised steps/s on one core: **not reached** (about 3-4.5 x 10^6 per
+CPU-second here). Where the time goes (`vmap` over 10^5 states, measured on the same busy
+machine): the first version ran at ~0.7 x 10^6 steps/s. XLA's loop fusion recomputed every
+shared sin/cos/sqrt in each consumer (the crash check's 9 sub-points, each of the
+observation's outputs), and the observation's batched `argsort` is slow on CPU. Generating
+the sub-points by rotation recurrences in a `fori_loop` (which makes XLA materialise the
+shared terms) and replacing the sort by an insertion into sorted slots gave ~2.5-4x, with
+bit-identical results (tests pin both against the reference formulation). What remains:
+the crash check (8 chords x 4 zones with an exact point-to-segment distance, ~1.2 x 10^7/s
+alone) and the observation (34 outputs written batch-major, ~6 x 10^6/s alone; merely
+stacking 32 trivial (N,) arrays into (N, 32) runs at ~2.5 x 10^7/s). Next steps if it
+matters: a cheaper exact zone test (under `vmap` every env pays for every chord and zone,
+so skipping far zones needs a different formulation, e.g. the arc's closest approach in
+closed form when there is no wind), and a feature-major observation layout.
 """
     text = path.read_text(encoding="utf-8") if path.exists() else "# Benchmarks\n\n"
     if "## Environment" in text:

@@ -95,18 +95,19 @@ STAGE1_CHUNK = 1024  # starts per call of the cheap stage (fixed shapes: one com
 STAGE2_CHUNK = 64  # starts per call of the full family (64 x 804 manoeuvres)
 
 
-def unavoidable(starts, params: E.EnvParams) -> np.ndarray:
+def unavoidable(starts, params: E.EnvParams, final_circles: int = 1) -> np.ndarray:
     """(N,) bool: True where no manoeuvre of the family avoids a crash from the (N, 3) starts
     (x, y, heading_rad), at the scenario's altitude. Starts inside a zone or outside the area
     are unavoidable (the first step already crashes).
 
     Calls are padded to fixed chunk sizes, so each stage compiles once (per vehicle turn
-    rate); the scenario's numbers are traced, so env1 and env2 share the compiled code."""
+    rate); the scenario's numbers are traced, so env1 and env2 share the compiled code.
+    `final_circles` > 1 lengthens the survival horizon (a sensitivity check for wind)."""
     starts = np.asarray(starts, np.float32).reshape(-1, 3)
     n = starts.shape[0]
     if n == 0:
         return np.zeros(0, bool)
-    tc = circle_steps(params)
+    tc = circle_steps(params) * int(final_circles)
     result = np.ones(n, bool)
 
     def run(idx, man, per):
@@ -219,6 +220,10 @@ def main(argv=None) -> int:
             print(f"  random search (4096 seqs x 60 s) escapes from {int(esc.sum())}/{un.size} starts labelled unavoidable", flush=True)
             if esc.any():
                 print("  disagreements:", st[un][esc].round(2).tolist())
+            long = unavoidable(st, params, final_circles=3)
+            changed = int((long & ~lab).sum())
+            print(f"  horizon x3 final circles: {int(long.sum())} unavoidable ({changed} more than with one circle, "
+                  f"{int((~long & lab).sum())} fewer)", flush=True)
     return 0
 
 
