@@ -22,10 +22,8 @@ import numpy as np
 from .model import (
     VehicleParams,
     applied_turn_rate,
-    path_points,
-    points_leave_area,
+    path_crash_check,
     propagate,
-    segments_hit_circles,
     step_duration,
 )
 from .reward import distance_to_target, glide_mismatch, shaping_reward, terminal_reward
@@ -39,10 +37,10 @@ N_SUBSTEPS = 8  # chords per step for the crash check (see model.path_points)
 N_ZONE_OBS = 4  # nearest no-fly zones in the observation; fewer are padded, more are ignored
 OBS_SCALE = 500.0  # m; fixed, so a metre means the same to a policy in every scenario
 FINE_SCALE = 25.0  # m; tanh(./25) features resolve the last metres of the approach
-OBS_SIZE = 16 + 3 * N_ZONE_OBS + 4
+OBS_SIZE = 18 + 3 * N_ZONE_OBS + 4
 OBS_NAMES = (
     ["target_dx", "target_dy", "target_forward", "target_left", "target_distance",
-     "target_forward_fine", "target_left_fine", "glide_distance", "glide_mismatch",
+     "target_forward_fine", "target_left_fine", "target_bearing_cos", "target_bearing_sin", "glide_distance", "glide_mismatch",
      "glide_mismatch_fine", "heading_cos", "heading_sin", "previous_action",
      "turn_rate", "wind_x", "wind_y"]
     + [f"zone{i}_{k}" for i in range(N_ZONE_OBS) for k in ("forward", "left", "clearance")]
@@ -185,9 +183,10 @@ def step(key, state: EnvState, action, params: EnvParams):
 
     x1, y1, z1, phi1 = propagate(state.x, state.y, state.z, state.heading, rate, h, params.wind, vehicle)
     z1 = jnp.where(landed, 0.0, z1)
-    points = path_points(state.x, state.y, state.heading, rate, h, params.wind, vehicle, N_SUBSTEPS)
-    hit_zone = segments_hit_circles(points, params.zones[:, :2], params.zones[:, 2])
-    left_area = points_leave_area(points, params.area)
+    # Same test as segments_hit_circles / points_leave_area on path_points(..., N_SUBSTEPS),
+    # unrolled for speed (see model.path_crash_check).
+    hit_zone, left_area = path_crash_check(state.x, state.y, state.heading, rate, h, params.wind, vehicle,
+                                           params.zones, params.area, N_SUBSTEPS)
     crashed = hit_zone | left_area
 
     d_now = jnp.abs(_mismatch(state.x, state.y, state.z, params))
@@ -229,32 +228,62 @@ def info(state: EnvState) -> dict:
 # Observation
 
 
+def _nearest_zones(x, y, c, s, zones_xyr, passthrough=()):
+    """(forward, left, clearance) / OBS_SCALE of the N_ZONE_OBS zones with the least clearance,
+    and the values of `passthrough` (a tuple of arrays shaped like x) unchanged.
+
+    Equivalent to a stable argsort of the clearances (ties keep zone order), written as an
+    insertion into N_ZONE_OBS sorted slots inside a `fori_loop` over the zones: under `vmap`
+    it is elementwise over the batch (a batched sort is slow on CPU), and the loop makes XLA
+    materialise the shared terms (c, s, passthrough) once: without it XLA's loop fusion
+    recomputes every shared subexpression (cos, sin, sqrt) in each of the outputs.
+    Padding zones (radius <= 0) get clearance 2 * OBS_SCALE and zero forward/left.
+    """
+    L = OBS_SCALE
+    inf = jnp.full(jnp.shape(x), jnp.inf, jnp.float32)
+    zero = jnp.zeros(jnp.shape(x), jnp.float32)
+
+    def body(i, carry):
+        c, s, slots, extra = carry
+        zx, zy, zr = zones_xyr[i, 0] - x, zones_xyr[i, 1] - y, zones_xyr[i, 2]
+        active = zr > 0
+        item = (jnp.where(active, jnp.sqrt(zx**2 + zy**2) - zr, 2.0 * L),
+                jnp.where(active, zx * c + zy * s, 0.0), jnp.where(active, -zx * s + zy * c, 0.0))
+        new = []
+        for slot in slots:  # one bubble pass: stable insertion (an equal clearance goes after)
+            swap = item[0] < slot[0]
+            new.append(tuple(jnp.where(swap, a, b) for a, b in zip(item, slot)))
+            item = tuple(jnp.where(swap, b, a) for a, b in zip(item, slot))
+        return c, s, tuple(new), extra
+
+    one = zero + 1.0
+    c, s, slots, extra = jax.lax.fori_loop(
+        0, zones_xyr.shape[0], body,
+        (c * one, s * one, tuple((inf, zero, zero) for _ in range(N_ZONE_OBS)), tuple(v * one for v in passthrough)))
+    feats = [v / L for cl, f, l in slots for v in (f, l, cl)]
+    return feats, c, s, extra
+
+
 def observation(state: EnvState, params: EnvParams):
     """The policy's input (OBS_SIZE floats; docs/design.md lists each with its scaling)."""
     L = OBS_SCALE
     v = params.vehicle
     c, s = jnp.cos(state.heading), jnp.sin(state.heading)
     dx, dy = params.target[0] - state.x, params.target[1] - state.y
-    fwd, left = dx * c + dy * s, -dx * s + dy * c
     dist = jnp.sqrt(dx**2 + dy**2)
     mismatch = _mismatch(state.x, state.y, state.z, params)
+    zones, c, s, (dist, mismatch) = _nearest_zones(state.x, state.y, c, s, params.zones, (dist, mismatch))
+    fwd, left = dx * c + dy * s, -dx * s + dy * c
     glide = mismatch + dist
 
-    zx, zy, zr = params.zones[:, 0] - state.x, params.zones[:, 1] - state.y, params.zones[:, 2]
-    active = zr > 0
-    clearance = jnp.where(active, jnp.sqrt(zx**2 + zy**2) - zr, 2.0 * L)
-    order = jnp.argsort(clearance)[:N_ZONE_OBS]
-    zf = jnp.where(active, zx * c + zy * s, 0.0)[order]
-    zl = jnp.where(active, -zx * s + zy * c, 0.0)[order]
-    zones = jnp.stack([zf / L, zl / L, clearance[order] / L], axis=-1).reshape(-1)
-
     a = params.area
-    edges = jnp.stack([state.x - a[0], a[1] - state.x, state.y - a[2], a[3] - state.y]) / L
-    head = jnp.stack([
+    edges = [(state.x - a[0]) / L, (a[1] - state.x) / L, (state.y - a[2]) / L, (a[3] - state.y) / L]
+    head = [
         dx / L, dy / L, fwd / L, left / L, dist / L,
         jnp.tanh(fwd / FINE_SCALE), jnp.tanh(left / FINE_SCALE),
+        fwd / jnp.maximum(dist, 1e-3), left / jnp.maximum(dist, 1e-3),
         glide / L, mismatch / L, jnp.tanh(mismatch / FINE_SCALE),
         c, s, state.prev_action, state.turn_rate / v.max_turn_rate,
         params.wind[0] / v.airspeed, params.wind[1] / v.airspeed,
-    ])
-    return jnp.concatenate([head, zones, edges]).astype(jnp.float32)
+    ]
+    return jnp.stack([jnp.asarray(f, jnp.float32) * jnp.ones_like(state.x) for f in head + zones + edges])

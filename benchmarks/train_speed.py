@@ -1,0 +1,162 @@
+"""Training speed: steps/s of our compiled learner per algorithm, against Stable-Baselines3 TD3.
+
+    taskset -c 0 python benchmarks/train_speed.py [--steps 20000] [--sb3-steps 5000] [--json out.json]
+
+Pinned to one XLA thread (the flags below are set before JAX is imported); run it under
+`taskset -c 0` so that torch (SB3) and XLA both get exactly one core. What is measured:
+
+- ours: env steps/s of `train.make_train`'s compiled chunk (acting, ITD3 preview, buffer,
+  one update per step), after compilation, for ddpg / td3 / itd3 with the shipped configs;
+- the cost of one TD3 update alone (the same update function, batch 256), and its arithmetic
+  bound: flops per update over the core's measured float32 matmul throughput;
+- SB3: `stable_baselines3.TD3` on our Gymnasium env (`parafoil_rl/Env1-v0`) with the same
+  widths, batch, learning rates, gamma, tau, delay and noise, train_freq 1, gradient_steps 1,
+  torch.set_num_threads(1); steps/s after its warm-up. Needs the `[sb3]` extra.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import subprocess  # noqa: E402
+import time  # noqa: E402
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from parafoil_rl import agents as A  # noqa: E402
+from parafoil_rl import env as E  # noqa: E402
+from parafoil_rl import replay as RB  # noqa: E402
+from parafoil_rl import train as T  # noqa: E402
+
+
+def cpu_name() -> str:
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
+        for line in out.splitlines():
+            if line.startswith("Model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def ours(algo: str, steps: int, chunk: int = 4096) -> float:
+    params = E.make_params("env1")
+    cfg = A.load_config(algo, {"warmup_steps": 1000, "episodes": 10**6})
+    init, run = T.make_train(cfg, params, chunk)
+    state = init(jax.random.PRNGKey(0))
+    state, _ = run(state)  # compile, and fill past the warm-up
+    jax.block_until_ready(state)
+    n = max(1, steps // chunk)
+    t = time.perf_counter()
+    for _ in range(n):
+        state, _ = run(state)
+    jax.block_until_ready(state)
+    return n * chunk / (time.perf_counter() - t)
+
+
+def update_cost(reps: int = 2000) -> tuple[float, float]:
+    """Seconds per TD3 update (critic every call, actor every 3rd), and flops per update."""
+    cfg = A.load_config("td3")
+    learner = A.init_learner(jax.random.PRNGKey(0), cfg, E.OBS_SIZE)
+    buf = RB.init_buffer(10_000, E.OBS_SIZE)
+    buf = buf._replace(size=jnp.int32(10_000), obs=jax.random.normal(jax.random.PRNGKey(1), buf.obs.shape),
+                       next_obs=jax.random.normal(jax.random.PRNGKey(2), buf.obs.shape))
+
+    @jax.jit
+    def many(learner, key):
+        def body(l, k):
+            ks, ku = jax.random.split(k)
+            return A.update(ku, l, RB.sample(ks, buf, cfg.batch_size), cfg)[0], None
+        return jax.lax.scan(body, learner, jax.random.split(key, reps))[0]
+
+    jax.block_until_ready(many(learner, jax.random.PRNGKey(3)))
+    t = time.perf_counter()
+    jax.block_until_ready(many(learner, jax.random.PRNGKey(4)))
+    per = (time.perf_counter() - t) / reps
+    # Flops: a dense layer (B x i) @ (i x o) is 2 B i o forward; backward costs 2x forward.
+    o, h, b = E.OBS_SIZE, cfg.hidden, cfg.batch_size
+    def net(i):
+        dims = (i, *h, 1)
+        return sum(2 * b * x * y for x, y in zip(dims[:-1], dims[1:]))
+    actor_f, critic_f = net(o), net(o + 1)
+    critic_update = 2 * critic_f * 3 + actor_f + 2 * critic_f  # 2 critics fwd+bwd, target actor, 2 target critics
+    actor_update = (actor_f + critic_f) * 3  # actor through critic 1, fwd+bwd
+    flops = critic_update + actor_update / cfg.policy_delay
+    return per, flops
+
+
+def matmul_throughput(n: int = 256, reps: int = 200) -> float:
+    a = jax.random.normal(jax.random.PRNGKey(0), (n, n))
+    f = jax.jit(lambda a: jax.lax.fori_loop(0, reps, lambda i, x: jnp.tanh(x @ a), a))
+    jax.block_until_ready(f(a))
+    t = time.perf_counter()
+    jax.block_until_ready(f(a))
+    return 2 * n**3 * reps / (time.perf_counter() - t)
+
+
+def sb3(steps: int) -> float | None:
+    try:
+        import torch
+        from stable_baselines3 import TD3
+        from stable_baselines3.common.noise import NormalActionNoise
+    except ImportError:
+        return None
+    import gymnasium as gym
+
+    import parafoil_rl  # noqa: F401  (registers the env ids)
+
+    torch.set_num_threads(1)
+    cfg = A.load_config("td3")
+    env = gym.make("parafoil_rl/Env1-v0")
+    model = TD3("MlpPolicy", env, learning_rate=cfg.actor_lr, buffer_size=cfg.buffer_size, learning_starts=1000,
+                batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma, train_freq=1, gradient_steps=1,
+                action_noise=NormalActionNoise(np.zeros(1), cfg.exploration_std * np.ones(1)),
+                policy_delay=cfg.policy_delay, target_policy_noise=cfg.target_noise,
+                target_noise_clip=cfg.target_noise_clip, policy_kwargs={"net_arch": list(cfg.hidden)},
+                device="cpu", seed=0, verbose=0)
+    model.learn(total_timesteps=1500)  # warm-up and first updates
+    t = time.perf_counter()
+    model.learn(total_timesteps=steps, reset_num_timesteps=False)
+    return steps / (time.perf_counter() - t)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--steps", type=int, default=40_000)
+    ap.add_argument("--sb3-steps", type=int, default=5_000)
+    ap.add_argument("--json")
+    args = ap.parse_args()
+    res: dict = {"cpu": cpu_name(), "jax": jax.__version__, "affinity": sorted(os.sched_getaffinity(0))}
+    for algo in ("ddpg", "td3", "itd3"):
+        res[f"{algo}_steps_per_s"] = ours(algo, args.steps)
+        print(f"ours {algo}: {res[f'{algo}_steps_per_s']:,.0f} env steps/s (1 update per step)", flush=True)
+    per, flops = update_cost()
+    thr = matmul_throughput()
+    res.update(td3_update_ms=per * 1e3, td3_update_mflop=flops / 1e6, matmul_gflops=thr / 1e9,
+               update_bound_ms=flops / thr * 1e3)
+    print(f"TD3 update alone: {per * 1e3:.3f} ms; {flops / 1e6:.1f} MFLOP at {thr / 1e9:.1f} GFLOP/s "
+          f"-> bound {flops / thr * 1e3:.3f} ms ({flops / thr / per:.0%} of the bound reached)", flush=True)
+    s = sb3(args.sb3_steps)
+    res["sb3_td3_steps_per_s"] = s
+    if s:
+        print(f"SB3 TD3: {s:,.0f} env steps/s; ours TD3 / SB3 = {res['td3_steps_per_s'] / s:.1f}x")
+    else:
+        print("SB3 not installed (pip install -e '.[sb3]'): comparison skipped")
+    eps = 3000 * 136 / res["itd3_steps_per_s"]
+    print(f"a 3000-episode ITD3 run (at most 408k steps) takes at most {eps / 60:.1f} min at this rate")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(res, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

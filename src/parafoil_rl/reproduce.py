@@ -1,0 +1,335 @@
+"""Regenerate the paper comparison from scratch: training, evaluation, tables and figures.
+
+    parafoil-rl reproduce            # full: 3000 episodes; ITD3/TD3 x 5 seeds, DDPG x 3, both scenarios,
+                                     # plus the exploration ablation on env1; hours of CPU
+    parafoil-rl reproduce --quick    # the same pipeline on a small budget, minutes: checks the plumbing
+
+Each training group runs its seeds as parallel processes (train.train_seeds). Finished seeds are
+skipped and interrupted ones resumed, so the command can be rerun after a stop. Every model is
+scored on the same `--tests` random starts (seed 123); the best seed of each group is picked on
+a separate validation set (seed 7), never on the test starts. Outputs:
+
+    OUT/eval/GROUP.json       per-group evaluation (per seed and aggregated, 95% CIs)
+    OUT/logs/GROUP/seed_N/    episodes.csv, config.json, train_summary.json of every run
+    OUT/results.md            Tables 3-5 and the ablation, beside the paper's numbers
+    OUT/figures/*.png         Figs 8-24 (training starts, reward curves, cases, failure case)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import agents as A
+from . import env as E
+from . import metrics as M
+from .scenario import load_scenario
+
+PAPER = {  # Tables 3 and 4: LR10, LR20, LR50, crash, mean error (m); 100 tests, one training run
+    "env1": {"ddpg": (0.01, 0.19, 0.63, 0.20, 33.8), "td3": (0.17, 0.74, 0.92, 0.13, 16.6),
+             "itd3": (0.89, 0.92, 0.93, 0.05, 5.7)},
+    "env2": {"ddpg": (0.05, 0.41, 0.60, 0.33, 37.7), "td3": (0.08, 0.48, 0.82, 0.15, 21.8),
+             "itd3": (0.76, 0.91, 0.94, 0.04, 6.4)},
+}
+VALIDATION_SEED, VALIDATION_TESTS = 7, 500
+TEST_SEED = 123
+
+
+@dataclass(frozen=True)
+class Group:
+    name: str
+    algo: str
+    scenario: str
+    seeds: tuple[int, ...]
+    overrides: dict[str, Any] = field(default_factory=dict)
+    label: str = ""
+
+
+def plan_groups(quick: bool) -> list[Group]:
+    n5, n3 = ((0, 1), (0,)) if quick else ((0, 1, 2, 3, 4), (0, 1, 2))
+    groups = []
+    for sc in ("env1", "env2"):
+        groups += [Group(f"itd3-{sc}", "itd3", sc, n5, label="ITD3"),
+                   Group(f"td3-{sc}", "td3", sc, n5, label="TD3"),
+                   Group(f"ddpg-{sc}", "ddpg", sc, n3, label="DDPG")]
+    abl_seeds = (0,) if quick else (0, 1, 2)
+    for std in ((0.4, 2.0) if quick else (0.4, 1.0, 2.0)):
+        groups.append(Group(f"td3-std{std:g}-env1", "td3", "env1", abl_seeds, {"exploration_std": std},
+                            label=f"TD3, fixed std {std:g}"))
+    return groups
+
+
+def _train_group(g: Group, runs: Path, episodes: int | None, workers: int, extra: dict[str, Any]) -> None:
+    from .train import train_seeds
+
+    todo = [s for s in g.seeds if not (runs / g.name / f"seed_{s}" / "train_summary.json").exists()]
+    if not todo:
+        print(f"[train] {g.name}: all {len(g.seeds)} seeds done", flush=True)
+        return
+    overrides = {**g.overrides, **extra}
+    sets = [f"{k}={json.dumps(v) if not isinstance(v, str) else v}" for k, v in overrides.items()]
+    fresh = [s for s in todo if not (runs / g.name / f"seed_{s}" / "checkpoint" / "state.json").exists()]
+    resumed = [s for s in todo if s not in fresh]
+    for s in resumed:  # interrupted runs continue from their last checkpoint
+        from .cli import main as cli_main
+
+        print(f"[train] {g.name}: resuming seed {s}", flush=True)
+        if cli_main(["train", "--resume", str(runs / g.name / f"seed_{s}"), "--no-progress"]) != 0:
+            raise RuntimeError(f"resuming {g.name} seed {s} failed")
+    if fresh:
+        args = argparse.Namespace(seeds=fresh, workers=workers, overrides=sets, episodes=episodes, config=None,
+                                  checkpoint_every=500, no_progress=False)
+        base = A.load_config(g.algo, {**overrides, **({"episodes": episodes} if episodes else {})})
+        from .train import train_seeds
+
+        if train_seeds(args, base, load_scenario(g.scenario), runs / g.name) != 0:
+            raise RuntimeError(f"training {g.name} failed for some seed (see its train.log)")
+
+
+def _evaluate_group(g: Group, runs: Path, tests: int) -> dict[str, Any]:
+    from .evaluate import evaluate
+
+    scenario = load_scenario(g.scenario)
+    models = [str(runs / g.name / f"seed_{s}") for s in g.seeds]
+    result = evaluate(models, scenario, tests, TEST_SEED)
+    val = evaluate(models, scenario, min(VALIDATION_TESTS, tests), VALIDATION_SEED)
+    # Best seed on the validation starts: fewest avoidable crashes, then most LR10, then lowest error.
+    score = [(-m["avoidable_crash_rate"], m["lr10"], -np.nan_to_num(m["mean_landing_error_m"], nan=1e9))
+             for m in val["per_model"]]
+    best = max(range(len(models)), key=lambda i: score[i])
+    result["best_seed"] = g.seeds[best]
+    result["best_model"] = models[best]
+    result["validation"] = {"seed": VALIDATION_SEED, "tests": val["tests"], "per_model": val["per_model"]}
+    result["group"] = {"name": g.name, "algo": g.algo, "seeds": list(g.seeds), "overrides": g.overrides,
+                       "label": g.label}
+    return result
+
+
+def _copy_logs(g: Group, runs: Path, out: Path) -> None:
+    for s in g.seeds:
+        src, dst = runs / g.name / f"seed_{s}", out / "logs" / g.name / f"seed_{s}"
+        dst.mkdir(parents=True, exist_ok=True)
+        for name in ("episodes.csv", "config.json", "train_summary.json"):
+            if (src / name).exists():
+                shutil.copy2(src / name, dst / name)
+
+
+def _cell(agg: dict, key: str, percent: bool) -> str:
+    return M._fmt(agg[key], percent)
+
+
+def write_results(out: Path, results: dict[str, dict], groups: list[Group], runs: Path, quick: bool,
+                  command: str, commit: str) -> Path:
+    lines = [
+        "# Results" + (" (quick pipeline check: NOT the paper budget)" if quick else ""),
+        "",
+        f"Produced by `{command}` at commit `{commit}`. Each cell: mean over training seeds with a 95%",
+        f"hierarchical bootstrap CI (seeds, then tests), from {next(iter(results.values()))['tests']} test starts",
+        f"per model (seed {TEST_SEED}); every model flies the same starts. Crash rates are split into",
+        "avoidable / unavoidable starts (docs/design.md, 'Unavoidable starts'). The paper's numbers are",
+        "one training run scored on 100 tests.",
+        "",
+    ]
+    for sc, table in (("env1", "Table 3"), ("env2", "Table 4")):
+        lines += [f"## {table}: {sc}", "",
+                  "| algorithm | seeds | LR10 | LR20 | LR50 | crash (avoidable / unavoidable) | mean error | paper LR10 / LR20 / LR50 / crash / error |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for algo in ("ddpg", "td3", "itd3"):
+            r = results.get(f"{algo}-{sc}")
+            if r is None:
+                continue
+            agg = r["aggregate"]
+            p = PAPER[sc][algo]
+            crash = f"{_cell(agg, 'crash_rate', True)} ({_cell(agg, 'avoidable_crash_rate', True)} / {_cell(agg, 'unavoidable_crash_rate', True)})"
+            lines.append(
+                f"| {algo.upper()} | {len(r['models'])} | {_cell(agg, 'lr10', True)} | {_cell(agg, 'lr20', True)} | "
+                f"{_cell(agg, 'lr50', True)} | {crash} | {_cell(agg, 'mean_landing_error_m', False)} | "
+                f"{p[0]:.0%} / {p[1]:.0%} / {p[2]:.0%} / {p[3]:.0%} / {p[4]} m |")
+        lines.append("")
+        lines.append("Per seed (LR10, mean error, avoidable crash):")
+        lines.append("")
+        for algo in ("ddpg", "td3", "itd3"):
+            r = results.get(f"{algo}-{sc}")
+            if r is None:
+                continue
+            per = ", ".join(f"seed {s}: {m['lr10']:.1%}, {m['mean_landing_error_m']:.1f} m, {m['avoidable_crash_rate']:.1%}"
+                            for s, m in zip(r["group"]["seeds"], r["per_model"]))
+            lines.append(f"- {algo.upper()}: {per}")
+        lines.append("")
+    abl = [g for g in groups if g.name.startswith("td3-std")]
+    if abl:
+        lines += ["## Ablation: fixed exploration std against ITD3's reward-set std (env1)", "",
+                  "| exploration | seeds | LR10 | LR20 | LR50 | crash (avoidable / unavoidable) | mean error |",
+                  "|---|---|---|---|---|---|---|"]
+        rows = [("TD3, fixed std 0.1", "td3-env1")] + [(g.label, g.name) for g in abl] + [("ITD3 (eq. 12 + decay)", "itd3-env1")]
+        for label, name in rows:
+            r = results.get(name)
+            if r is None:
+                continue
+            agg = r["aggregate"]
+            crash = f"{_cell(agg, 'crash_rate', True)} ({_cell(agg, 'avoidable_crash_rate', True)} / {_cell(agg, 'unavoidable_crash_rate', True)})"
+            lines.append(f"| {label} | {len(r['models'])} | {_cell(agg, 'lr10', True)} | {_cell(agg, 'lr20', True)} | "
+                         f"{_cell(agg, 'lr50', True)} | {crash} | {_cell(agg, 'mean_landing_error_m', False)} |")
+        lines.append("")
+    path = out / "results.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def make_figures(out: Path, results: dict[str, dict], runs: Path) -> list[Path]:
+    """Figs 8-24 from the runs and the best seed of each group."""
+    from . import cases as C
+    from . import plots as P
+    from .policy import load_planner
+
+    fig_dir = out / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    made: list[Path] = []
+    for sc in ("env1", "env2"):
+        scenario = load_scenario(sc)
+        params = E.make_params(scenario)
+        # Fig. 8: training starts of the best ITD3 seed.
+        if f"itd3-{sc}" in results:
+            best = Path(results[f"itd3-{sc}"]["best_model"])
+            rows = np.genfromtxt(best / "episodes.csv", delimiter=",", names=True)
+            made.append(P.plot_training_starts(np.stack([rows["start_x"], rows["start_y"]], -1), scenario,
+                                               fig_dir / f"fig08-training-starts-{sc}.png",
+                                               title=f"{sc}: starts of {len(rows)} training episodes (ITD3 seed {results[f'itd3-{sc}']['best_seed']})"))
+        # Fig. 9: reward curves over seeds.
+        curves = {r["group"]["label"]: r["models"] for k, r in results.items()
+                  if k in (f"ddpg-{sc}", f"td3-{sc}", f"itd3-{sc}")}
+        if curves:
+            made.append(P.plot_reward_curves(curves, fig_dir / f"fig09-reward-{sc}.png",
+                                             title=f"{sc}: mean episode return over seeds (band: 95% CI)"))
+        planners = {algo: load_planner(results[f"{algo}-{sc}"]["best_model"], scenario)
+                    for algo in ("ddpg", "td3", "itd3") if f"{algo}-{sc}" in results}
+        if "itd3" in planners:
+            for case in C.paper_cases(scenario, "figures"):
+                flight = C.fly_cases(planners["itd3"], params, [case], label="ITD3")[0]
+                tag = case.source.replace(". ", "").lower()
+                made.append(P.plot_case(flight, scenario, fig_dir / f"{tag}-itd3-{sc}.png",
+                                        title=f"ITD3, {sc}, {case.label}"))
+        for i, case in enumerate(C.paper_cases(scenario, "table5")):
+            flights = [C.fly_cases(p, params, [case], label=a.upper())[0] for a, p in planners.items()]
+            made.append(P.plot_case(flights, scenario, fig_dir / f"table5-case{i + 1}-{sc}.png",
+                                    title=f"{sc}, {case.label}", labels=[a.upper() for a in planners]))
+        if "itd3" in planners:
+            from .evaluate import test_starts
+            from .feasibility import unavoidable
+
+            starts = test_starts(params, 1000, TEST_SEED)
+            labels = unavoidable(starts, params)
+            fl = C.fly_starts(planners["itd3"].apply, planners["itd3"].params, params, starts, label="ITD3")
+            outcome = np.array([f.outcome_code for f in fl]) if hasattr(fl[0], "outcome_code") else None
+            if outcome is not None:
+                err = np.array([f.landing_error for f in fl], dtype=float)
+                fail = C.find_failure(outcome, err, starts, labels)
+                flight = C.fly_starts(planners["itd3"].apply, planners["itd3"].params, params,
+                                      np.asarray([fail.start]), label="ITD3")[0]
+                made.append(P.plot_case(flight, scenario, fig_dir / f"failure-itd3-{sc}.png",
+                                        title=f"ITD3 failure case, {sc}: {fail.reason}"))
+    return made
+
+
+def ship(results: dict[str, dict], dest_root: Path, command: str, commit: str) -> list[str]:
+    """Copy the best seed of each algorithm and scenario into the package's planners folder."""
+    from . import checkpoint as ckpt
+
+    shipped = []
+    for name, r in results.items():
+        if name.startswith("td3-std"):
+            continue
+        src = Path(r["best_model"]) / "policy"
+        dest = dest_root / name
+        dest.mkdir(parents=True, exist_ok=True)
+        manifest = ckpt.read_manifest(src)
+        arrays = np.load(src.with_suffix(".npz"), allow_pickle=False)
+        tree = [arrays[k] for k in manifest["arrays"]]
+        keys = manifest.pop("arrays")
+        manifest.pop("sha256")
+        manifest.update({
+            "shipped_name": name, "command": command, "commit": commit,
+            "trained_by": f"parafoil-rl train --algo {r['group']['algo']} --scenario {name.split('-')[-1]} "
+                          f"--seed {r['best_seed']}" + "".join(f" --set {k}={v}" for k, v in r["group"]["overrides"].items()),
+            "selected_on": f"validation starts seed {VALIDATION_SEED}, {r['validation']['tests']} tests",
+            "metrics": {k: r["per_model"][r["group"]["seeds"].index(r["best_seed"])][k] for k in M.METRICS},
+            "metrics_tests": r["tests"], "metrics_seed": TEST_SEED,
+        })
+        # Rebuild the actor structure by key order (keys look like "[0]['b']").
+        n_layers = len({k.split("]")[0] for k in keys})
+        actor = [{"w": None, "b": None} for _ in range(n_layers)]
+        for k, v in zip(keys, tree):
+            layer, leaf = int(k[1:k.index("]")]), k.split("'")[1]
+            actor[layer][leaf] = v
+        ckpt.save(dest / "policy", actor, manifest)
+        shipped.append(name)
+    return shipped
+
+
+def configure_cli(p) -> None:
+    p.add_argument("--quick", action="store_true", help="small budget (60 episodes, fewer seeds, 200 tests)")
+    p.add_argument("--out", default=None, help="output folder (default results/ or results-quick/)")
+    p.add_argument("--runs", default=None, help="where training runs go (default runs/reproduce[-quick])")
+    p.add_argument("--tests", type=int, default=None, help="test starts per model (default 1000; quick 200)")
+    p.add_argument("--episodes", type=int, default=None, help="override the training budget of every group")
+    p.add_argument("--workers", type=int, default=None, help="parallel training processes (default: cores)")
+    p.add_argument("--only", nargs="+", metavar="GROUP", help="only these groups (e.g. itd3-env1 td3-std0.4-env1)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="config override applied to every group (recorded in the results)")
+    p.add_argument("--skip-train", action="store_true", help="evaluate and plot existing runs only")
+    p.add_argument("--ship", metavar="DIR", help="also copy the best seed of each group into DIR/NAME/policy.*")
+
+
+def run_cli(args) -> int:
+    from .train import git_commit, parse_overrides
+
+    quick = args.quick
+    out = Path(args.out or ("results-quick" if quick else "results"))
+    runs = Path(args.runs or ("runs/reproduce-quick" if quick else "runs/reproduce"))
+    tests = args.tests or (200 if quick else 1000)
+    episodes = args.episodes or (60 if quick else None)
+    extra = parse_overrides(args.overrides)
+    if quick:
+        extra = {"warmup_steps": 1000, "buffer_size": 20000, **extra}
+    groups = plan_groups(quick)
+    if args.only:
+        unknown = set(args.only) - {g.name for g in groups}
+        if unknown:
+            raise ValueError(f"--only: unknown group(s) {sorted(unknown)}; known: {[g.name for g in groups]}")
+        groups = [g for g in groups if g.name in args.only]
+    command = "parafoil-rl reproduce " + " ".join(sys.argv[2:])
+    commit = git_commit()
+    out.mkdir(parents=True, exist_ok=True)
+    for g in groups:
+        if not args.skip_train:
+            _train_group(g, runs, episodes, args.workers or 2, extra)
+    results = {}
+    (out / "eval").mkdir(parents=True, exist_ok=True)
+    for g in groups:
+        print(f"[evaluate] {g.name}: {len(g.seeds)} seeds x {tests} tests", flush=True)
+        r = _evaluate_group(g, runs, tests)
+        r["group"]["overrides"] = {**g.overrides, **extra}
+        results[g.name] = r
+        (out / "eval" / f"{g.name}.json").write_text(json.dumps(_json_clean(r), indent=2))
+        _copy_logs(g, runs, out)
+    path = write_results(out, results, groups, runs, quick, command, commit)
+    print(f"[report] {path}")
+    figs = make_figures(out, results, runs)
+    print(f"[figures] {len(figs)} in {out / 'figures'}")
+    if args.ship:
+        print(f"[ship] {ship(results, Path(args.ship), command, commit)} -> {args.ship}")
+    print((out / "results.md").read_text())
+    return 0
+
+
+def _json_clean(obj):
+    from .evaluate import _clean
+
+    return _clean(obj)
