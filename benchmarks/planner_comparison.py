@@ -52,8 +52,9 @@ def machine() -> str:
 
 def pursuit_policy(_, obs):
     """Stand-in for a learned policy (no zone avoidance): home on the target, circle when there is spare height."""
-    err = jnp.arctan2(obs[3], obs[2])
-    spare, dist = obs[8] * E.OBS_SCALE, obs[4] * E.OBS_SCALE
+    i = {n: E.OBS_NAMES.index(n) for n in ("target_forward", "target_left", "target_distance", "glide_mismatch")}
+    err = jnp.arctan2(obs[i["target_left"]], obs[i["target_forward"]])
+    spare, dist = obs[i["glide_mismatch"]] * E.OBS_SCALE, obs[i["target_distance"]] * E.OBS_SCALE
     return jnp.where((spare > 140.0) & (dist < 60.0), 1.0, jnp.clip(1.5 * err / 0.375, -1.0, 1.0))
 
 
