@@ -304,6 +304,7 @@ def ship(results: dict[str, dict], dest_root: Path, command: str, commit: str) -
             "metrics": {k: r["per_model"][r["group"]["seeds"].index(r["best_seed"])][k] for k in M.METRICS},
             "metrics_tests": r["tests"], "metrics_seed": TEST_SEED,
         })
+        manifest["check_case"] = _check_case(src, name.split("-")[-1])
         # Rebuild the actor structure by key order (keys look like "[0]['b']").
         n_layers = len({k.split("]")[0] for k in keys})
         actor = [{"w": None, "b": None} for _ in range(n_layers)]
@@ -313,6 +314,23 @@ def ship(results: dict[str, dict], dest_root: Path, command: str, commit: str) -
         ckpt.save(dest / "policy", actor, manifest)
         shipped.append(name)
     return shipped
+
+
+def _check_case(policy_stem: Path, scenario_name: str) -> dict[str, Any]:
+    """The paper case start this planner lands best, recorded so a test can fly it again."""
+    from . import cases as C
+    from .policy import load_planner
+
+    scenario = load_scenario(scenario_name)
+    planner = load_planner(policy_stem, scenario)
+    cases = C.paper_cases(scenario, "all")
+    flights = C.fly_cases(planner, E.make_params(scenario), cases)
+    landed = [(f.landing_error, c) for f, c in zip(flights, cases) if f.landed]
+    if not landed:
+        return {}
+    err, case = min(landed, key=lambda t: t[0])
+    return {"source": case.source, "start": [case.x, case.y], "heading_deg": case.heading_deg,
+            "outcome": "landed", "landing_error_m": float(err)}
 
 
 def configure_cli(p) -> None:

@@ -1,0 +1,50 @@
+"""The trained planners shipped inside the package: they load safely, match their manifest,
+fit their scenario, and fly a recorded case start to the recorded landing error."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from importlib import resources
+
+import numpy as np
+import pytest
+
+from parafoil_rl import cases as C
+from parafoil_rl import env as E
+from parafoil_rl import metrics as M
+from parafoil_rl.policy import default_planner_name, load_planner, shipped_names
+from parafoil_rl.scenario import load_scenario
+
+REQUIRED = ("itd3-env1", "itd3-env2")
+
+
+def test_required_planners_are_shipped():
+    names = shipped_names()
+    for name in REQUIRED:
+        assert name in names, f"{name} missing from src/parafoil_rl/planners"
+    assert default_planner_name(load_scenario("env1")) == "itd3-env1"
+
+
+@pytest.mark.parametrize("name", shipped_names())
+def test_shipped_planner_matches_manifest_and_lands_its_case(name):
+    root = resources.files("parafoil_rl") / "planners" / name
+    manifest = json.loads((root / "policy.json").read_text())
+    data = (root / "policy.npz").read_bytes()
+    assert hashlib.sha256(data).hexdigest() == manifest["sha256"]
+    for key in ("command", "commit", "seed", "trained_by", "metrics", "package_version", "episode"):
+        assert key in manifest, key
+    assert manifest["episode"] == manifest["config"]["episodes"] == 3000
+    scenario_name = name.split("-")[-1]
+    assert manifest["scenario"]["name"] == scenario_name
+    assert set(M.METRICS) <= set(manifest["metrics"])
+
+    scenario = load_scenario(scenario_name)
+    planner = load_planner(name, scenario)
+    assert planner.manifest["algo"] == name.split("-")[0]
+    case = manifest["check_case"]
+    start = (case["start"][0], case["start"][1], math.radians(case["heading_deg"]))
+    flight = C.fly_starts(planner.apply, planner.params, E.make_params(scenario), np.asarray([start]))[0]
+    assert flight.outcome == "landed"
+    assert flight.landing_error == pytest.approx(case["landing_error_m"], abs=0.01)
