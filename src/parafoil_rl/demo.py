@@ -124,14 +124,6 @@ def check_required(available: dict[str, Path], scenarios: list[Scenario], where:
 # feasibility labels once per scenario, metrics.aggregate for the 95% bootstrap CIs.
 
 
-_random_starts = jax.jit(R.random_starts, static_argnums=1)
-
-
-def test_starts(params: E.EnvParams, tests: int, seed: int) -> np.ndarray:
-    """evaluate.test_starts, jitted (the same draws: same key, same ops)."""
-    return np.asarray(_random_starts(jax.random.PRNGKey(seed), tests, params))
-
-
 def evaluate_planners(named: list[tuple[str, POL.Planner]], scenario: Scenario, tests: int, seed: int,
                       extra_starts=()):
     """Fly every planner from the same `tests` random starts (then `extra_starts`, in the same batch,
@@ -140,6 +132,8 @@ def evaluate_planners(named: list[tuple[str, POL.Planner]], scenario: Scenario, 
     Returns (starts, labels, per-planner numpy rollouts of all starts, per-planner metrics of the
     tests in metrics.aggregate form, the table as Markdown)."""
     from . import metrics as M
+
+    from .evaluate import test_starts
 
     params = E.make_params(scenario)
     starts = test_starts(params, tests, seed)

@@ -27,9 +27,12 @@ from .policy import Planner, default_planner_name, load_planner
 from .scenario import Scenario, load_scenario
 
 
+_random_starts = jax.jit(R.random_starts, static_argnums=1)  # one compile, not one per op
+
+
 def test_starts(params: E.EnvParams, tests: int, seed: int) -> np.ndarray:
     """The (tests, 3) starts of an evaluation: the same for every model given the seed."""
-    return np.asarray(R.random_starts(jax.random.PRNGKey(seed), tests, params))
+    return np.asarray(_random_starts(jax.random.PRNGKey(seed), tests, params))
 
 
 def run_tests(planner: Planner, params: E.EnvParams, starts: np.ndarray, labels: np.ndarray) -> dict[str, np.ndarray]:

@@ -17,8 +17,8 @@ a separate validation set (seed 7), never on the test starts. Outputs:
 
 from __future__ import annotations
 
-import argparse
 import json
+import os
 import shutil
 import sys
 from dataclasses import dataclass, field
@@ -66,31 +66,27 @@ def plan_groups(quick: bool) -> list[Group]:
     return groups
 
 
-def _train_group(g: Group, runs: Path, episodes: int | None, workers: int, extra: dict[str, Any]) -> None:
-    from .train import train_seeds
+def train_all(groups: list[Group], runs: Path, episodes: int | None, workers: int, extra: dict[str, Any],
+              progress: bool = True) -> None:
+    """Every unfinished seed of every group in one pool, so no core idles between groups.
+    Finished seeds are skipped; interrupted ones resume from their last checkpoint."""
+    from .train import run_jobs, seed_job
 
-    todo = [s for s in g.seeds if not (runs / g.name / f"seed_{s}" / "train_summary.json").exists()]
-    if not todo:
-        print(f"[train] {g.name}: all {len(g.seeds)} seeds done", flush=True)
-        return
-    overrides = {**g.overrides, **extra}
-    sets = [f"{k}={json.dumps(v) if not isinstance(v, str) else v}" for k, v in overrides.items()]
-    fresh = [s for s in todo if not (runs / g.name / f"seed_{s}" / "checkpoint" / "state.json").exists()]
-    resumed = [s for s in todo if s not in fresh]
-    for s in resumed:  # interrupted runs continue from their last checkpoint
-        from .cli import main as cli_main
-
-        print(f"[train] {g.name}: resuming seed {s}", flush=True)
-        if cli_main(["train", "--resume", str(runs / g.name / f"seed_{s}"), "--no-progress"]) != 0:
-            raise RuntimeError(f"resuming {g.name} seed {s} failed")
-    if fresh:
-        args = argparse.Namespace(seeds=fresh, workers=workers, overrides=sets, episodes=episodes, config=None,
-                                  checkpoint_every=500, no_progress=False)
-        base = A.load_config(g.algo, {**overrides, **({"episodes": episodes} if episodes else {})})
-        from .train import train_seeds
-
-        if train_seeds(args, base, load_scenario(g.scenario), runs / g.name) != 0:
-            raise RuntimeError(f"training {g.name} failed for some seed (see its train.log)")
+    jobs = []
+    for g in groups:
+        overrides = {**g.overrides, **extra}
+        sets = [f"{k}={json.dumps(v) if not isinstance(v, str) else v}" for k, v in overrides.items()]
+        n_episodes = episodes or A.load_config(g.algo, overrides).episodes
+        scenario = load_scenario(g.scenario)
+        for s in g.seeds:
+            run_dir = runs / g.name / f"seed_{s}"
+            if (run_dir / "train_summary.json").exists():
+                continue
+            jobs.append(seed_job(g.algo, scenario, s, run_dir, n_episodes, sets))
+    print(f"[train] {len(jobs)} runs to do, {workers} at a time", flush=True)
+    failed = run_jobs(jobs, workers, progress=progress, desc="reproduce")
+    if failed:
+        raise RuntimeError("training failed: " + ", ".join(j.label for j in failed) + " (see their train.log)")
 
 
 def _evaluate_group(g: Group, runs: Path, tests: int) -> dict[str, Any]:
@@ -367,9 +363,8 @@ def run_cli(args) -> int:
     command = "parafoil-rl reproduce " + " ".join(sys.argv[2:])
     commit = git_commit()
     out.mkdir(parents=True, exist_ok=True)
-    for g in groups:
-        if not args.skip_train:
-            _train_group(g, runs, episodes, args.workers or 2, extra)
+    if not args.skip_train:
+        train_all(groups, runs, episodes, args.workers or os.cpu_count() or 1, extra)
     results = {}
     (out / "eval").mkdir(parents=True, exist_ok=True)
     for g in groups:

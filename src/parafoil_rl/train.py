@@ -220,8 +220,8 @@ def train(config: A.AgentConfig, scenario: Scenario, out_dir: str | Path, *, res
             w = csv.DictWriter(f, LOG_FIELDS)
             w.writeheader()
             w.writerows(rows)
-    new_csv = not csv_path.exists()
-    csv_file = csv_path.open("a", newline="")
+    new_csv = not resume or not csv_path.exists()  # a fresh run never appends to an old log
+    csv_file = csv_path.open("w" if new_csv else "a", newline="")
     writer = csv.DictWriter(csv_file, LOG_FIELDS)
     if new_csv:
         writer.writeheader()
@@ -369,53 +369,73 @@ def run_cli(args) -> int:
     return 0
 
 
-def train_seeds(args, base: A.AgentConfig, scenario: Scenario, out: Path) -> int:
-    """Several seeds as child processes, each pinned to one XLA thread, `workers` at a time."""
-    workers = args.workers or os.cpu_count() or 1
-    pending = list(args.seeds)
-    running: dict[int, subprocess.Popen] = {}
-    failed = []
-    child_env = dict(os.environ, XLA_FLAGS="--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+class Job(NamedTuple):
+    """One training process: a label for the progress line, its command, its run folder."""
+
+    label: str
+    cmd: list[str]
+    run_dir: Path
+    episodes: int
+
+
+def seed_job(algo: str, scenario: Scenario, seed: int, run_dir: Path, episodes: int, overrides: list[str],
+             config: str | None = None, checkpoint_every: int = 500) -> Job:
+    """The job that trains (or, if `run_dir` holds a checkpoint, resumes) one seed."""
+    base = [sys.executable, "-m", "parafoil_rl.cli", "train", "--no-progress",
+            "--checkpoint-every", str(checkpoint_every)]
+    if (run_dir / "checkpoint" / "state.json").exists():
+        return Job(f"{run_dir} (resume)", base + ["--resume", str(run_dir)], run_dir, episodes)
+    cmd = base + ["--algo", algo, "--scenario", scenario.source if Path(scenario.source).is_file() else scenario.name,
+                  "--seed", str(seed), "--out", str(run_dir), "--episodes", str(episodes)]
+    if config:
+        cmd += ["--config", config]
+    for item in overrides:
+        cmd += ["--set", item]
+    return Job(str(run_dir), cmd, run_dir, episodes)
+
+
+def run_jobs(jobs: list[Job], workers: int, progress: bool = True, desc: str = "training") -> list[Job]:
+    """Run training processes `workers` at a time, each with XLA pinned to one thread, with one
+    progress bar over all their episodes. Returns the jobs that failed (see their train.log)."""
     from tqdm import tqdm
 
-    print(f"training {base.algo} on {scenario.name}, seeds {pending}, {workers} at a time -> {out}/seed_N")
-    seeds = list(args.seeds)
-    bar = tqdm(total=len(seeds) * base.episodes, unit="ep", desc=f"{base.algo} {scenario.name} {len(seeds)} seeds",
-               disable=args.no_progress, dynamic_ncols=True)
+    pending, running, failed = list(jobs), {}, []
+    child_env = dict(os.environ, XLA_FLAGS="--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+    bar = tqdm(total=sum(j.episodes for j in jobs), unit="ep", desc=desc, disable=not progress, dynamic_ncols=True)
 
-    def episodes_logged(seed: int) -> int:
-        path = out / f"seed_{seed}" / "episodes.csv"
+    def episodes_logged(job: Job) -> int:
         try:
-            with path.open() as f:
+            with (job.run_dir / "episodes.csv").open() as f:
                 return max(sum(1 for _ in f) - 1, 0)
         except OSError:
             return 0
 
     while pending or running:
         while pending and len(running) < workers:
-            seed = pending.pop(0)
-            cmd = [sys.executable, "-m", "parafoil_rl.cli", "train", "--algo", base.algo,
-                   "--scenario", scenario.source if Path(scenario.source).is_file() else scenario.name,
-                   "--seed", str(seed), "--out", str(out / f"seed_{seed}"), "--no-progress",
-                   "--checkpoint-every", str(args.checkpoint_every)]
-            if args.config:
-                cmd += ["--config", args.config]
-            for item in args.overrides:
-                cmd += ["--set", item]
-            if args.episodes is not None:
-                cmd += ["--episodes", str(args.episodes)]
-            (out / f"seed_{seed}").mkdir(parents=True, exist_ok=True)
-            log = open(out / f"seed_{seed}" / "train.log", "w")
-            running[seed] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=child_env)
+            job = pending.pop(0)
+            job.run_dir.mkdir(parents=True, exist_ok=True)
+            log = open(job.run_dir / "train.log", "a")
+            running[job] = subprocess.Popen(job.cmd, stdout=log, stderr=subprocess.STDOUT, env=child_env)
         time.sleep(2)
-        for seed, proc in list(running.items()):
+        for job, proc in list(running.items()):
             if proc.poll() is not None:
-                del running[seed]
-                status = "done" if proc.returncode == 0 else f"FAILED (exit {proc.returncode}, see train.log)"
+                del running[job]
                 if proc.returncode != 0:
-                    failed.append(seed)
-                bar.write(f"  seed {seed}: {status}")
-        bar.update(sum(episodes_logged(s) for s in seeds) - bar.n)
-        bar.set_postfix(running=sorted(running), left=len(pending))
+                    failed.append(job)
+                bar.write(f"  {job.label}: " + ("done" if proc.returncode == 0 else
+                                                 f"FAILED (exit {proc.returncode}, see {job.run_dir}/train.log)"))
+        bar.update(sum(episodes_logged(j) for j in jobs) - bar.n)
+        bar.set_postfix(running=len(running), left=len(pending))
     bar.close()
+    return failed
+
+
+def train_seeds(args, base: A.AgentConfig, scenario: Scenario, out: Path) -> int:
+    """`train --seeds`: one process per seed, `--workers` at a time (default: the cores)."""
+    workers = args.workers or os.cpu_count() or 1
+    print(f"training {base.algo} on {scenario.name}, seeds {list(args.seeds)}, {workers} at a time -> {out}/seed_N")
+    jobs = [seed_job(base.algo, scenario, seed, out / f"seed_{seed}", base.episodes, args.overrides, args.config,
+                     args.checkpoint_every) for seed in args.seeds]
+    failed = run_jobs(jobs, workers, progress=not args.no_progress,
+                      desc=f"{base.algo} {scenario.name} {len(jobs)} seeds")
     return 1 if failed else 0
