@@ -415,11 +415,11 @@ def run_jobs(jobs: list[Job], workers: int, progress: bool = True, desc: str = "
             job = pending.pop(0)
             job.run_dir.mkdir(parents=True, exist_ok=True)
             log = open(job.run_dir / "train.log", "a")
-            running[job] = subprocess.Popen(job.cmd, stdout=log, stderr=subprocess.STDOUT, env=child_env)
+            running[id(job)] = (job, subprocess.Popen(job.cmd, stdout=log, stderr=subprocess.STDOUT, env=child_env))
         time.sleep(2)
-        for job, proc in list(running.items()):
+        for key, (job, proc) in list(running.items()):
             if proc.poll() is not None:
-                del running[job]
+                del running[key]
                 if proc.returncode != 0:
                     failed.append(job)
                 bar.write(f"  {job.label}: " + ("done" if proc.returncode == 0 else
