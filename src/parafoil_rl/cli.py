@@ -2,7 +2,7 @@
 
 Each subcommand lives in the module that does its job; that module exposes
 `configure_cli(parser)` (adds arguments) and `run_cli(args) -> int` (does the work).
-This file only dispatches and turns user errors into one clear line and a non-zero exit.
+This file only dispatches and turns user errors into one clear line and a non-zero exit (2).
 Set PARAFOIL_DEBUG=1 to see the full traceback instead.
 """
 
@@ -36,7 +36,8 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
         prog="parafoil-rl",
         description="Real-time parafoil trajectory planning with DDPG, TD3 and improved TD3 "
         "(Yu, Sun & Sun 2022). Scenarios are names (env1, env2) or paths to TOML files. "
-        "Run 'parafoil-rl COMMAND --help' for a command's options.",
+        "Run 'parafoil-rl COMMAND --help' for a command's options. Errors are one line and exit 2; "
+        "set PARAFOIL_DEBUG=1 for a traceback.",
     )
     from . import __version__
 
@@ -66,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-    except (UserError, ValueError, FileNotFoundError, OSError) as exc:
+    except (UserError, ValueError, OSError, RuntimeError, MemoryError) as exc:
         if os.environ.get("PARAFOIL_DEBUG"):
             raise
         print(f"parafoil-rl {args.command}: error: {exc}", file=sys.stderr)

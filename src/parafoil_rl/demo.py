@@ -319,6 +319,9 @@ def run_demo(out: str | Path = "parafoil-report", tests: int = 1000, seed: int =
         + ", ".join(n for v in per.values() for n, _ in v))
 
     out = Path(out)
+    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / "report.json").exists())):
+        raise ValueError(f"--out {out}: exists and is not an earlier demo report (no report.json); "
+                         "choose a new folder")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
     try:

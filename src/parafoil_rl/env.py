@@ -178,7 +178,8 @@ def step(key, state: EnvState, action, params: EnvParams):
     vehicle = params.vehicle
     a = jnp.clip(jnp.reshape(action, ()).astype(jnp.float32), -1.0, 1.0)
     h = step_duration(state.z, vehicle)
-    landed = state.z <= vehicle.sink_rate * vehicle.dt * (1.0 + 1e-6)  # this step reaches z = 0
+    # this step reaches z = 0; the 1 mm absorbs float32 drift of z when z0 is a multiple of v_z dt
+    landed = state.z <= vehicle.sink_rate * vehicle.dt * (1.0 + 1e-6) + 1e-3
     rate = applied_turn_rate(a, state.turn_rate, h, vehicle)
 
     x1, y1, z1, phi1 = propagate(state.x, state.y, state.z, state.heading, rate, h, params.wind, vehicle)

@@ -66,6 +66,22 @@ def plan_groups(quick: bool) -> list[Group]:
     return groups
 
 
+def _check_same_config(run_dir: Path, wanted: A.AgentConfig) -> None:
+    """Refuse to reuse (skip or resume) a run that was trained with another configuration."""
+    path = run_dir / "config.json"
+    if not path.exists():
+        return
+    try:
+        saved = json.loads(path.read_text())["config"]
+    except (json.JSONDecodeError, KeyError, TypeError):
+        raise ValueError(f"{path}: not a run config; remove {run_dir} to retrain it") from None
+    diff = {k: (saved.get(k), v) for k, v in wanted.to_dict().items() if saved.get(k) != v}
+    if diff:
+        shown = ", ".join(f"{k}: ran {a!r}, wanted {b!r}" for k, (a, b) in list(diff.items())[:4])
+        raise ValueError(f"{run_dir} was trained with another configuration ({shown}); "
+                         f"use another --runs folder or remove it")
+
+
 def train_all(groups: list[Group], runs: Path, episodes: int | None, workers: int, extra: dict[str, Any],
               progress: bool = True) -> None:
     """Every unfinished seed of every group in one pool, so no core idles between groups.
@@ -80,6 +96,7 @@ def train_all(groups: list[Group], runs: Path, episodes: int | None, workers: in
         scenario = load_scenario(g.scenario)
         for s in g.seeds:
             run_dir = runs / g.name / f"seed_{s}"
+            _check_same_config(run_dir, A.load_config(g.algo, {**overrides, "episodes": n_episodes, "seed": s}))
             if (run_dir / "train_summary.json").exists():
                 continue
             jobs.append(seed_job(g.algo, scenario, s, run_dir, n_episodes, sets))

@@ -34,6 +34,7 @@ from . import replay as RB
 from .scenario import Scenario, load_scenario
 
 CHUNK_STEPS = 4096
+ONE_THREAD_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false"  # XLA CPU: run each op on one thread
 LOG_FIELDS = ("episode", "step", "return", "length", "outcome", "landing_error", "sigma_mean", "start_x",
               "start_y", "start_heading", "wall_s")
 
@@ -258,6 +259,7 @@ def train(config: A.AgentConfig, scenario: Scenario, out_dir: str | Path, *, res
                 if tb is not None:
                     tb.add_scalar("episode/return", row["return"], episodes_done)
                     tb.add_scalar("episode/crashed", float(row["outcome"] != "landed"), episodes_done)
+                    tb.add_scalar("episode/outcome_code", int(log.outcome[i]), episodes_done)  # env.OUTCOMES
                     tb.add_scalar("episode/sigma_mean", row["sigma_mean"], episodes_done)
                     if row["outcome"] == "landed":
                         tb.add_scalar("episode/landing_error", row["landing_error"], episodes_done)
@@ -332,16 +334,23 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
 
 
 def run_cli(args) -> int:
+    if args.checkpoint_every < 1:
+        raise ValueError(f"--checkpoint-every must be >= 1, got {args.checkpoint_every}")
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
     command = "parafoil-rl train " + " ".join(sys.argv[2:]) if len(sys.argv) > 1 else ""
     if args.resume:
         run_dir = Path(args.resume)
         cfg_file = run_dir / "config.json"
         if not cfg_file.is_file():
             raise ValueError(f"--resume {run_dir}: no config.json there (is it a run folder?)")
-        saved = json.loads(cfg_file.read_text())
-        config = A.config_from_dict(saved["config"], str(cfg_file))
-        scenario = load_scenario(saved["scenario"]["source"]) if Path(saved["scenario"]["source"]).is_file() \
-            else load_scenario(saved["scenario"]["name"])
+        try:
+            saved = json.loads(cfg_file.read_text())
+            config = A.config_from_dict(saved["config"], str(cfg_file))
+            source, name = saved["scenario"]["source"], saved["scenario"]["name"]
+        except (json.JSONDecodeError, KeyError, TypeError) as exc:
+            raise ValueError(f"--resume {run_dir}: {cfg_file} is not a run config ({exc!r})") from None
+        scenario = load_scenario(source) if Path(source).is_file() else load_scenario(name)
         summary = train(config, scenario, run_dir, resume=True, checkpoint_every=args.checkpoint_every,
                         progress=not args.no_progress, command=command)
         print(json.dumps(summary))
@@ -400,7 +409,7 @@ def run_jobs(jobs: list[Job], workers: int, progress: bool = True, desc: str = "
     from tqdm import tqdm
 
     pending, running, failed = list(jobs), {}, []
-    child_env = dict(os.environ, XLA_FLAGS="--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+    child_env = dict(os.environ, XLA_FLAGS=(os.environ.get("XLA_FLAGS", "") + " " + ONE_THREAD_XLA_FLAGS).strip())
     bar = tqdm(total=sum(j.episodes for j in jobs), unit="ep", desc=desc, disable=not progress, dynamic_ncols=True)
 
     def episodes_logged(job: Job) -> int:
