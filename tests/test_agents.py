@@ -265,3 +265,33 @@ def test_pendulum_port_matches_gymnasium():
         assert float(reward) == pytest.approx(greward, rel=1e-4, abs=1e-4)
         assert bool(info["truncated"]) == trunc and not term and not bool(done)
     assert math.isfinite(float(state.theta))
+
+
+def test_evaluate_cli_writes_the_table_row_json(saved_policy, tmp_path, capsys):
+    stem, _ = saved_policy
+    out = tmp_path / "eval.json"
+    assert cli_main(["evaluate", "--model", str(stem), "--scenario", "env1", "--tests", "40", "--seed", "5",
+                     "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "| planner | LR10 |" in printed
+    result = json.loads(out.read_text())
+    for key in ("lr10", "lr20", "lr50", "crash_rate", "avoidable_crash_rate", "mean_landing_error_m", "tests"):
+        assert key in result, key
+    assert result["tests"] == 40
+    assert result["lr10"] <= result["lr20"] <= result["lr50"] <= 1.0 - result["crash_rate"] + 1e-9
+    assert result["crash_rate"] == pytest.approx(result["avoidable_crash_rate"] + result["unavoidable_crash_rate"])
+    lo, hi = result["ci95"]["crash_rate"]
+    assert lo <= result["crash_rate"] <= hi
+
+
+def test_landing_when_altitude_is_a_multiple_of_the_sink_per_step():
+    """z0 = 30 v_z dt: float32 leaves ~1e-4 m after 29 steps; the 30th step must still land."""
+    from parafoil_rl.scenario import load_scenario as load
+
+    sc = load("env1").replace(altitude=111.0, zones=(), area=(0.0, 2000.0, 0.0, 2000.0), target=(1000.0, 1000.0))
+    params = E.make_params(sc)
+    assert E.max_steps(params) == 30
+    straight = R.fly(lambda w, o: jnp.float32(0.0), None, params, np.array([[900.0, 1000.0, 0.0]]))
+    assert int(straight.outcome[0]) == E.LANDED
+    assert float(straight.states.time[-1, 0]) == pytest.approx(30.0, abs=1e-4)
+    assert float(straight.landing_point[0, 0]) == pytest.approx(900.0 + 7.5 * 30.0, abs=1e-2)

@@ -48,7 +48,7 @@ def test_demo_end_to_end(tmp_path, capsys, monkeypatch):
     sec = rep["scenarios"][0]
     assert sec["tests"] == 50 and len(sec["evaluation"]) == 2
     assert {c["planner"] for c in sec["cases"]} >= {"itd3-env1", "td3-env1"}
-    assert len([c for c in sec["cases"] if c["planner"] == "itd3-env1"]) == 7
+    assert len([c for c in sec["cases"] if c["planner"] == "itd3-env1"]) == 9  # Figs 10-13, Table 5, Figs 23-24
     pngs = sorted(out.glob("*.png"))
     assert len(pngs) >= 8 and all(p.stat().st_size > 10_000 for p in pngs)
     for fig in sec["figures"]:  # every figure the report links exists

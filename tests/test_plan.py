@@ -158,9 +158,10 @@ def test_paper_cases_and_heading_rule():
     env1, env2 = load_scenario("env1"), load_scenario("env2")
     c1, c2 = C.paper_cases(env1), C.paper_cases(env2)
     assert [(c.x, c.y) for c in c1] == [(150, 150), (100, 400), (250, 250), (400, 130), (434, 299), (72, 312),
-                                        (339, 452)]
+                                        (339, 452), (20, 180), (120, 440)]
     assert [(c.x, c.y) for c in c2] == [(198, 432), (115, 234), (232, 56), (338, 456), (432, 325), (165, 99)]
     assert [c.source for c in c1][:4] == ["Fig. 10", "Fig. 11", "Fig. 12", "Fig. 13"]
+    assert [c.source for c in C.paper_cases(env1, "failures")] == ["Fig. 23", "Fig. 24"]
     assert [c.heading_deg for c in c1[:4]] == [45, 0, 45, 90]
     for c in c1 + c2:
         assert c.heading_deg == round(c.heading_deg) and 0 <= c.heading_deg < 360

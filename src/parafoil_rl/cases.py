@@ -29,7 +29,8 @@ from .scenario import Scenario
 
 HEADING_RULE = "start heading toward the target, rounded to a whole degree (the paper gives none)"
 
-# (x, y) starts; the paper's figure / table that shows each.
+# (x, y) starts; the paper's figure / table that shows each. The paper's text gives the first
+# Table 5 start as (439, 299), its Table 5 and Fig. 18 caption as (434, 299); we use the caption.
 TABLE5 = {
     "env1": [(434.0, 299.0), (72.0, 312.0), (339.0, 452.0)],
     "env2": [(432.0, 325.0), (165.0, 99.0)],
@@ -40,6 +41,18 @@ FIGURES = {
     "env2": [("Fig. 14", (198.0, 432.0)), ("Fig. 15", (115.0, 234.0)), ("Fig. 16", (232.0, 56.0)),
              ("Fig. 17", (338.0, 456.0))],
 }
+
+
+# Tables 3 and 4 (one training run, 100 tests): LR10, LR20, LR50, crash rate, mean landing error (m).
+PAPER_TABLES = {
+    "env1": {"ddpg": (0.01, 0.19, 0.63, 0.20, 33.8), "td3": (0.17, 0.74, 0.92, 0.13, 16.6),
+             "itd3": (0.89, 0.92, 0.93, 0.05, 5.7)},
+    "env2": {"ddpg": (0.05, 0.41, 0.60, 0.33, 37.7), "td3": (0.08, 0.48, 0.82, 0.15, 21.8),
+             "itd3": (0.76, 0.91, 0.94, 0.04, 6.4)},
+}
+
+# Figs 23-24, env1: "all three algorithms fail" from (20, 180); "only improved TD3 succeeds" from (120, 440).
+FAILURES = {"env1": [("Fig. 23", (20.0, 180.0)), ("Fig. 24", (120.0, 440.0))]}
 
 
 @dataclass(frozen=True)
@@ -74,7 +87,7 @@ def heading_toward(x: float, y: float, target: Sequence[float]) -> float:
 def paper_cases(scenario: Scenario, which: str = "all") -> list[Case]:
     """The paper's case starts for `scenario` (by its name: env1, env2; none for other names).
 
-    which: "table5", "figures" or "all" (the figures first, Figs 10-17, then Table 5).
+    which: "table5", "figures", "failures" (Figs 23-24) or "all" (figures, Table 5, then failures).
     """
     name = scenario.name
     out: list[Case] = []
@@ -84,8 +97,11 @@ def paper_cases(scenario: Scenario, which: str = "all") -> list[Case]:
     if which in ("table5", "all"):
         for x, y in TABLE5.get(name, []):
             out.append(Case(name, "Table 5", x, y, heading_toward(x, y, scenario.target)))
-    if which not in ("figures", "table5", "all"):
-        raise ValueError(f"which must be 'figures', 'table5' or 'all', got {which!r}")
+    if which in ("failures", "all"):
+        for src, (x, y) in FAILURES.get(name, []):
+            out.append(Case(name, src, x, y, heading_toward(x, y, scenario.target)))
+    if which not in ("figures", "table5", "failures", "all"):
+        raise ValueError(f"which must be 'figures', 'table5', 'failures' or 'all', got {which!r}")
     return out
 
 

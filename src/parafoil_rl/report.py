@@ -26,13 +26,11 @@ import math
 from pathlib import Path
 from typing import Any
 
-# SPEC section 5: the paper's Table 3/4 rows (one training run, 100 tests).
-PAPER = {
-    "env1": [["DDPG", "1%", "19%", "63%", "20%", "33.8 m"], ["TD3", "17%", "74%", "92%", "13%", "16.6 m"],
-             ["ITD3", "89%", "92%", "93%", "5%", "5.7 m"]],
-    "env2": [["DDPG", "5%", "41%", "60%", "33%", "37.7 m"], ["TD3", "8%", "48%", "82%", "15%", "21.8 m"],
-             ["ITD3", "76%", "91%", "94%", "4%", "6.4 m"]],
-}
+from . import cases as C
+
+# SPEC section 5: the paper's Table 3/4 rows (one training run, 100 tests), from cases.PAPER_TABLES.
+PAPER = {sc: [[algo.upper(), *(f"{v:.0%}" for v in row[:4]), f"{row[4]} m"] for algo, row in rows.items()]
+         for sc, rows in C.PAPER_TABLES.items()}
 PAPER_HEADER = ["paper: algorithm", "LR10", "LR20", "LR50", "crash", "mean error"]
 
 

@@ -30,14 +30,9 @@ import numpy as np
 from . import agents as A
 from . import env as E
 from . import metrics as M
+from .cases import PAPER_TABLES
 from .scenario import load_scenario
 
-PAPER = {  # Tables 3 and 4: LR10, LR20, LR50, crash, mean error (m); 100 tests, one training run
-    "env1": {"ddpg": (0.01, 0.19, 0.63, 0.20, 33.8), "td3": (0.17, 0.74, 0.92, 0.13, 16.6),
-             "itd3": (0.89, 0.92, 0.93, 0.05, 5.7)},
-    "env2": {"ddpg": (0.05, 0.41, 0.60, 0.33, 37.7), "td3": (0.08, 0.48, 0.82, 0.15, 21.8),
-             "itd3": (0.76, 0.91, 0.94, 0.04, 6.4)},
-}
 VALIDATION_SEED, VALIDATION_TESTS = 7, 500
 TEST_SEED = 123
 
@@ -63,6 +58,9 @@ def plan_groups(quick: bool) -> list[Group]:
     for std in ((0.4, 2.0) if quick else (0.4, 1.0, 2.0)):
         groups.append(Group(f"td3-std{std:g}-env1", "td3", "env1", abl_seeds, {"exploration_std": std},
                             label=f"TD3, fixed std {std:g}"))
+    if not quick:  # separates the eq. 12 rule from the decay that ITD3 adds on top of it
+        groups.append(Group("itd3-nodecay-env1", "itd3", "env1", abl_seeds, {"noise_final_scale": 1.0},
+                            label="ITD3, eq. 12 without decay"))
     return groups
 
 
@@ -162,7 +160,7 @@ def write_results(out: Path, results: dict[str, dict], groups: list[Group], runs
             if r is None:
                 continue
             agg = r["aggregate"]
-            p = PAPER[sc][algo]
+            p = PAPER_TABLES[sc][algo]
             crash = f"{_cell(agg, 'crash_rate', True)} ({_cell(agg, 'avoidable_crash_rate', True)} / {_cell(agg, 'unavoidable_crash_rate', True)})"
             lines.append(
                 f"| {algo.upper()} | {len(r['models'])} | {_cell(agg, 'lr10', True)} | {_cell(agg, 'lr20', True)} | "
@@ -180,7 +178,7 @@ def write_results(out: Path, results: dict[str, dict], groups: list[Group], runs
                             for s, m in zip(r["group"]["seeds"], r["per_model"]))
             lines.append(f"- {algo.upper()}: {per}")
         lines.append("")
-    abl = [g for g in groups if g.name.startswith("td3-std")]
+    abl = [g for g in groups if g.name.startswith("td3-std") or g.name == "itd3-nodecay-env1"]
     if abl:
         lines += ["## Ablation: fixed exploration std against ITD3's reward-set std (env1)", "",
                   "| exploration | seeds | LR10 | LR20 | LR50 | crash (avoidable / unavoidable) | mean error |",
@@ -276,7 +274,12 @@ def make_figures(out: Path, results: dict[str, dict], runs: Path) -> list[Path]:
             flights = [C.fly_cases(p, params, [case], label=a.upper())[0] for a, p in planners.items()]
             made.append(P.plot_case(flights, scenario, fig_dir / f"table5-case{i + 1}-{sc}.png",
                                     title=f"{sc}, {case.label}", labels=[a.upper() for a in planners]))
-        if "itd3" in planners:  # Figs 23-24: a failure case among the test starts
+        for case in C.paper_cases(scenario, "failures"):  # Figs 23-24: the paper's own failure starts
+            flights = [C.fly_cases(p, params, [case], label=a.upper())[0] for a, p in planners.items()]
+            tag = case.source.replace(". ", "").lower()
+            made.append(P.plot_case(flights, scenario, fig_dir / f"{tag}-{sc}.png",
+                                    title=f"{sc}, {case.label}", labels=[a.upper() for a in planners]))
+        if "itd3" in planners:  # and a failure of ITD3 among the test starts
             from . import rollout as R
             from .evaluate import test_starts
             from .feasibility import unavoidable
@@ -296,19 +299,17 @@ def make_figures(out: Path, results: dict[str, dict], runs: Path) -> list[Path]:
 def ship(results: dict[str, dict], dest_root: Path, command: str, commit: str) -> list[str]:
     """Copy the best seed of each algorithm and scenario into the package's planners folder."""
     from . import checkpoint as ckpt
+    from .policy import load_planner
 
     shipped = []
     for name, r in results.items():
-        if name.startswith("td3-std"):
+        if name.startswith("td3-std") or name == "itd3-nodecay-env1":
             continue
         src = Path(r["best_model"]) / "policy"
         dest = dest_root / name
         dest.mkdir(parents=True, exist_ok=True)
-        manifest = ckpt.read_manifest(src)
-        arrays = np.load(src.with_suffix(".npz"), allow_pickle=False)
-        tree = [arrays[k] for k in manifest["arrays"]]
-        keys = manifest.pop("arrays")
-        manifest.pop("sha256")
+        planner = load_planner(src)
+        manifest = {k: v for k, v in planner.manifest.items() if k not in ("arrays", "sha256")}
         manifest.update({
             "shipped_name": name, "command": command, "commit": commit,
             "trained_by": f"parafoil-rl train --algo {r['group']['algo']} --scenario {name.split('-')[-1]} "
@@ -318,13 +319,7 @@ def ship(results: dict[str, dict], dest_root: Path, command: str, commit: str) -
             "metrics_tests": r["tests"], "metrics_seed": TEST_SEED,
         })
         manifest["check_case"] = _check_case(src, name.split("-")[-1])
-        # Rebuild the actor structure by key order (keys look like "[0]['b']").
-        n_layers = len({k.split("]")[0] for k in keys})
-        actor = [{"w": None, "b": None} for _ in range(n_layers)]
-        for k, v in zip(keys, tree):
-            layer, leaf = int(k[1:k.index("]")]), k.split("'")[1]
-            actor[layer][leaf] = v
-        ckpt.save(dest / "policy", actor, manifest)
+        ckpt.save(dest / "policy", planner.params, manifest)
         shipped.append(name)
     return shipped
 
