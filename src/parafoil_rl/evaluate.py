@@ -105,7 +105,7 @@ def configure_cli(p) -> None:
 def run_cli(args) -> int:
     scenario = load_scenario(args.scenario)
     models = args.model or [default_planner_name(scenario)]
-    result = _clean(evaluate(models, scenario, args.tests, args.seed))
+    result = evaluate(models, scenario, args.tests, args.seed)
     label = models[0] if len(models) == 1 else f"{len(result['models'])} models"
     print(f"{scenario.name}: {label}, {args.tests} tests (seed {args.seed}), 95% bootstrap CIs")
     print(M.format_table([(label, result["aggregate"])]))
@@ -113,7 +113,7 @@ def run_cli(args) -> int:
         path = Path(args.json)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(result, indent=2))
+        tmp.write_text(json.dumps(_clean(result), indent=2))  # NaN (no landing) -> null
         tmp.replace(path)
         print(f"wrote {path}")
     return 0

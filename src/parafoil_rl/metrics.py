@@ -185,6 +185,7 @@ def _fmt(entry, percent: bool) -> str:
         mean, lo, hi = entry["mean"], entry.get("lo", math.nan), entry.get("hi", math.nan)
     else:
         mean, lo, hi = float(entry), math.nan, math.nan
+    mean, lo, hi = (math.nan if v is None else float(v) for v in (mean, lo, hi))  # None: NaN read from JSON
     if not math.isfinite(mean):
         return "n/a"
     scale, unit, digits = (100.0, "%", 1) if percent else (1.0, " m", 1)
