@@ -172,12 +172,9 @@ class ParafoilEnv(gym.Env):
             raise ValueError(f"options['start'] must be (x, y, heading_rad), got {start!r}") from None
         if not all(math.isfinite(v) for v in (x, y, heading)):
             raise ValueError(f"options['start'] must be finite numbers, got {(x, y, heading)}")
-        x0, x1, y0, y1 = self.scenario.area
-        if not (x0 <= x <= x1 and y0 <= y <= y1):
-            raise ValueError(f"start ({x}, {y}) lies outside the area x in [{x0}, {x1}], y in [{y0}, {y1}] of scenario '{self.scenario.name}'")
-        for i, z in enumerate(self.scenario.zones):
-            if math.hypot(x - z.x, y - z.y) < z.radius:
-                raise ValueError(f"start ({x}, {y}) lies inside no-fly zone {i} (centre ({z.x}, {z.y}), radius {z.radius}) of scenario '{self.scenario.name}'")
+        problem = self.scenario.start_problem(x, y)
+        if problem:
+            raise ValueError(problem)
         return x, y, heading
 
     # -- Gymnasium API -------------------------------------------------------------------------

@@ -54,15 +54,9 @@ def check_start(scenario: Scenario, x: float, y: float, heading_deg: float) -> N
     for name, v in (("x", x), ("y", y), ("heading", heading_deg)):
         if not math.isfinite(v):
             raise ValueError(f"start {name} must be a finite number, got {v}")
-    x0, x1, y0, y1 = scenario.area
-    if not (x0 <= x <= x1 and y0 <= y <= y1):
-        raise ValueError(f"start ({x:g}, {y:g}) is outside the area of {scenario.name}: "
-                         f"x in [{x0:g}, {x1:g}], y in [{y0:g}, {y1:g}]")
-    for i, z in enumerate(scenario.zones):
-        d = math.hypot(x - z.x, y - z.y)
-        if d < z.radius:
-            raise ValueError(f"start ({x:g}, {y:g}) is inside no-fly zone {i + 1} of {scenario.name} "
-                             f"(centre ({z.x:g}, {z.y:g}), radius {z.radius:g} m; {z.radius - d:.1f} m inside)")
+    problem = scenario.start_problem(x, y)
+    if problem:
+        raise ValueError(problem)
 
 
 def _trained_on(manifest: dict) -> str | None:

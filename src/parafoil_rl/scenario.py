@@ -65,6 +65,25 @@ class Scenario:
     def flight_time(self) -> float:
         return self.altitude / self.vehicle.sink_rate
 
+    def start_problem(self, x: float, y: float) -> str | None:
+        """Why (x, y) cannot start a flight (non-finite, outside the area, inside zone i), or None.
+
+        The one check behind `plan`, the Gymnasium `reset(options={"start": ...})` and the OCP.
+        Zones are numbered from 0, in file order.
+        """
+        if not (math.isfinite(x) and math.isfinite(y)):
+            return f"start ({x}, {y}) must be finite numbers"
+        x0, x1, y0, y1 = self.area
+        if not (x0 <= x <= x1 and y0 <= y <= y1):
+            return (f"start ({x:g}, {y:g}) lies outside the area x in [{x0:g}, {x1:g}], y in [{y0:g}, {y1:g}] "
+                    f"of scenario '{self.name}'")
+        for i, z in enumerate(self.zones):
+            d = math.hypot(x - z.x, y - z.y)
+            if d < z.radius:
+                return (f"start ({x:g}, {y:g}) lies inside no-fly zone {i} (centre ({z.x:g}, {z.y:g}), radius "
+                        f"{z.radius:g} m; {z.radius - d:.1f} m inside) of scenario '{self.name}'")
+        return None
+
     def replace(self, **changes: Any) -> "Scenario":
         """A copy with some top-level fields changed (`vehicle=`, `reward=`, ...), re-validated."""
         data = asdict(self)
