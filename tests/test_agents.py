@@ -128,8 +128,9 @@ def test_ddpg_update_changes_actor_every_step_td3_every_third():
         cfg = tiny_config(algo)
         state = A.init_learner(jax.random.PRNGKey(0), cfg, obs_size)
         seen = []
+        update = jax.jit(A.update, static_argnums=3)
         for k in range(3):
-            new, _ = A.update(jax.random.PRNGKey(10 + k), state, batch, cfg)
+            new, _ = update(jax.random.PRNGKey(10 + k), state, batch, cfg)
             seen.append(not np.allclose(new.actor[0]["w"], state.actor[0]["w"]))
             state = new
         assert seen == changed, algo
