@@ -111,8 +111,9 @@ def _evaluate_group(g: Group, runs: Path, tests: int) -> dict[str, Any]:
     models = [str(runs / g.name / f"seed_{s}") for s in g.seeds]
     result = evaluate(models, scenario, tests, TEST_SEED)
     val = evaluate(models, scenario, min(VALIDATION_TESTS, tests), VALIDATION_SEED)
-    # Best seed on the validation starts: fewest avoidable crashes, then most LR10, then lowest error.
-    score = [(-m["avoidable_crash_rate"], m["lr10"], -np.nan_to_num(m["mean_landing_error_m"], nan=1e9))
+    # Best seed on the validation starts: LR10 minus twice the avoidable crash rate (an avoidable
+    # crash counts as two misses), then the lower mean error. Never chosen on the test starts.
+    score = [(m["lr10"] - 2.0 * m["avoidable_crash_rate"], -np.nan_to_num(m["mean_landing_error_m"], nan=1e9))
              for m in val["per_model"]]
     best = max(range(len(models)), key=lambda i: score[i])
     result["run_dirs"] = models
