@@ -47,7 +47,18 @@ def cpu_name() -> str:
     return platform.processor() or "unknown"
 
 
-def ours(algo: str, steps: int, chunk: int = 4096) -> float:
+def _clocks():
+    return time.perf_counter(), time.process_time()
+
+
+def _rates(n: int, t0) -> tuple[float, float]:
+    """(per wall second, per CPU second of this process). The second is what one core delivers
+    when the machine is shared: the process runs on one thread, so its CPU time is its core time."""
+    wall, cpu = time.perf_counter() - t0[0], time.process_time() - t0[1]
+    return n / wall, n / cpu
+
+
+def ours(algo: str, steps: int, chunk: int = 4096) -> tuple[float, float]:
     params = E.make_params("env1")
     cfg = A.load_config(algo, {"warmup_steps": 1000, "episodes": 10**6})
     init, run = T.make_train(cfg, params, chunk)
@@ -55,11 +66,11 @@ def ours(algo: str, steps: int, chunk: int = 4096) -> float:
     state, _ = run(state)  # compile, and fill past the warm-up
     jax.block_until_ready(state)
     n = max(1, steps // chunk)
-    t = time.perf_counter()
+    t = _clocks()
     for _ in range(n):
         state, _ = run(state)
     jax.block_until_ready(state)
-    return n * chunk / (time.perf_counter() - t)
+    return _rates(n * chunk, t)
 
 
 def update_cost(reps: int = 2000) -> tuple[float, float]:
@@ -78,9 +89,9 @@ def update_cost(reps: int = 2000) -> tuple[float, float]:
         return jax.lax.scan(body, learner, jax.random.split(key, reps))[0]
 
     jax.block_until_ready(many(learner, jax.random.PRNGKey(3)))
-    t = time.perf_counter()
+    t = _clocks()
     jax.block_until_ready(many(learner, jax.random.PRNGKey(4)))
-    per = (time.perf_counter() - t) / reps
+    per = 1.0 / _rates(reps, t)[1]  # CPU seconds per update
     # Flops: a dense layer (B x i) @ (i x o) is 2 B i o forward; backward costs 2x forward.
     o, h, b = E.OBS_SIZE, cfg.hidden, cfg.batch_size
     def net(i):
@@ -97,12 +108,12 @@ def matmul_throughput(n: int = 256, reps: int = 200) -> float:
     a = jax.random.normal(jax.random.PRNGKey(0), (n, n))
     f = jax.jit(lambda a: jax.lax.fori_loop(0, reps, lambda i, x: jnp.tanh(x @ a), a))
     jax.block_until_ready(f(a))
-    t = time.perf_counter()
+    t = _clocks()
     jax.block_until_ready(f(a))
-    return 2 * n**3 * reps / (time.perf_counter() - t)
+    return _rates(2 * n**3 * reps, t)[1]  # flop per CPU second
 
 
-def sb3(steps: int) -> float | None:
+def sb3(steps: int) -> tuple[float, float] | None:
     try:
         import torch
         from stable_baselines3 import TD3
@@ -123,9 +134,9 @@ def sb3(steps: int) -> float | None:
                 target_noise_clip=cfg.target_noise_clip, policy_kwargs={"net_arch": list(cfg.hidden)},
                 device="cpu", seed=0, verbose=0)
     model.learn(total_timesteps=1500)  # warm-up and first updates
-    t = time.perf_counter()
+    t = _clocks()
     model.learn(total_timesteps=steps, reset_num_timesteps=False)
-    return steps / (time.perf_counter() - t)
+    return _rates(steps, t)
 
 
 def main() -> int:
@@ -136,22 +147,24 @@ def main() -> int:
     args = ap.parse_args()
     res: dict = {"cpu": cpu_name(), "jax": jax.__version__, "affinity": sorted(os.sched_getaffinity(0))}
     for algo in ("ddpg", "td3", "itd3"):
-        res[f"{algo}_steps_per_s"] = ours(algo, args.steps)
-        print(f"ours {algo}: {res[f'{algo}_steps_per_s']:,.0f} env steps/s (1 update per step)", flush=True)
+        wall, cpu = ours(algo, args.steps)
+        res[f"{algo}_steps_per_s"], res[f"{algo}_steps_per_cpu_s"] = wall, cpu
+        print(f"ours {algo}: {wall:,.0f} env steps/s wall, {cpu:,.0f} per CPU-second (1 update per step)", flush=True)
     per, flops = update_cost()
-    thr = matmul_throughput()
+    thr = matmul_throughput()  # both per CPU second
     res.update(td3_update_ms=per * 1e3, td3_update_mflop=flops / 1e6, matmul_gflops=thr / 1e9,
                update_bound_ms=flops / thr * 1e3)
     print(f"TD3 update alone: {per * 1e3:.3f} ms; {flops / 1e6:.1f} MFLOP at {thr / 1e9:.1f} GFLOP/s "
           f"-> bound {flops / thr * 1e3:.3f} ms ({flops / thr / per:.0%} of the bound reached)", flush=True)
     s = sb3(args.sb3_steps)
-    res["sb3_td3_steps_per_s"] = s
     if s:
-        print(f"SB3 TD3: {s:,.0f} env steps/s; ours TD3 / SB3 = {res['td3_steps_per_s'] / s:.1f}x")
+        res["sb3_td3_steps_per_s"], res["sb3_td3_steps_per_cpu_s"] = s
+        print(f"SB3 TD3: {s[0]:,.0f} env steps/s wall, {s[1]:,.0f} per CPU-second; ours TD3 / SB3 = "
+              f"{res['td3_steps_per_s'] / s[0]:.1f}x (wall), {res['td3_steps_per_cpu_s'] / s[1]:.1f}x (CPU)")
     else:
         print("SB3 not installed (pip install -e '.[sb3]'): comparison skipped")
-    eps = 3000 * 136 / res["itd3_steps_per_s"]
-    print(f"a 3000-episode ITD3 run (at most 408k steps) takes at most {eps / 60:.1f} min at this rate")
+    eps = 3000 * 136 / res["itd3_steps_per_cpu_s"]
+    print(f"a 3000-episode ITD3 run (at most 408k steps) takes at most {eps / 60:.1f} min of one core at this rate")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(res, f, indent=2)
