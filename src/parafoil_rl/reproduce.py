@@ -125,6 +125,24 @@ def _evaluate_group(g: Group, runs: Path, tests: int) -> dict[str, Any]:
     return result
 
 
+def _policy_fingerprint(g: Group, runs: Path) -> list[str]:
+    """The checksums of the group's policies, from their manifests."""
+    from . import checkpoint as ckpt
+
+    return [ckpt.read_manifest(runs / g.name / f"seed_{s}" / "policy")["sha256"] for s in g.seeds]
+
+
+def _cached_eval(path: Path, fingerprint: list[str], tests: int) -> dict | None:
+    """An earlier evaluation of exactly these policies on the same number of tests, if any."""
+    try:
+        r = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    if r.get("policy_sha256") != fingerprint or r.get("tests") != tests or r.get("seed") != TEST_SEED:
+        return None
+    return r
+
+
 def _copy_logs(g: Group, runs: Path, out: Path) -> None:
     for s in g.seeds:
         src, dst = runs / g.name / f"seed_{s}", out / "logs" / g.name / f"seed_{s}"
@@ -381,11 +399,20 @@ def run_cli(args) -> int:
     results = {}
     (out / "eval").mkdir(parents=True, exist_ok=True)
     for g in groups:
+        fingerprint = _policy_fingerprint(g, runs)
+        cached = _cached_eval(out / "eval" / f"{g.name}.json", fingerprint, tests)
+        if cached is not None:
+            print(f"[evaluate] {g.name}: unchanged policies, reusing {out / 'eval' / (g.name + '.json')}", flush=True)
+            results[g.name] = cached
+            continue
         print(f"[evaluate] {g.name}: {len(g.seeds)} seeds x {tests} tests", flush=True)
         r = _evaluate_group(g, runs, tests)
         r["group"]["overrides"] = {**g.overrides, **extra}
+        r["policy_sha256"] = fingerprint
         results[g.name] = r
-        (out / "eval" / f"{g.name}.json").write_text(json.dumps(_json_clean(r), indent=2))
+        tmp = out / "eval" / f"{g.name}.json.tmp"
+        tmp.write_text(json.dumps(_json_clean(r), indent=2))
+        tmp.replace(out / "eval" / f"{g.name}.json")
         _copy_logs(g, runs, out)
     figs = make_figures(out, results, runs)
     print(f"[figures] {len(figs)} in {out / 'figures'}")
