@@ -22,11 +22,11 @@ def make_policy(stem, scenario_name, seed=0, algo="itd3"):
 def test_demo_end_to_end(tmp_path, capsys, monkeypatch):
     import numpy as np
 
-    from parafoil_rl import cases, demo
+    from parafoil_rl import demo, feasibility
 
     # Keep the test fast on a busy 2-core machine: stand-in feasibility labels (every 5th start
     # "unavoidable") and no guidance baseline; both are other modules' work with their own tests.
-    monkeypatch.setattr(cases, "unavoidable_labels", lambda starts, params: np.arange(len(starts)) % 5 == 0)
+    monkeypatch.setattr(feasibility, "unavoidable", lambda starts, params: np.arange(len(starts)) % 5 == 0)
     monkeypatch.setattr(demo, "_guidance_baseline", lambda: None)
     monkeypatch.setenv("PARAFOIL_NO_JAX_CACHE", "1")  # no global JAX config change inside pytest
     planners = tmp_path / "planners"

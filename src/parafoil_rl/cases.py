@@ -231,12 +231,3 @@ def find_failure(outcome, landing_error, starts, unavoidable=None) -> FailureCas
         i = int(landed[np.argmax(err[landed])])
         kind = "worst landing"
     return FailureCase(kind, i, tuple(float(v) for v in starts[i]), E.OUTCOMES[int(outcome[i])], float(err[i]))
-
-
-def unavoidable_labels(starts, params: E.EnvParams):
-    """feasibility.unavoidable(starts, params) when that module is installed, else None."""
-    try:
-        from .feasibility import unavoidable
-    except ImportError:
-        return None
-    return np.asarray(unavoidable(np.asarray(starts), params), bool)

@@ -134,10 +134,11 @@ def evaluate_planners(named: list[tuple[str, POL.Planner]], scenario: Scenario, 
     from . import metrics as M
 
     from .evaluate import test_starts
+    from .feasibility import unavoidable
 
     params = E.make_params(scenario)
     starts = test_starts(params, tests, seed)
-    labels = C.unavoidable_labels(starts, params)
+    labels = unavoidable(starts, params)
     batch = np.concatenate([starts, np.asarray(extra_starts, np.float32).reshape(-1, 3)]).astype(np.float32)
     flown, rows = {}, []
     for name, pl in named:

@@ -99,7 +99,7 @@ def plot(scenario, starts, roll, path: Path, title: str = "") -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .gym_env import draw_scenario
+    from .plots import draw_scenario
 
     fig, ax = plt.subplots(figsize=(6, 6))
     draw_scenario(ax, scenario)

@@ -234,6 +234,8 @@ class ParafoilEnv(gym.Env):
         fig = Figure(figsize=(4, 4), dpi=80)
         canvas = FigureCanvasAgg(fig)
         ax = fig.add_subplot(111)
+        from .plots import draw_scenario
+
         draw_scenario(ax, self.scenario)
         if self._path:
             p = np.asarray(self._path)
@@ -242,21 +244,6 @@ class ParafoilEnv(gym.Env):
         canvas.draw()
         img = np.asarray(canvas.buffer_rgba())[..., :3].copy()
         return img
-
-
-def draw_scenario(ax, scenario: Scenario) -> None:
-    """Area, no-fly zones and target of `scenario` on a matplotlib axis."""
-    from matplotlib.patches import Circle, Rectangle
-
-    x0, x1, y0, y1 = scenario.area
-    ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="k", lw=1))
-    for z in scenario.zones:
-        ax.add_patch(Circle((z.x, z.y), z.radius, color="tab:red", alpha=0.3))
-    ax.plot(*scenario.target, "g*", ms=12)
-    pad = 0.05 * max(x1 - x0, y1 - y0)
-    ax.set_xlim(x0 - pad, x1 + pad)
-    ax.set_ylim(y0 - pad, y1 + pad)
-    ax.set_aspect("equal")
 
 
 def _register() -> None:
