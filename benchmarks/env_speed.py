@@ -35,8 +35,8 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from parafoil_rl import env as E  # noqa: E402
-from parafoil_rl import rollout as R  # noqa: E402
+from parafoil_rl.sim import env as E  # noqa: E402
+from parafoil_rl.evaluation import rollout as R  # noqa: E402
 
 
 def make_runner(params, n_steps):
@@ -70,7 +70,7 @@ def vector_speed(params, n_envs, n_steps, repeats=3):
 
 
 def gym_step_cost(scenario="env1", episodes=20):
-    from parafoil_rl.gym_env import ParafoilEnv
+    from parafoil_rl.sim.gym_env import ParafoilEnv
 
     env = ParafoilEnv(scenario)
     rng = np.random.default_rng(0)

@@ -2,7 +2,7 @@
 
     python benchmarks/pendulum_td3.py [--seeds 0 1 2] [--steps 20000]
 
-The environment is `parafoil_rl.pendulum`, a port of Gymnasium's Pendulum-v1 that the test
+The environment is `tests/pendulum_env.py`, a port of Gymnasium's Pendulum-v1 that the test
 suite checks step by step against Gymnasium's own. The learner is ours, unchanged
 (`train.make_train` with the TD3 configuration); only the hyperparameters are the zoo's for
 Pendulum-v1 (gamma 0.98, lr 1e-3, tau 0.005, policy delay 2, exploration std 0.1, 20,000
@@ -21,11 +21,14 @@ import time
 
 import jax
 import numpy as np
+from pathlib import Path
 
-from parafoil_rl import agents as A
-from parafoil_rl import networks as nets
-from parafoil_rl import pendulum as P
-from parafoil_rl import train as T
+from parafoil_rl.learn import agents as A
+from parafoil_rl.learn import networks as nets
+from parafoil_rl.learn import train as T
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+import pendulum_env as P  # noqa: E402  (the port lives beside its test)
 
 THRESHOLD = -200.0
 

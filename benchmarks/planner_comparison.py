@@ -8,7 +8,7 @@ OCP rows: one plan per start and initial guess (geometric; policy rollout), each
 simulator (the simulator's landing error is the one reported), plus "best of the two guesses".
 Without --policy the "policy rollout" guess comes from a stand-in pursuit policy flown with
 rollout.fly (a learned policy's rollout replaces it when --policy is given); the ITD3 rows
-need --policy (`parafoil_rl.policy.load_planner`), and are reported as pending otherwise.
+need --policy (`parafoil_rl.planners.trained.load_planner`), and are reported as pending otherwise.
 
 Closed-loop replanning: fly the OCP plan to t = --kick-time, kick the heading by --kick-deg,
 then replan every second warm-started from the previous plan shifted by one step (and, every
@@ -31,10 +31,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from parafoil_rl import env as E
-from parafoil_rl import ocp
-from parafoil_rl import rollout as R
-from parafoil_rl.scenario import load_scenario
+from parafoil_rl.sim import env as E
+from parafoil_rl.planners import ocp
+from parafoil_rl.evaluation import rollout as R
+from parafoil_rl.sim.scenario import load_scenario
 
 
 def machine() -> str:
@@ -200,7 +200,7 @@ def replanning(params, starts, base_plans, n_flights: int, kick_time: int, kick_
 def feasibility_check(params, n: int, seed: int, max_iter: int, extra=()) -> dict:
     """Survive-objective OCP (any crash-free flight) on `n` near-boundary starts plus `extra`
     starts (e.g. those where no landing plan converged), against
-    `parafoil_rl.feasibility.unavoidable` when that module exists."""
+    `parafoil_rl.evaluation.feasibility.unavoidable` when that module exists."""
     prob, _ = ocp.problem_for(params)
     rng = np.random.default_rng(seed)
     starts = []
@@ -223,12 +223,12 @@ def feasibility_check(params, n: int, seed: int, max_iter: int, extra=()) -> dic
     kinds = ["near-boundary"] * len(starts) + ["no landing plan"] * len(extra)
     starts = np.asarray(list(starts) + [tuple(e) for e in extra], float).reshape(-1, 3)
     try:
-        from parafoil_rl.feasibility import unavoidable
+        from parafoil_rl.evaluation.feasibility import unavoidable
 
         labels = np.asarray(unavoidable(jnp.asarray(starts, jnp.float32), params), bool)
-        source = "parafoil_rl.feasibility.unavoidable"
+        source = "parafoil_rl.evaluation.feasibility.unavoidable"
     except ImportError:
-        labels, source = None, "not available (parafoil_rl.feasibility missing)"
+        labels, source = None, "not available (parafoil_rl.evaluation.feasibility missing)"
     rows = []
     for i, s in enumerate(starts):
         res = ocp.plan(params, s, objective="survive", max_iter=max_iter, raise_on_failure=False)
@@ -258,7 +258,7 @@ def main(argv=None) -> int:
     ap.add_argument("--starts", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-iter", type=int, default=300)
-    ap.add_argument("--policy", default=None, help="learned planner (parafoil_rl.policy.load_planner)")
+    ap.add_argument("--policy", default=None, help="learned planner (parafoil_rl.planners.trained.load_planner)")
     ap.add_argument("--replan-flights", type=int, default=4)
     ap.add_argument("--kick-time", type=int, default=20)
     ap.add_argument("--kick-deg", type=float, default=30.0)
@@ -307,7 +307,7 @@ def main(argv=None) -> int:
 
         planner = None
         if args.policy:
-            from parafoil_rl.policy import load_planner
+            from parafoil_rl.planners.trained import load_planner
 
             planner = load_planner(args.policy, sc)
             roll = R.to_numpy(R.fly(planner.apply, planner.params, params, starts))

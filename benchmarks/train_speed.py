@@ -30,10 +30,10 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from parafoil_rl import agents as A  # noqa: E402
-from parafoil_rl import env as E  # noqa: E402
-from parafoil_rl import replay as RB  # noqa: E402
-from parafoil_rl import train as T  # noqa: E402
+from parafoil_rl.learn import agents as A  # noqa: E402
+from parafoil_rl.sim import env as E  # noqa: E402
+from parafoil_rl.learn import replay as RB  # noqa: E402
+from parafoil_rl.learn import train as T  # noqa: E402
 
 
 def cpu_name() -> str:

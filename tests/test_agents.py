@@ -10,15 +10,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from parafoil_rl import agents as A
-from parafoil_rl import checkpoint as ckpt
-from parafoil_rl import env as E
-from parafoil_rl import networks as nets
-from parafoil_rl import rollout as R
-from parafoil_rl import train as T
-from parafoil_rl.cli import main as cli_main
-from parafoil_rl.policy import load_planner
-from parafoil_rl.scenario import load_scenario
+from parafoil_rl.learn import agents as A
+from parafoil_rl.learn import checkpoint as ckpt
+from parafoil_rl.sim import env as E
+from parafoil_rl.learn import networks as nets
+from parafoil_rl.evaluation import rollout as R
+from parafoil_rl.learn import train as T
+from parafoil_rl.app.cli import main as cli_main
+from parafoil_rl.planners.trained import load_planner
+from parafoil_rl.sim.scenario import load_scenario
 
 OPEN_SCENARIO = """
 name = "open"
@@ -251,7 +251,7 @@ def test_observation_size_mismatch_is_refused(tmp_path):
 def test_pendulum_port_matches_gymnasium():
     import gymnasium as gym
 
-    from parafoil_rl import pendulum as P
+    import pendulum_env as P
 
     genv = gym.make("Pendulum-v1")
     gobs, _ = genv.reset(seed=0)
@@ -287,7 +287,7 @@ def test_evaluate_cli_writes_the_table_row_json(saved_policy, tmp_path, capsys):
 
 def test_landing_when_altitude_is_a_multiple_of_the_sink_per_step():
     """z0 = 30 v_z dt: float32 leaves ~1e-4 m after 29 steps; the 30th step must still land."""
-    from parafoil_rl.scenario import load_scenario as load
+    from parafoil_rl.sim.scenario import load_scenario as load
 
     sc = load("env1").replace(altitude=111.0, zones=(), area=(0.0, 2000.0, 0.0, 2000.0), target=(1000.0, 1000.0))
     params = E.make_params(sc)

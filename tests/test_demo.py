@@ -7,9 +7,11 @@ import json
 import jax
 import pytest
 
-from parafoil_rl import agents, checkpoint, cli, networks, policy, train
-from parafoil_rl import env as E
-from parafoil_rl.scenario import load_scenario
+from parafoil_rl.app import cli
+from parafoil_rl.learn import agents, checkpoint, networks, train
+from parafoil_rl.planners import trained as policy
+from parafoil_rl.sim import env as E
+from parafoil_rl.sim.scenario import load_scenario
 
 
 def make_policy(stem, scenario_name, seed=0, algo="itd3"):
@@ -22,7 +24,8 @@ def make_policy(stem, scenario_name, seed=0, algo="itd3"):
 def test_demo_end_to_end(tmp_path, capsys, monkeypatch):
     import numpy as np
 
-    from parafoil_rl import demo, feasibility
+    from parafoil_rl.app import demo
+    from parafoil_rl.evaluation import feasibility
 
     # Keep the test fast on a busy 2-core machine: stand-in feasibility labels (every 5th start
     # "unavoidable") and no guidance baseline; both are other modules' work with their own tests.

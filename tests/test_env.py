@@ -7,9 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from parafoil_rl import env as E
-from parafoil_rl import rollout as R
-from parafoil_rl.scenario import load_scenario
+from parafoil_rl.sim import env as E
+from parafoil_rl.evaluation import rollout as R
+from parafoil_rl.sim.scenario import load_scenario
 
 P1 = E.make_params("env1")
 

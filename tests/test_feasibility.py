@@ -6,8 +6,8 @@ import jax
 import numpy as np
 import pytest
 
-from parafoil_rl import env as E
-from parafoil_rl import feasibility as F
+from parafoil_rl.sim import env as E
+from parafoil_rl.evaluation import feasibility as F
 
 P1 = E.make_params("env1")
 P2 = E.make_params("env2")
@@ -55,7 +55,7 @@ def test_labels_agree_with_random_search_on_a_few_starts():
 
 
 def test_share_on_random_starts_is_a_few_percent():
-    from parafoil_rl import rollout as R
+    from parafoil_rl.evaluation import rollout as R
 
     st = np.asarray(R.random_starts(jax.random.PRNGKey(0), 500, P1))
     share = F.unavoidable(st, P1).mean()

@@ -5,10 +5,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from parafoil_rl import cli
-from parafoil_rl import env as E
-from parafoil_rl import rollout as R
-from parafoil_rl.guidance import guidance_policy
+from parafoil_rl.app import cli
+from parafoil_rl.sim import env as E
+from parafoil_rl.evaluation import rollout as R
+from parafoil_rl.planners.guidance import guidance_policy
 
 P1 = E.make_params("env1")
 

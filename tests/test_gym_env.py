@@ -10,8 +10,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import parafoil_rl  # noqa: F401  (registers the ids)
-from parafoil_rl import env as E
-from parafoil_rl.gym_env import ParafoilEnv
+from parafoil_rl.sim import env as E
+from parafoil_rl.sim.gym_env import ParafoilEnv
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +32,7 @@ def test_registered_ids(tmp_path):
     e2 = gym.make("parafoil_rl/Env2-v0")
     assert e1.unwrapped.scenario.name == "env1" and e2.unwrapped.scenario.name == "env2"
     p = tmp_path / "mine.toml"
-    p.write_text(open(parafoil_rl.scenario.scenario_path("env2")).read().replace('name = "env2"', 'name = "mine"'))
+    p.write_text(open(parafoil_rl.sim.scenario.scenario_path("env2")).read().replace('name = "env2"', 'name = "mine"'))
     e3 = gym.make("parafoil_rl/Parafoil-v0", scenario=str(p))
     assert e3.unwrapped.scenario.name == "mine"
     assert e1.observation_space.shape == (E.OBS_SIZE,) and e1.action_space.shape == (1,)

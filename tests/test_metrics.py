@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from parafoil_rl import metrics as M
-from parafoil_rl.env import FLYING, LANDED, NO_FLY_ZONE, OUT_OF_AREA
+from parafoil_rl.evaluation import metrics as M
+from parafoil_rl.sim.env import FLYING, LANDED, NO_FLY_ZONE, OUT_OF_AREA
 
 NAN = float("nan")
 OUT = np.array([LANDED, LANDED, LANDED, LANDED, NO_FLY_ZONE, OUT_OF_AREA, LANDED, LANDED, NO_FLY_ZONE, LANDED])

@@ -7,8 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from parafoil_rl import env as E
-from parafoil_rl import model as M
+from parafoil_rl.sim import env as E
+from parafoil_rl.sim import dynamics as M
 
 V = M.VehicleParams()
 STEP = jax.jit(lambda s, a, p: E.step(None, s, jnp.float32(a), p))

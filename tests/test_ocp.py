@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from parafoil_rl import env as E
-from parafoil_rl import ocp
-from parafoil_rl.scenario import load_scenario
+from parafoil_rl.sim import env as E
+from parafoil_rl.planners import ocp
+from parafoil_rl.sim.scenario import load_scenario
 
 BASE = """
 name = "{name}"

@@ -10,11 +10,12 @@ import jax
 import numpy as np
 import pytest
 
-from parafoil_rl import cases as C
-from parafoil_rl import checkpoint, cli, networks, train
-from parafoil_rl import env as E
-from parafoil_rl import agents
-from parafoil_rl.scenario import load_scenario
+from parafoil_rl.app import paper_cases as C
+from parafoil_rl.app import cli
+from parafoil_rl.learn import checkpoint, networks, train
+from parafoil_rl.sim import env as E
+from parafoil_rl.learn import agents
+from parafoil_rl.sim.scenario import load_scenario
 
 
 def make_policy(stem, scenario_name="env1", seed=0):
@@ -137,7 +138,7 @@ def test_corrupt_checkpoint_and_wrong_scenario(tmp_path, capsys):
 
 
 def test_output_replaced_only_when_complete(policy_env1, tmp_path, capsys, monkeypatch):
-    from parafoil_rl import plots
+    from parafoil_rl.app import plots
 
     out = tmp_path / "o"
     rc, _, _ = _plan(["--start", "150", "150", "--model", str(policy_env1), "--out", str(out)], capsys)
@@ -203,7 +204,7 @@ def test_plan_ocp_unavailable_is_a_clear_error(tmp_path, capsys, monkeypatch):
 
     import parafoil_rl
 
-    monkeypatch.setitem(sys.modules, "parafoil_rl.ocp", None)  # import now raises ImportError
+    monkeypatch.setitem(sys.modules, "parafoil_rl.planners.ocp", None)  # import now raises ImportError
     monkeypatch.delattr(parafoil_rl, "ocp", raising=False)
     rc, _, err = _plan(["--start", "300", "300", "--planner", "ocp", "--out", str(tmp_path / "o")], capsys)
     assert rc == 2 and "OCP planner not available" in err and len(err.strip().splitlines()) == 1

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from parafoil_rl import plots as P
-from parafoil_rl.cases import Flight
-from parafoil_rl.scenario import load_scenario
+from parafoil_rl.app import plots as P
+from parafoil_rl.app.paper_cases import Flight
+from parafoil_rl.sim.scenario import load_scenario
 
 
 def _flight(x0, y0, turn, n=40, outcome="landed", label="a"):

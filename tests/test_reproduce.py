@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 
-from parafoil_rl import reproduce as RP
-from parafoil_rl.cli import main as cli_main
+from parafoil_rl.app import reproduce as RP
+from parafoil_rl.app.cli import main as cli_main
 
 
 def test_quick_plan_covers_the_paper_comparison_and_ablation():

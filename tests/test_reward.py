@@ -7,8 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from parafoil_rl import env as E
-from parafoil_rl import reward as Rw
+from parafoil_rl.sim import env as E
+from parafoil_rl.sim import reward as Rw
 
 STEP = jax.jit(lambda s, a, p: E.step(None, s, jnp.float32(a), p))
 
@@ -92,7 +92,7 @@ def test_far_landing_gets_M():
 
 
 def test_K_and_M_configurable():
-    from parafoil_rl.scenario import load_scenario
+    from parafoil_rl.sim.scenario import load_scenario
 
     sc = load_scenario("env1").replace(reward={"K": 200.0, "M": -300.0, "wind_aware": False})
     params = E.make_params(sc)

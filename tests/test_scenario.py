@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from parafoil_rl import env as E
-from parafoil_rl.scenario import ScenarioError, load_scenario
+from parafoil_rl.sim import env as E
+from parafoil_rl.sim.scenario import ScenarioError, load_scenario
 
 BASE = """
 name = "custom"

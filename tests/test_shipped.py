@@ -11,11 +11,11 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from parafoil_rl import cases as C
-from parafoil_rl import env as E
-from parafoil_rl import metrics as M
-from parafoil_rl.policy import default_planner_name, load_planner, shipped_names
-from parafoil_rl.scenario import load_scenario
+from parafoil_rl.app import paper_cases as C
+from parafoil_rl.sim import env as E
+from parafoil_rl.evaluation import metrics as M
+from parafoil_rl.planners.trained import default_planner_name, load_planner, shipped_names
+from parafoil_rl.sim.scenario import load_scenario
 
 REQUIRED = ("itd3-env1", "itd3-env2")
 
@@ -29,7 +29,7 @@ def test_required_planners_are_shipped():
 
 @pytest.mark.parametrize("name", shipped_names())
 def test_shipped_planner_matches_manifest_and_lands_its_case(name):
-    root = resources.files("parafoil_rl") / "planners" / name
+    root = resources.files("parafoil_rl") / "zoo" / name
     manifest = json.loads((root / "policy.json").read_text())
     data = (root / "policy.npz").read_bytes()
     assert hashlib.sha256(data).hexdigest() == manifest["sha256"]

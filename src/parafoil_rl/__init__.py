@@ -13,9 +13,9 @@ Layout, in the order data flows:
 
 __version__ = "0.1.0"
 
-from .scenario import Scenario, ScenarioError, load_scenario  # noqa: E402,F401
+from parafoil_rl.sim.scenario import Scenario, ScenarioError, load_scenario  # noqa: E402,F401
 
 try:  # register the Gymnasium ids on import
-    from . import gym_env as _gym_env  # noqa: F401
+    from parafoil_rl.sim import gym_env as _gym_env  # noqa: F401
 except ImportError:  # pragma: no cover - gym_env is written in a later step
     pass

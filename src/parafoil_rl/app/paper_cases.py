@@ -23,9 +23,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from . import env as E
-from . import rollout as R
-from .scenario import Scenario
+from parafoil_rl.sim import env as E
+from parafoil_rl.evaluation import rollout as R
+from parafoil_rl.sim.scenario import Scenario
 
 HEADING_RULE = "start heading toward the target, rounded to a whole degree (the paper gives none)"
 

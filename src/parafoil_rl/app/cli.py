@@ -15,12 +15,12 @@ import sys
 
 # name -> (module, one-line help). Order is the order shown by --help.
 COMMANDS = {
-    "demo": ("parafoil_rl.demo", "the main job: shipped planners on the paper's cases, tables and a report"),
-    "plan": ("parafoil_rl.plan", "plan one flight from a start (learned policy or optimal control)"),
-    "train": ("parafoil_rl.train", "train DDPG, TD3 or improved TD3 on a scenario"),
-    "evaluate": ("parafoil_rl.evaluate", "score trained planners on random starts (the paper's table row)"),
-    "reproduce": ("parafoil_rl.reproduce", "regenerate the paper comparison: training, tables, figures"),
-    "simulate": ("parafoil_rl.guidance", "fly a simple geometric guidance law from a few starts and plot it"),
+    "demo": ("parafoil_rl.app.demo", "the main job: shipped planners on the paper's cases, tables and a report"),
+    "plan": ("parafoil_rl.app.plan", "plan one flight from a start (learned policy or optimal control)"),
+    "train": ("parafoil_rl.learn.train", "train DDPG, TD3 or improved TD3 on a scenario"),
+    "evaluate": ("parafoil_rl.evaluation.evaluate", "score trained planners on random starts (the paper's table row)"),
+    "reproduce": ("parafoil_rl.app.reproduce", "regenerate the paper comparison: training, tables, figures"),
+    "simulate": ("parafoil_rl.planners.guidance", "fly a simple geometric guidance law from a few starts and plot it"),
 }
 
 
@@ -39,7 +39,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
         "Run 'parafoil-rl COMMAND --help' for a command's options. Errors are one line and exit 2; "
         "set PARAFOIL_DEBUG=1 for a traceback.",
     )
-    from . import __version__
+    from parafoil_rl import __version__
 
     parser.add_argument("--version", action="version", version=f"parafoil-rl {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

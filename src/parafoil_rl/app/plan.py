@@ -38,11 +38,11 @@ from typing import Any
 import jax
 import numpy as np
 
-from . import env as E
-from . import rollout as R
-from .cases import Flight, flights_from_rollout, heading_toward
-from .policy import default_planner_name, load_planner
-from .scenario import Scenario, load_scenario
+from parafoil_rl.sim import env as E
+from parafoil_rl.evaluation import rollout as R
+from parafoil_rl.app.paper_cases import Flight, flights_from_rollout, heading_toward
+from parafoil_rl.planners.trained import default_planner_name, load_planner
+from parafoil_rl.sim.scenario import Scenario, load_scenario
 
 COLUMNS = ("t", "x", "y", "z", "heading", "action")
 UNITS = {"t": "s", "x": "m", "y": "m", "z": "m", "heading": "deg, counter-clockwise from +x, [0, 360)",
@@ -98,13 +98,13 @@ def plan_policy(planner, scenario: Scenario, start) -> tuple[Flight, dict[str, A
 
 
 def plan_ocp(scenario: Scenario, start, guess: str = "geometric", planner=None) -> tuple[Flight, dict[str, Any]]:
-    """Plan with the optimal-control planner (parafoil_rl.ocp) and fly the plan in the simulator."""
+    """Plan with the optimal-control planner (parafoil_rl.planners.ocp) and fly the plan in the simulator."""
     try:
-        from . import ocp
+        from parafoil_rl.planners import ocp
     except ImportError as exc:
         raise ValueError(f"OCP planner not available ({exc})") from None
     if not hasattr(ocp, "plan_cli_result"):
-        raise ValueError("OCP planner not available (parafoil_rl.ocp has no plan_cli_result)")
+        raise ValueError("OCP planner not available (parafoil_rl.planners.ocp has no plan_cli_result)")
     policy_actions = None
     if guess == "policy":
         if planner is None:
@@ -165,7 +165,7 @@ def trajectory_csv(flight: Flight) -> str:
 
 def write_outputs(out_dir: str | Path, flight: Flight, result: dict, scenario: Scenario, title: str) -> list[Path]:
     """Write trajectory.csv, trajectory.json and plan.png into out_dir; all three or none."""
-    from .plots import plot_case
+    from parafoil_rl.app.plots import plot_case
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -220,7 +220,7 @@ def run_cli(args) -> int:
         label, source = _short(model), planner.source
     else:
         flight, timing = plan_ocp(scenario, start, args.ocp_guess, planner)
-        label, source = "ocp", f"parafoil_rl.ocp (guess: {timing.get('guess')})"
+        label, source = "ocp", f"parafoil_rl.planners.ocp (guess: {timing.get('guess')})"
     result = result_dict(flight, scenario, model if args.planner == "policy" else "ocp", args.planner, heading,
                          timing, source)
     how = "" if args.heading is not None else " (toward the target)"

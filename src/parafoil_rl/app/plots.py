@@ -28,8 +28,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
-from .cases import Flight
-from .scenario import Scenario
+from parafoil_rl.app.paper_cases import Flight
+from parafoil_rl.sim.scenario import Scenario
 
 COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf")
 ALGO_COLORS = {"itd3": "#d62728", "td3": "#1f77b4", "ddpg": "#2ca02c", "ocp": "#9467bd", "guidance": "#7f7f7f"}

@@ -10,7 +10,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .agents import Batch
+from parafoil_rl.learn.agents import Batch
 
 
 class ReplayBuffer(NamedTuple):

@@ -26,7 +26,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from . import cases as C
+from parafoil_rl.app import paper_cases as C
 
 # SPEC section 5: the paper's Table 3/4 rows (one training run, 100 tests), from cases.PAPER_TABLES.
 PAPER = {sc: [[algo.upper(), *(f"{v:.0%}" for v in row[:4]), f"{row[4]} m"] for algo, row in rows.items()]

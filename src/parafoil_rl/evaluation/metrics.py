@@ -21,7 +21,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from .env import LANDED, NO_FLY_ZONE, OUT_OF_AREA
+from parafoil_rl.sim.env import LANDED, NO_FLY_ZONE, OUT_OF_AREA
 
 METRICS = (
     "tests", "lr10", "lr20", "lr50", "crash_rate", "avoidable_crash_rate", "unavoidable_crash_rate",

@@ -30,8 +30,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import env as E
-from . import rollout as R
+from parafoil_rl.sim import env as E
+from parafoil_rl.evaluation import rollout as R
 
 T2_CHOICES = tuple(range(0, 21, 2))
 

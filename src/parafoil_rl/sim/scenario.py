@@ -105,7 +105,7 @@ def scenario_path(name_or_path: str | Path) -> Path:
     """Resolve a shipped scenario name (`env1`) or a file path to a path that exists."""
     text = str(name_or_path)
     if text in SHIPPED:
-        return Path(str(resources.files("parafoil_rl") / "scenarios" / f"{text}.toml"))
+        return Path(str(resources.files("parafoil_rl.sim") / "scenarios" / f"{text}.toml"))
     path = Path(text)
     if not path.is_file():
         raise ScenarioError(

@@ -19,12 +19,12 @@ from typing import Any
 import jax
 import numpy as np
 
-from . import env as E
-from . import metrics as M
-from . import rollout as R
-from .feasibility import unavoidable
-from .policy import Planner, default_planner_name, load_planner
-from .scenario import Scenario, load_scenario
+from parafoil_rl.sim import env as E
+from parafoil_rl.evaluation import metrics as M
+from parafoil_rl.evaluation import rollout as R
+from parafoil_rl.evaluation.feasibility import unavoidable
+from parafoil_rl.planners.trained import Planner, default_planner_name, load_planner
+from parafoil_rl.sim.scenario import Scenario, load_scenario
 
 
 _random_starts = jax.jit(R.random_starts, static_argnums=1)  # one compile, not one per op

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from . import networks as nets
+from parafoil_rl.learn import networks as nets
 
 ALGOS = ("ddpg", "td3", "itd3")
 
@@ -90,7 +90,7 @@ class AgentConfig:
 
 
 def config_path(algo: str):
-    return resources.files("parafoil_rl") / "configs" / f"{algo}.toml"
+    return resources.files("parafoil_rl.learn") / "configs" / f"{algo}.toml"
 
 
 def load_config(algo: str, overrides: dict[str, Any] | None = None, path: str | None = None) -> AgentConfig:

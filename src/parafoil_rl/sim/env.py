@@ -19,15 +19,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .model import (
+from parafoil_rl.sim.dynamics import (
     VehicleParams,
     applied_turn_rate,
     path_crash_check,
     propagate,
     step_duration,
 )
-from .reward import distance_to_target, glide_mismatch, shaping_reward, terminal_reward
-from .scenario import Scenario, load_scenario
+from parafoil_rl.sim.reward import distance_to_target, glide_mismatch, shaping_reward, terminal_reward
+from parafoil_rl.sim.scenario import Scenario, load_scenario
 
 # Outcome codes carried in the state.
 FLYING, LANDED, NO_FLY_ZONE, OUT_OF_AREA = 0, 1, 2, 3

@@ -25,13 +25,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import __version__
-from . import agents as A
-from . import checkpoint as ckpt
-from . import env as E
-from . import networks as nets
-from . import replay as RB
-from .scenario import Scenario, load_scenario
+from parafoil_rl import __version__
+from parafoil_rl.learn import agents as A
+from parafoil_rl.learn import checkpoint as ckpt
+from parafoil_rl.sim import env as E
+from parafoil_rl.learn import networks as nets
+from parafoil_rl.learn import replay as RB
+from parafoil_rl.sim.scenario import Scenario, load_scenario
 
 CHUNK_STEPS = 4096
 ONE_THREAD_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false"  # XLA CPU: run each op on one thread
@@ -390,7 +390,7 @@ class Job(NamedTuple):
 def seed_job(algo: str, scenario: Scenario, seed: int, run_dir: Path, episodes: int, overrides: list[str],
              config: str | None = None, checkpoint_every: int = 500) -> Job:
     """The job that trains (or, if `run_dir` holds a checkpoint, resumes) one seed."""
-    base = [sys.executable, "-m", "parafoil_rl.cli", "train", "--no-progress",
+    base = [sys.executable, "-m", "parafoil_rl.app.cli", "train", "--no-progress",
             "--checkpoint-every", str(checkpoint_every)]
     if (run_dir / "checkpoint" / "state.json").exists():
         return Job(f"{run_dir} (resume)", base + ["--resume", str(run_dir)], run_dir, episodes)

@@ -15,12 +15,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import checkpoint as ckpt
-from . import env as E
-from . import networks as nets
-from .scenario import Scenario
+from parafoil_rl.learn import checkpoint as ckpt
+from parafoil_rl.sim import env as E
+from parafoil_rl.learn import networks as nets
+from parafoil_rl.sim.scenario import Scenario
 
-SHIPPED_DIR = "planners"
+SHIPPED_DIR = "zoo"
 
 
 class Planner(NamedTuple):

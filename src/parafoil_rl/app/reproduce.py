@@ -27,11 +27,11 @@ from typing import Any
 
 import numpy as np
 
-from . import agents as A
-from . import env as E
-from . import metrics as M
-from .cases import PAPER_TABLES
-from .scenario import load_scenario
+from parafoil_rl.learn import agents as A
+from parafoil_rl.sim import env as E
+from parafoil_rl.evaluation import metrics as M
+from parafoil_rl.app.paper_cases import PAPER_TABLES
+from parafoil_rl.sim.scenario import load_scenario
 
 VALIDATION_SEED, VALIDATION_TESTS = 7, 500
 TEST_SEED = 123
@@ -84,7 +84,7 @@ def train_all(groups: list[Group], runs: Path, episodes: int | None, workers: in
               progress: bool = True) -> None:
     """Every unfinished seed of every group in one pool, so no core idles between groups.
     Finished seeds are skipped; interrupted ones resume from their last checkpoint."""
-    from .train import run_jobs, seed_job
+    from parafoil_rl.learn.train import run_jobs, seed_job
 
     jobs = []
     for g in groups:
@@ -105,7 +105,7 @@ def train_all(groups: list[Group], runs: Path, episodes: int | None, workers: in
 
 
 def _evaluate_group(g: Group, runs: Path, tests: int) -> dict[str, Any]:
-    from .evaluate import evaluate
+    from parafoil_rl.evaluation.evaluate import evaluate
 
     scenario = load_scenario(g.scenario)
     models = [str(runs / g.name / f"seed_{s}") for s in g.seeds]
@@ -127,7 +127,7 @@ def _evaluate_group(g: Group, runs: Path, tests: int) -> dict[str, Any]:
 
 def _policy_fingerprint(g: Group, runs: Path) -> list[str]:
     """The checksums of the group's policies, from their manifests."""
-    from . import checkpoint as ckpt
+    from parafoil_rl.learn import checkpoint as ckpt
 
     return [ckpt.read_manifest(runs / g.name / f"seed_{s}" / "policy")["sha256"] for s in g.seeds]
 
@@ -226,8 +226,8 @@ def write_results(out: Path, results: dict[str, dict], groups: list[Group], runs
 
 def table5_lines(results: dict[str, dict]) -> list[str]:
     """Table 5: landing error of the best seed of each algorithm from the paper's case starts."""
-    from . import cases as C
-    from .policy import load_planner
+    from parafoil_rl.app import paper_cases as C
+    from parafoil_rl.planners.trained import load_planner
 
     lines = ["## Table 5: the paper's case starts (best seed of each algorithm)", "",
              f"Heading rule: {C.HEADING_RULE}. Landing error in m; 'crash' where the flight crashed.", "",
@@ -256,9 +256,9 @@ def table5_lines(results: dict[str, dict]) -> list[str]:
 
 def make_figures(out: Path, results: dict[str, dict], runs: Path) -> list[Path]:
     """Figs 8-24 from the runs and the best seed of each group."""
-    from . import cases as C
-    from . import plots as P
-    from .policy import load_planner
+    from parafoil_rl.app import paper_cases as C
+    from parafoil_rl.app import plots as P
+    from parafoil_rl.planners.trained import load_planner
 
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
@@ -299,9 +299,9 @@ def make_figures(out: Path, results: dict[str, dict], runs: Path) -> list[Path]:
             made.append(P.plot_case(flights, scenario, fig_dir / f"{tag}-{sc}.png",
                                     title=f"{sc}, {case.label}", labels=[a.upper() for a in planners]))
         if "itd3" in planners:  # and a failure of ITD3 among the test starts
-            from . import rollout as R
-            from .evaluate import test_starts
-            from .feasibility import unavoidable
+            from parafoil_rl.evaluation import rollout as R
+            from parafoil_rl.evaluation.evaluate import test_starts
+            from parafoil_rl.evaluation.feasibility import unavoidable
 
             best = planners["itd3"]
             starts = test_starts(params, 1000, TEST_SEED)
@@ -317,8 +317,8 @@ def make_figures(out: Path, results: dict[str, dict], runs: Path) -> list[Path]:
 
 def ship(results: dict[str, dict], dest_root: Path, command: str, commit: str) -> list[str]:
     """Copy the best seed of each algorithm and scenario into the package's planners folder."""
-    from . import checkpoint as ckpt
-    from .policy import load_planner
+    from parafoil_rl.learn import checkpoint as ckpt
+    from parafoil_rl.planners.trained import load_planner
 
     shipped = []
     for name, r in results.items():
@@ -345,8 +345,8 @@ def ship(results: dict[str, dict], dest_root: Path, command: str, commit: str) -
 
 def _check_case(policy_stem: Path, scenario_name: str) -> dict[str, Any]:
     """The paper case start this planner lands best, recorded so a test can fly it again."""
-    from . import cases as C
-    from .policy import load_planner
+    from parafoil_rl.app import paper_cases as C
+    from parafoil_rl.planners.trained import load_planner
 
     scenario = load_scenario(scenario_name)
     planner = load_planner(policy_stem, scenario)
@@ -375,7 +375,7 @@ def configure_cli(p) -> None:
 
 
 def run_cli(args) -> int:
-    from .train import git_commit, parse_overrides
+    from parafoil_rl.learn.train import git_commit, parse_overrides
 
     quick = args.quick
     out = Path(args.out or ("results-quick" if quick else "results"))
@@ -425,6 +425,6 @@ def run_cli(args) -> int:
 
 
 def _json_clean(obj):
-    from .evaluate import _clean
+    from parafoil_rl.evaluation.evaluate import _clean
 
     return _clean(obj)

@@ -65,8 +65,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from . import env as E
-from .scenario import Scenario, load_scenario
+from parafoil_rl.sim import env as E
+from parafoil_rl.sim.scenario import Scenario, load_scenario
 
 __all__ = [
     "OCPError", "OCPResult", "CheckResult", "plan", "check", "fly_actions",

@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import env as E
+from parafoil_rl.sim import env as E
 
 
 class Rollout(NamedTuple):

@@ -26,8 +26,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import env as E
-from . import rollout as R
+from parafoil_rl.sim import env as E
+from parafoil_rl.evaluation import rollout as R
 
 _I = {name: i for i, name in enumerate(E.OBS_NAMES)}
 EDGE_MARGIN = 45.0  # m
@@ -79,8 +79,8 @@ def configure_cli(parser) -> None:
 
 def simulate(scenario, starts: int = 4, seed: int = 0):
     """Fly `guidance_policy` from `starts` random starts. Returns (scenario, starts array, rollout as numpy, unavoidable labels)."""
-    from .feasibility import unavoidable
-    from .scenario import Scenario, load_scenario
+    from parafoil_rl.evaluation.feasibility import unavoidable
+    from parafoil_rl.sim.scenario import Scenario, load_scenario
 
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
@@ -99,7 +99,7 @@ def plot(scenario, starts, roll, path: Path, title: str = "") -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .plots import draw_scenario
+    from parafoil_rl.app.plots import draw_scenario
 
     fig, ax = plt.subplots(figsize=(6, 6))
     draw_scenario(ax, scenario)

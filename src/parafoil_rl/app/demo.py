@@ -36,14 +36,14 @@ from typing import Any
 import jax
 import numpy as np
 
-from . import __version__
-from . import cases as C
-from . import env as E
-from . import plots as P
-from . import policy as POL
-from . import report as REP
-from . import rollout as R
-from .scenario import Scenario, load_scenario
+from parafoil_rl import __version__
+from parafoil_rl.app import paper_cases as C
+from parafoil_rl.sim import env as E
+from parafoil_rl.app import plots as P
+from parafoil_rl.planners import trained as POL
+from parafoil_rl.app import report as REP
+from parafoil_rl.evaluation import rollout as R
+from parafoil_rl.sim.scenario import Scenario, load_scenario
 
 SCENARIOS = ("env1", "env2")
 ALGO_ORDER = ("itd3", "td3", "ddpg")
@@ -131,10 +131,10 @@ def evaluate_planners(named: list[tuple[str, POL.Planner]], scenario: Scenario, 
 
     Returns (starts, labels, per-planner numpy rollouts of all starts, per-planner metrics of the
     tests in metrics.aggregate form, the table as Markdown)."""
-    from . import metrics as M
+    from parafoil_rl.evaluation import metrics as M
 
-    from .evaluate import test_starts
-    from .feasibility import unavoidable
+    from parafoil_rl.evaluation.evaluate import test_starts
+    from parafoil_rl.evaluation.feasibility import unavoidable
 
     params = E.make_params(scenario)
     starts = test_starts(params, tests, seed)
@@ -166,9 +166,9 @@ def _fly_padded(planner, params, starts: list, label: str) -> list[C.Flight]:
 
 
 def _guidance_baseline():
-    """A planner-like object for parafoil_rl.guidance's geometric law, when that module is installed."""
+    """A planner-like object for parafoil_rl.planners.guidance's geometric law, when that module is installed."""
     try:
-        from .guidance import guidance_policy
+        from parafoil_rl.planners.guidance import guidance_policy
     except ImportError:
         return None
     return SimpleNamespace(apply=guidance_policy, params=np.zeros((), np.float32))  # params are ignored
@@ -195,7 +195,7 @@ def run_scenario(scenario: Scenario, named: list[tuple[str, POL.Planner]], folde
         except Exception as exc:  # another engineer's module: never let it sink the demo
             log(f"{scenario.name}: guidance baseline skipped ({type(exc).__name__}: {exc})")
     if ocp:
-        from .plan import plan_ocp
+        from parafoil_rl.app.plan import plan_ocp
 
         ocp_flights = []
         for c in cases:
@@ -262,7 +262,7 @@ def run_scenario(scenario: Scenario, named: list[tuple[str, POL.Planner]], folde
                     labels=[default_name])
         figures.append({"caption": f"Failure case of {default_name} among the {tests} tests: {fail.label}"
                                    + ("" if labels is not None else " (avoidability not labelled: "
-                                      "parafoil_rl.feasibility unavailable)"), "path": path})
+                                      "parafoil_rl.evaluation.feasibility unavailable)"), "path": path})
         failure = {"label": fail.label, "kind": fail.kind, "index": fail.index, "start": list(fail.start),
                    "heading_deg": fail.heading_deg, "outcome": fail.outcome, "landing_error_m": fail.landing_error}
     # Starts (Fig. 8): the test starts, drawn from the training distribution.

@@ -26,8 +26,8 @@ import jax.numpy as jnp
 import numpy as np
 from gymnasium import spaces
 
-from . import env as E
-from .scenario import Scenario, load_scenario
+from parafoil_rl.sim import env as E
+from parafoil_rl.sim.scenario import Scenario, load_scenario
 
 _STATE_FIELDS = E.EnvState._fields  # x, y, z, heading, prev_action, turn_rate, time, done, outcome, landing_error
 _N_STATE = len(_STATE_FIELDS)
@@ -234,7 +234,7 @@ class ParafoilEnv(gym.Env):
         fig = Figure(figsize=(4, 4), dpi=80)
         canvas = FigureCanvasAgg(fig)
         ax = fig.add_subplot(111)
-        from .plots import draw_scenario
+        from parafoil_rl.app.plots import draw_scenario
 
         draw_scenario(ax, self.scenario)
         if self._path:
@@ -254,7 +254,7 @@ def _register() -> None:
     }
     for env_id, kwargs in ids.items():
         if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point="parafoil_rl.gym_env:ParafoilEnv", kwargs=kwargs)
+            gym.register(id=env_id, entry_point="parafoil_rl.sim.gym_env:ParafoilEnv", kwargs=kwargs)
 
 
 _register()

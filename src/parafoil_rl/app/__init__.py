@@ -1,0 +1,1 @@
+"""The user-facing application: the CLI, its commands, figures and reports."""

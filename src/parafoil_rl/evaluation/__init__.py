@@ -1,0 +1,1 @@
+"""Evaluation: batch rollouts, unavoidable-start labels, the paper's metrics, the evaluate command."""

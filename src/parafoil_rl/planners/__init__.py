@@ -1,0 +1,1 @@
+"""Planners: trained policies (loader for the shipped zoo), optimal control, a guidance law."""

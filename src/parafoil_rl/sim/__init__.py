@@ -1,0 +1,1 @@
+"""The simulated world: vehicle dynamics, scenarios, reward, and the environment's two faces."""
