@@ -35,8 +35,8 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from parafoil_rl.sim import env as E  # noqa: E402
-from parafoil_rl.evaluation import rollout as R  # noqa: E402
+from parafoil_rl.sim import env  # noqa: E402
+from parafoil_rl.evaluation import rollout  # noqa: E402
 
 
 def make_runner(params, n_steps):
@@ -44,10 +44,10 @@ def make_runner(params, n_steps):
     def run(states, actions):
         def body(carry, a):
             s, acc = carry
-            obs, s2, r, _, _ = jax.vmap(E.step, in_axes=(None, 0, 0, None))(None, s, a, params)
+            obs, s2, r, _, _ = jax.vmap(env.step, in_axes=(None, 0, 0, None))(None, s, a, params)
             return (s2, acc + jnp.sum(obs, axis=0) + r.sum()), None
 
-        (s, acc), _ = jax.lax.scan(body, (states, jnp.zeros(E.OBS_SIZE)), actions, length=n_steps)
+        (s, acc), _ = jax.lax.scan(body, (states, jnp.zeros(env.OBS_SIZE)), actions, length=n_steps)
         return s.x, acc
 
     return run
@@ -55,8 +55,8 @@ def make_runner(params, n_steps):
 
 def vector_speed(params, n_envs, n_steps, repeats=3):
     key = jax.random.PRNGKey(0)
-    starts = R.random_starts(key, n_envs, params)
-    states = R.starts_to_states(starts, params)
+    starts = rollout.random_starts(key, n_envs, params)
+    states = rollout.starts_to_states(starts, params)
     actions = jax.random.uniform(jax.random.PRNGKey(1), (n_steps, n_envs), minval=-1.0, maxval=1.0)
     run = make_runner(params, n_steps)
     jax.block_until_ready(run(states, actions))  # compile
@@ -111,7 +111,7 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=136, help="scan length T (136 = one full flight)")
     ap.add_argument("--write", action="store_true", help="rewrite the '## Environment' section of docs/benchmarks.md")
     args = ap.parse_args(argv)
-    params = E.make_params(args.scenario)
+    params = env.make_params(args.scenario)
     rows = []
     for n in (1, 1_000, 100_000):
         sps, sps_cpu = vector_speed(params, n, args.steps)

@@ -4,7 +4,7 @@
 
 The environment is `tests/pendulum_env.py`, a port of Gymnasium's Pendulum-v1 that the test
 suite checks step by step against Gymnasium's own. The learner is ours, unchanged
-(`train.make_train` with the TD3 configuration); only the hyperparameters are the zoo's for
+(`loop.make_train` with the TD3 configuration); only the hyperparameters are the zoo's for
 Pendulum-v1 (gamma 0.98, lr 1e-3, tau 0.005, policy delay 2, exploration std 0.1, 20,000
 steps; widths 64x64 instead of the zoo's 400x300, a harder test). Each seed's deterministic
 policy is scored on 50 fresh episodes.
@@ -23,26 +23,26 @@ import jax
 import numpy as np
 from pathlib import Path
 
-from parafoil_rl.learn import agents as A
+from parafoil_rl.learn import agents
 from parafoil_rl.learn import networks as nets
-from parafoil_rl.learn import train as T
+from parafoil_rl.learn import loop
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-import pendulum_env as P  # noqa: E402  (the port lives beside its test)
+import pendulum_env  # noqa: E402  (the port lives beside its test)
 
 THRESHOLD = -200.0
 
 
 def evaluate(actor, key, episodes: int = 50) -> np.ndarray:
     def one(k):
-        obs, state = P.reset(k)
+        obs, state = pendulum_env.reset(k)
 
         def body(carry, _):
             obs, state = carry
-            obs, state, r, _, _ = P.step(None, state, nets.actor(actor, obs))
+            obs, state, r, _, _ = pendulum_env.step(None, state, nets.actor(actor, obs))
             return (obs, state), r
 
-        return jax.lax.scan(body, (obs, state), None, length=P.MAX_EPISODE_STEPS)[1].sum()
+        return jax.lax.scan(body, (obs, state), None, length=pendulum_env.MAX_EPISODE_STEPS)[1].sum()
 
     return np.asarray(jax.vmap(one)(jax.random.split(key, episodes)))
 
@@ -55,11 +55,11 @@ def main() -> int:
     chunk = 2_000
     ok = True
     for seed in args.seeds:
-        cfg = A.load_config("td3", {
+        cfg = agents.load_config("td3", {
             "gamma": 0.98, "critic_lr": 1e-3, "actor_lr": 1e-3, "tau": 0.005, "policy_delay": 2,
             "exploration_std": 0.1, "buffer_size": 200_000, "warmup_steps": 1_000,
-            "episodes": args.steps // P.MAX_EPISODE_STEPS, "seed": seed})
-        init, run = T.make_train(cfg, P.PendulumParams(), chunk, env=P)
+            "episodes": args.steps // pendulum_env.MAX_EPISODE_STEPS, "seed": seed})
+        init, run = loop.make_train(cfg, pendulum_env.PendulumParams(), chunk, env=pendulum_env)
         t = time.perf_counter()
         state = init(jax.random.PRNGKey(seed))
         for _ in range(args.steps // chunk):

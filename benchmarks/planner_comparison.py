@@ -31,9 +31,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from parafoil_rl.sim import env as E
+from parafoil_rl.sim import env
 from parafoil_rl.planners import ocp
-from parafoil_rl.evaluation import rollout as R
+from parafoil_rl.evaluation import rollout
 from parafoil_rl.sim.scenario import load_scenario
 
 
@@ -52,9 +52,9 @@ def machine() -> str:
 
 def pursuit_policy(_, obs):
     """Stand-in for a learned policy (no zone avoidance): home on the target, circle when there is spare height."""
-    i = {n: E.OBS_NAMES.index(n) for n in ("target_forward", "target_left", "target_distance", "glide_mismatch")}
+    i = {n: env.OBS_NAMES.index(n) for n in ("target_forward", "target_left", "target_distance", "glide_mismatch")}
     err = jnp.arctan2(obs[i["target_left"]], obs[i["target_forward"]])
-    spare, dist = obs[i["glide_mismatch"]] * E.OBS_SCALE, obs[i["target_distance"]] * E.OBS_SCALE
+    spare, dist = obs[i["glide_mismatch"]] * env.OBS_SCALE, obs[i["target_distance"]] * env.OBS_SCALE
     return jnp.where((spare > 140.0) & (dist < 60.0), 1.0, jnp.clip(1.5 * err / 0.375, -1.0, 1.0))
 
 
@@ -129,7 +129,7 @@ def replanning(params, starts, base_plans, n_flights: int, kick_time: int, kick_
     """Kick the heading at t = kick_time, then replan every second: warm (previous plan and its
     multipliers shifted by one step, IPOPT warm_start_init_point), and every `cold_every`
     replans also primal-only warm (shifted actions) and cold (geometric guess) on the same state."""
-    step = jax.jit(E.step)
+    step = jax.jit(env.step)
     keys = ("first", "warm", "primal", "cold")
     t = {k: [] for k in keys}
     c = {k: [] for k in keys}
@@ -142,7 +142,7 @@ def replanning(params, starts, base_plans, n_flights: int, kick_time: int, kick_
         if base is None:
             continue
         flights += 1
-        st0 = E.state_at(s[0], s[1], s[2], params)
+        st0 = env.state_at(s[0], s[1], s[2], params)
         for a in base.actions[:kick_time]:
             _, st0, _, _, _ = step(None, st0, jnp.float32(a), params)
         for sign in (1.0, -1.0):  # an optimal plan rides its constraints: a kick toward one can be unrecoverable
@@ -183,7 +183,7 @@ def replanning(params, starts, base_plans, n_flights: int, kick_time: int, kick_
             _, st, _, _, _ = step(None, st, jnp.float32(res.actions[0]), params)
             guess, warm = ocp.shifted(res, 1)
             k += 1
-        outcomes.append(E.OUTCOMES[int(st.outcome)])
+        outcomes.append(env.OUTCOMES[int(st.outcome)])
         errors.append(float(st.landing_error))
     out = {"flights": flights, "kick": f"heading +{kick_deg:g} deg at t = {kick_time} s (-{kick_deg:g} where + is unrecoverable)",
            "kicks_flipped": int(flipped),
@@ -276,8 +276,8 @@ def main(argv=None) -> int:
     for name in args.scenario:
         print(f"== {name}", file=sys.stderr, flush=True)
         sc = load_scenario(name)
-        params = E.make_params(sc)
-        starts = np.asarray(R.random_starts(jax.random.PRNGKey(args.seed), args.starts, params), np.float64)
+        params = env.make_params(sc)
+        starts = np.asarray(rollout.random_starts(jax.random.PRNGKey(args.seed), args.starts, params), np.float64)
         res: dict = {"starts": len(starts), "seed": args.seed}
         if args.feasibility:
             extra = []
@@ -310,25 +310,25 @@ def main(argv=None) -> int:
             from parafoil_rl.planners.trained import load_planner
 
             planner = load_planner(args.policy, sc)
-            roll = R.to_numpy(R.fly(planner.apply, planner.params, params, starts))
+            roll = rollout.to_numpy(rollout.fly(planner.apply, planner.params, params, starts))
             pol_rows = [{"success": True, "status": "-", "iterations": 0, "solve_time_s": 0.0,
-                         "outcome": E.OUTCOMES[int(roll.outcome[i])], "error": float(roll.landing_error[i])}
+                         "outcome": env.OUTCOMES[int(roll.outcome[i])], "error": float(roll.landing_error[i])}
                         for i in range(len(starts))]
             res["itd3"] = summarize(pol_rows)
             one = jnp.asarray(starts[:1], jnp.float32)
             res["itd3"]["rollout_time"] = time_calls(
-                lambda: jax.block_until_ready(R.fly(planner.apply, planner.params, params, one).landing_point),
+                lambda: jax.block_until_ready(rollout.fly(planner.apply, planner.params, params, one).landing_point),
                 args.timing_repeats)
-            obs = E.observation(E.state_at(starts[0, 0], starts[0, 1], starts[0, 2], params), params)
+            obs = env.observation(env.state_at(starts[0, 0], starts[0, 1], starts[0, 2], params), params)
             fwd = jax.jit(planner.apply)
             res["itd3"]["decision_time"] = time_calls(
                 lambda: jax.block_until_ready(fwd(planner.params, obs)), args.timing_repeats * 10)
             guess_source = f"learned policy '{args.policy}'"
         else:
-            roll = R.to_numpy(R.fly(pursuit_policy, None, params, starts))
+            roll = rollout.to_numpy(rollout.fly(pursuit_policy, None, params, starts))
             guess_source = "stand-in pursuit policy (benchmarks/planner_comparison.py: pursuit_policy)"
         res["policy_guess_source"] = guess_source
-        res["policy_guess_rollout_crash_share"] = float(np.mean(roll.outcome != E.LANDED))
+        res["policy_guess_rollout_crash_share"] = float(np.mean(roll.outcome != env.LANDED))
         pol_actions = [rollout_actions(roll, i) for i in range(len(starts))]
 
         t0 = time.perf_counter()

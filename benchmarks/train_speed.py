@@ -5,7 +5,7 @@
 Pinned to one XLA thread (the flags below are set before JAX is imported); run it under
 `taskset -c 0` so that torch (SB3) and XLA both get exactly one core. What is measured:
 
-- ours: env steps/s of `train.make_train`'s compiled chunk (acting, ITD3 preview, buffer,
+- ours: env steps/s of `loop.make_train`'s compiled chunk (acting, ITD3 preview, buffer,
   one update per step), after compilation, for ddpg / td3 / itd3 with the shipped configs;
 - the cost of one TD3 update alone (the same update function, batch 256), and its arithmetic
   bound: flops per update over the core's measured float32 matmul throughput;
@@ -30,10 +30,10 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from parafoil_rl.learn import agents as A  # noqa: E402
-from parafoil_rl.sim import env as E  # noqa: E402
-from parafoil_rl.learn import replay as RB  # noqa: E402
-from parafoil_rl.learn import train as T  # noqa: E402
+from parafoil_rl.learn import agents  # noqa: E402
+from parafoil_rl.sim import env  # noqa: E402
+from parafoil_rl.learn import replay  # noqa: E402
+from parafoil_rl.learn import loop  # noqa: E402
 
 
 def cpu_name() -> str:
@@ -59,9 +59,9 @@ def _rates(n: int, t0) -> tuple[float, float]:
 
 
 def ours(algo: str, steps: int, chunk: int = 4096) -> tuple[float, float]:
-    params = E.make_params("env1")
-    cfg = A.load_config(algo, {"warmup_steps": 1000, "episodes": 10**6})
-    init, run = T.make_train(cfg, params, chunk)
+    params = env.make_params("env1")
+    cfg = agents.load_config(algo, {"warmup_steps": 1000, "episodes": 10**6})
+    init, run = loop.make_train(cfg, params, chunk)
     state = init(jax.random.PRNGKey(0))
     state, _ = run(state)  # compile, and fill past the warm-up
     jax.block_until_ready(state)
@@ -75,17 +75,17 @@ def ours(algo: str, steps: int, chunk: int = 4096) -> tuple[float, float]:
 
 def update_cost(reps: int = 2000) -> tuple[float, float]:
     """Seconds per TD3 update (critic every call, actor every 3rd), and flops per update."""
-    cfg = A.load_config("td3")
-    learner = A.init_learner(jax.random.PRNGKey(0), cfg, E.OBS_SIZE)
-    buf = RB.init_buffer(10_000, E.OBS_SIZE)
+    cfg = agents.load_config("td3")
+    learner = agents.init_learner(jax.random.PRNGKey(0), cfg, env.OBS_SIZE)
+    buf = replay.init_buffer(10_000, env.OBS_SIZE)
     buf = buf._replace(size=jnp.int32(10_000), obs=jax.random.normal(jax.random.PRNGKey(1), buf.obs.shape),
                        next_obs=jax.random.normal(jax.random.PRNGKey(2), buf.obs.shape))
 
     @jax.jit
     def many(learner, key):
-        def body(l, k):
+        def body(learner_i, k):
             ks, ku = jax.random.split(k)
-            return A.update(ku, l, RB.sample(ks, buf, cfg.batch_size), cfg)[0], None
+            return agents.update(ku, learner_i, replay.sample(ks, buf, cfg.batch_size), cfg)[0], None
         return jax.lax.scan(body, learner, jax.random.split(key, reps))[0]
 
     jax.block_until_ready(many(learner, jax.random.PRNGKey(3)))
@@ -93,7 +93,7 @@ def update_cost(reps: int = 2000) -> tuple[float, float]:
     jax.block_until_ready(many(learner, jax.random.PRNGKey(4)))
     per = 1.0 / _rates(reps, t)[1]  # CPU seconds per update
     # Flops: a dense layer (B x i) @ (i x o) is 2 B i o forward; backward costs 2x forward.
-    o, h, b = E.OBS_SIZE, cfg.hidden, cfg.batch_size
+    o, h, b = env.OBS_SIZE, cfg.hidden, cfg.batch_size
     def net(i):
         dims = (i, *h, 1)
         return sum(2 * b * x * y for x, y in zip(dims[:-1], dims[1:]))
@@ -125,7 +125,7 @@ def sb3(steps: int) -> tuple[float, float] | None:
     import parafoil_rl  # noqa: F401  (registers the env ids)
 
     torch.set_num_threads(1)
-    cfg = A.load_config("td3")
+    cfg = agents.load_config("td3")
     env = gym.make("parafoil_rl/Env1-v0")
     model = TD3("MlpPolicy", env, learning_rate=cfg.actor_lr, buffer_size=cfg.buffer_size, learning_starts=1000,
                 batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma, train_freq=1, gradient_steps=1,

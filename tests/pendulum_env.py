@@ -14,8 +14,10 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import gymnasium.spaces
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 OBS_SIZE = 3
 MAX_SPEED, MAX_TORQUE, DT, G, MASS, LENGTH = 8.0, 2.0, 0.05, 10.0, 1.0, 1.0
@@ -24,6 +26,17 @@ MAX_EPISODE_STEPS = 200
 
 class PendulumParams(NamedTuple):
     max_episode_steps: int = MAX_EPISODE_STEPS
+
+
+default_params = PendulumParams()
+
+
+def observation_space(params: PendulumParams = default_params) -> gymnasium.spaces.Box:
+    return gymnasium.spaces.Box(-np.inf, np.inf, (OBS_SIZE,), np.float32)
+
+
+def action_space(params: PendulumParams = default_params) -> gymnasium.spaces.Box:
+    return gymnasium.spaces.Box(-1.0, 1.0, (1,), np.float32)  # torque / MAX_TORQUE
 
 
 class PendulumState(NamedTuple):
@@ -55,7 +68,8 @@ def step(key, s: PendulumState, action, params: PendulumParams = PendulumParams(
     new_dot = jnp.clip(new_dot, -MAX_SPEED, MAX_SPEED)
     nxt = PendulumState(theta=s.theta + new_dot * DT, theta_dot=new_dot, t=s.t + 1)
     truncated = nxt.t >= params.max_episode_steps
-    return _obs(nxt), nxt, -cost, jnp.bool_(False), {"truncated": truncated}
+    info = {"truncated": truncated, "outcome": jnp.int32(0), "landing_error": jnp.float32(jnp.nan)}
+    return _obs(nxt), nxt, -cost, jnp.bool_(False), info
 
 
 def preview_reward(s: PendulumState, action, params: PendulumParams = PendulumParams()):

@@ -10,12 +10,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from parafoil_rl.learn import agents as A
+from parafoil_rl.learn import agents
 from parafoil_rl.learn import checkpoint as ckpt
-from parafoil_rl.sim import env as E
+from parafoil_rl.sim import env
 from parafoil_rl.learn import networks as nets
-from parafoil_rl.evaluation import rollout as R
-from parafoil_rl.learn import train as T
+from parafoil_rl.evaluation import rollout
+from parafoil_rl.learn import loop, trainer
 from parafoil_rl.app.cli import main as cli_main
 from parafoil_rl.planners.trained import load_planner
 from parafoil_rl.sim.scenario import load_scenario
@@ -45,49 +45,49 @@ def open_scenario(tmp_path_factory):
 def tiny_config(algo="itd3", **kw):
     base = {"episodes": 12, "warmup_steps": 300, "buffer_size": 4000, "batch_size": 64}
     base.update(kw)
-    return A.load_config(algo, base)
+    return agents.load_config(algo, base)
 
 
 # --- the ITD3 noise rule (paper eq. 12) ------------------------------------------------------
 
 
 def test_sigma_rule_values_and_monotone():
-    assert float(A.preview_sigma(jnp.float32(-3.0))) == 2.0
-    assert float(A.preview_sigma(jnp.float32(0.0))) == 2.0
-    assert float(A.preview_sigma(jnp.float32(2.5))) == pytest.approx(0.4, abs=1e-6)
+    assert float(agents.preview_sigma(jnp.float32(-3.0))) == 2.0
+    assert float(agents.preview_sigma(jnp.float32(0.0))) == 2.0
+    assert float(agents.preview_sigma(jnp.float32(2.5))) == pytest.approx(0.4, abs=1e-6)
     r = jnp.linspace(1e-3, 10.0, 500)
-    s = np.asarray(A.preview_sigma(r))
+    s = np.asarray(agents.preview_sigma(r))
     assert np.all(np.diff(s) < 0), "sigma must fall as the previewed reward rises"
     assert s[0] == pytest.approx(1 / (0.8e-3 + 0.5), rel=1e-4)
 
 
 def test_noise_decay_is_linear_to_final_scale():
     cfg = tiny_config(episodes=100, noise_final_scale=0.2, noise_decay_fraction=0.5)
-    assert float(A.noise_scale(cfg, 0)) == pytest.approx(1.0)
-    assert float(A.noise_scale(cfg, 25)) == pytest.approx(0.6)
-    assert float(A.noise_scale(cfg, 50)) == pytest.approx(0.2)
-    assert float(A.noise_scale(cfg, 99)) == pytest.approx(0.2)
+    assert float(agents.noise_scale(cfg, 0)) == pytest.approx(1.0)
+    assert float(agents.noise_scale(cfg, 25)) == pytest.approx(0.6)
+    assert float(agents.noise_scale(cfg, 50)) == pytest.approx(0.2)
+    assert float(agents.noise_scale(cfg, 99)) == pytest.approx(0.2)
 
 
 def test_explore_uses_preview_only_for_itd3():
     key = jax.random.PRNGKey(0)
     itd3, td3 = tiny_config("itd3", noise_final_scale=1.0), tiny_config("td3")
-    _, s_bad = A.explore(key, itd3, jnp.float32(0.0), jnp.float32(-1.0), 0)
-    _, s_good = A.explore(key, itd3, jnp.float32(0.0), jnp.float32(2.5), 0)
-    _, s_td3 = A.explore(key, td3, jnp.float32(0.0), jnp.float32(-1.0), 0)
+    _, s_bad = agents.explore(key, itd3, jnp.float32(0.0), jnp.float32(-1.0), 0)
+    _, s_good = agents.explore(key, itd3, jnp.float32(0.0), jnp.float32(2.5), 0)
+    _, s_td3 = agents.explore(key, td3, jnp.float32(0.0), jnp.float32(-1.0), 0)
     assert float(s_bad) == pytest.approx(2.0) and float(s_good) == pytest.approx(0.4)
     assert float(s_td3) == pytest.approx(td3.exploration_std)
-    a, _ = A.explore(key, itd3, jnp.float32(0.9), jnp.float32(-1.0), 0)
+    a, _ = agents.explore(key, itd3, jnp.float32(0.9), jnp.float32(-1.0), 0)
     assert -1.0 <= float(a) <= 1.0
 
 
 def test_preview_reward_matches_step_and_keeps_state():
-    params = E.make_params("env1")
-    state = E.state_at(150.0, 150.0, 0.7, params)
+    params = env.make_params("env1")
+    state = env.state_at(150.0, 150.0, 0.7, params)
     before = jax.tree_util.tree_map(np.asarray, state)
-    r = E.preview_reward(state, jnp.float32(0.3), params)
+    r = env.preview_reward(state, jnp.float32(0.3), params)
     after = jax.tree_util.tree_map(np.asarray, state)
-    _, _, r_step, _, _ = E.step(None, state, jnp.float32(0.3), params)
+    _, _, r_step, _, _ = env.step(None, state, jnp.float32(0.3), params)
     assert float(r) == float(r_step)
     for b, a in zip(jax.tree_util.tree_leaves(before), jax.tree_util.tree_leaves(after)):
         np.testing.assert_array_equal(b, a)
@@ -97,7 +97,7 @@ def test_preview_reward_matches_step_and_keeps_state():
 
 
 def test_three_algorithms_are_configurations_of_one_learner():
-    d, t, i = (A.load_config(a) for a in A.ALGOS)
+    d, t, i = (agents.load_config(a) for a in agents.ALGOS)
     assert (d.n_critics, d.policy_delay, d.target_noise) == (1, 1, 0.0)
     assert (t.n_critics, t.policy_delay, t.target_noise, t.target_noise_clip) == (2, 3, 0.2, 0.5)
     assert i.exploration == "reward_preview" and t.exploration == "fixed"
@@ -110,25 +110,25 @@ def test_three_algorithms_are_configurations_of_one_learner():
 
 def test_config_errors_are_clear():
     with pytest.raises(ValueError, match="unknown config key 'lr'"):
-        A.load_config("td3", {"lr": 1e-3})
+        agents.load_config("td3", {"lr": 1e-3})
     with pytest.raises(ValueError, match="gamma must lie in"):
-        A.load_config("td3", {"gamma": 1.5})
+        agents.load_config("td3", {"gamma": 1.5})
     with pytest.raises(ValueError, match="cannot use 'abc' as int"):
-        A.load_config("td3", {"batch_size": "abc"})
+        agents.load_config("td3", {"batch_size": "abc"})
     with pytest.raises(ValueError, match="unknown algorithm"):
-        A.load_config("sac")
+        agents.load_config("sac")
 
 
 def test_ddpg_update_changes_actor_every_step_td3_every_third():
-    obs_size = E.OBS_SIZE
-    batch = A.Batch(obs=jax.random.normal(jax.random.PRNGKey(1), (32, obs_size)), action=jnp.zeros(32),
+    obs_size = env.OBS_SIZE
+    batch = agents.Batch(obs=jax.random.normal(jax.random.PRNGKey(1), (32, obs_size)), action=jnp.zeros(32),
                     reward=jnp.ones(32), done=jnp.zeros(32),
                     next_obs=jax.random.normal(jax.random.PRNGKey(2), (32, obs_size)))
     for algo, changed in (("ddpg", [True, True, True]), ("td3", [False, False, True])):
         cfg = tiny_config(algo)
-        state = A.init_learner(jax.random.PRNGKey(0), cfg, obs_size)
+        state = agents.init_learner(jax.random.PRNGKey(0), cfg, obs_size)
         seen = []
-        update = jax.jit(A.update, static_argnums=3)
+        update = jax.jit(agents.update, static_argnums=3)
         for k in range(3):
             new, _ = update(jax.random.PRNGKey(10 + k), state, batch, cfg)
             seen.append(not np.allclose(new.actor[0]["w"], state.actor[0]["w"]))
@@ -140,15 +140,15 @@ def test_ddpg_update_changes_actor_every_step_td3_every_third():
 
 
 def _returns(planner_apply, planner_params, params, starts):
-    return np.asarray(R.fly(planner_apply, planner_params, params, starts).returns)
+    return np.asarray(rollout.fly(planner_apply, planner_params, params, starts).returns)
 
 
 def test_short_training_beats_random_policy(open_scenario, tmp_path):
     cfg = tiny_config("td3", episodes=150, warmup_steps=1000)
-    T.train(cfg, open_scenario, tmp_path / "run", progress=False)
+    trainer.train(cfg, open_scenario, tmp_path / "run", progress=False)
     planner = load_planner(tmp_path / "run", open_scenario)
-    params = E.make_params(open_scenario)
-    starts = np.asarray(R.random_starts(jax.random.PRNGKey(5), 64, params))
+    params = env.make_params(open_scenario)
+    starts = np.asarray(rollout.random_starts(jax.random.PRNGKey(5), 64, params))
     trained = _returns(planner.apply, planner.params, params, starts).mean()
 
     def random_policy(key, obs):  # uniform random actions, from the observation as a seed
@@ -160,9 +160,9 @@ def test_short_training_beats_random_policy(open_scenario, tmp_path):
 
 
 def test_same_seed_same_numbers_and_resume_is_exact(tmp_path):
-    params = E.make_params("env1")
+    params = env.make_params("env1")
     cfg = tiny_config("itd3", episodes=1000)
-    init, run = T.make_train(cfg, params, chunk_steps=200)
+    init, run = loop.make_train(cfg, params, chunk_steps=200)
     a, _ = run(init(jax.random.PRNGKey(3)))
     b, _ = run(init(jax.random.PRNGKey(3)))
     np.testing.assert_array_equal(a.learner.actor[0]["w"], b.learner.actor[0]["w"])
@@ -172,8 +172,8 @@ def test_same_seed_same_numbers_and_resume_is_exact(tmp_path):
     scenario = load_scenario("env1")
     # break after one chunk: checkpoint to disk, load, continue
     first, _ = run(b)
-    T.save_checkpoints(tmp_path, first, cfg, scenario, int(first.episodes), 1.0)
-    restored, manifest = T.load_train_state(tmp_path, cfg, params)
+    trainer.save_checkpoints(tmp_path, first, cfg, scenario, int(first.episodes), 1.0)
+    restored, manifest = trainer.load_train_state(tmp_path, cfg, params)
     assert manifest["kind"] == "train_state"
     resumed, _ = run(restored)
     for x, y in zip(jax.tree_util.tree_leaves(unbroken), jax.tree_util.tree_leaves(resumed)):
@@ -183,18 +183,18 @@ def test_same_seed_same_numbers_and_resume_is_exact(tmp_path):
 def test_train_cli_resume_continues_to_the_same_parameters(tmp_path, open_scenario):
     """An interrupted run resumed with --resume ends where an unbroken run of the same seed ends."""
     cfg = tiny_config("td3", episodes=16)
-    T.train(cfg, open_scenario, tmp_path / "full", progress=False, chunk_steps=256, checkpoint_every=8)
-    half = A.config_from_dict({**cfg.to_dict(), "episodes": 16})
+    trainer.train(cfg, open_scenario, tmp_path / "full", progress=False, chunk_steps=256, checkpoint_every=8)
+    half = agents.config_from_dict({**cfg.to_dict(), "episodes": 16})
     # run to the first checkpoint only, by training 8 episodes' worth of chunks then stopping
-    init, run = T.make_train(half, E.make_params(open_scenario), 256)
+    init, run = loop.make_train(half, env.make_params(open_scenario), 256)
     state = init(jax.random.PRNGKey(half.seed))
     while int(state.episodes) < 8:
         state, _ = run(state)
     (tmp_path / "part").mkdir()
     (tmp_path / "part" / "config.json").write_text(json.dumps({
         "config": half.to_dict(), "scenario": open_scenario.to_dict()}))
-    T.save_checkpoints(tmp_path / "part", state, half, open_scenario, int(state.episodes), 0.0)
-    T.train(half, open_scenario, tmp_path / "part", resume=True, progress=False, chunk_steps=256)
+    trainer.save_checkpoints(tmp_path / "part", state, half, open_scenario, int(state.episodes), 0.0)
+    trainer.train(half, open_scenario, tmp_path / "part", resume=True, progress=False, chunk_steps=256)
     full = load_planner(tmp_path / "full")
     part = load_planner(tmp_path / "part")
     for x, y in zip(jax.tree_util.tree_leaves(full.params), jax.tree_util.tree_leaves(part.params)):
@@ -207,16 +207,16 @@ def test_train_cli_resume_continues_to_the_same_parameters(tmp_path, open_scenar
 @pytest.fixture()
 def saved_policy(tmp_path):
     cfg = tiny_config("itd3")
-    actor = nets.init_actor(jax.random.PRNGKey(4), E.OBS_SIZE, cfg.hidden)
+    actor = nets.init_actor(jax.random.PRNGKey(4), env.OBS_SIZE, cfg.hidden)
     stem = tmp_path / "policy"
-    ckpt.save(stem, actor, T.policy_manifest(cfg, load_scenario("env1"), 0))
+    ckpt.save(stem, actor, trainer.policy_manifest(cfg, load_scenario("env1"), 0))
     return stem, actor
 
 
 def test_checkpoint_round_trip_restores_actions(saved_policy):
     stem, actor = saved_policy
     planner = load_planner(stem.with_suffix(".json"), load_scenario("env1"))
-    obs = jax.random.normal(jax.random.PRNGKey(0), (16, E.OBS_SIZE))
+    obs = jax.random.normal(jax.random.PRNGKey(0), (16, env.OBS_SIZE))
     np.testing.assert_array_equal(np.asarray(nets.actor(actor, obs)), np.asarray(nets.actor(planner.params, obs)))
     with open(stem.with_suffix(".npz"), "rb") as f:  # the file really is a plain npz (no pickle)
         assert f.read(2) == b"PK"
@@ -238,8 +238,8 @@ def test_corrupt_or_missing_checkpoint_gives_clear_error(saved_policy, capsys):
 
 def test_observation_size_mismatch_is_refused(tmp_path):
     cfg = tiny_config("itd3")
-    actor = nets.init_actor(jax.random.PRNGKey(4), E.OBS_SIZE + 3, cfg.hidden)
-    manifest = dict(T.policy_manifest(cfg, load_scenario("env1"), 0), obs_size=E.OBS_SIZE + 3)
+    actor = nets.init_actor(jax.random.PRNGKey(4), env.OBS_SIZE + 3, cfg.hidden)
+    manifest = dict(trainer.policy_manifest(cfg, load_scenario("env1"), 0), obs_size=env.OBS_SIZE + 3)
     ckpt.save(tmp_path / "policy", actor, manifest)
     with pytest.raises(ckpt.CheckpointError, match="observation size"):
         load_planner(tmp_path / "policy")
@@ -251,17 +251,17 @@ def test_observation_size_mismatch_is_refused(tmp_path):
 def test_pendulum_port_matches_gymnasium():
     import gymnasium as gym
 
-    import pendulum_env as P
+    import pendulum_env
 
     genv = gym.make("Pendulum-v1")
     gobs, _ = genv.reset(seed=0)
     theta, thdot = genv.unwrapped.state
-    state = P.PendulumState(theta=jnp.float32(theta), theta_dot=jnp.float32(thdot), t=jnp.int32(0))
+    state = pendulum_env.PendulumState(theta=jnp.float32(theta), theta_dot=jnp.float32(thdot), t=jnp.int32(0))
     rng = np.random.default_rng(0)
-    for k in range(200):
+    for _ in range(200):
         a = rng.uniform(-1, 1)
         gobs, greward, term, trunc, _ = genv.step(np.array([2.0 * a], np.float32))
-        obs, state, reward, done, info = P.step(None, state, jnp.float32(a))
+        obs, state, reward, done, info = pendulum_env.step(None, state, jnp.float32(a))
         np.testing.assert_allclose(np.asarray(obs), gobs, rtol=1e-4, atol=1e-4)
         assert float(reward) == pytest.approx(greward, rel=1e-4, abs=1e-4)
         assert bool(info["truncated"]) == trunc and not term and not bool(done)
@@ -290,9 +290,9 @@ def test_landing_when_altitude_is_a_multiple_of_the_sink_per_step():
     from parafoil_rl.sim.scenario import load_scenario as load
 
     sc = load("env1").replace(altitude=111.0, zones=(), area=(0.0, 2000.0, 0.0, 2000.0), target=(1000.0, 1000.0))
-    params = E.make_params(sc)
-    assert E.max_steps(params) == 30
-    straight = R.fly(lambda w, o: jnp.float32(0.0), None, params, np.array([[900.0, 1000.0, 0.0]]))
-    assert int(straight.outcome[0]) == E.LANDED
+    params = env.make_params(sc)
+    assert env.max_steps(params) == 30
+    straight = rollout.fly(lambda w, o: jnp.float32(0.0), None, params, np.array([[900.0, 1000.0, 0.0]]))
+    assert int(straight.outcome[0]) == env.LANDED
     assert float(straight.states.time[-1, 0]) == pytest.approx(30.0, abs=1e-4)
     assert float(straight.landing_point[0, 0]) == pytest.approx(900.0 + 7.5 * 30.0, abs=1e-2)

@@ -8,17 +8,17 @@ import jax
 import pytest
 
 from parafoil_rl.app import cli
-from parafoil_rl.learn import agents, checkpoint, networks, train
-from parafoil_rl.planners import trained as policy
-from parafoil_rl.sim import env as E
+from parafoil_rl.learn import agents, checkpoint, networks, trainer
+from parafoil_rl.planners import trained
+from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import load_scenario
 
 
 def make_policy(stem, scenario_name, seed=0, algo="itd3"):
     scenario = load_scenario(scenario_name)
     config = agents.load_config(algo, {"episodes": 20, "warmup_steps": 1000, "buffer_size": 5000})
-    actor = networks.init_actor(jax.random.PRNGKey(seed), E.OBS_SIZE, tuple(config.hidden))
-    checkpoint.save(stem, actor, train.policy_manifest(config, scenario, 0))
+    actor = networks.init_actor(jax.random.PRNGKey(seed), env.OBS_SIZE, tuple(config.hidden))
+    checkpoint.save(stem, actor, trainer.policy_manifest(config, scenario, 0))
 
 
 def test_demo_end_to_end(tmp_path, capsys, monkeypatch):
@@ -70,13 +70,13 @@ def test_demo_missing_planners_clear_error(tmp_path, capsys, monkeypatch):
     assert rc == 2 and "itd3-env2" in err and "missing" in err and "itd3-env1," not in err
     assert len(err.strip().splitlines()) == 1
     assert not (tmp_path / "r").exists()
-    monkeypatch.setattr(policy, "shipped_names", lambda: [])
+    monkeypatch.setattr(trained, "shipped_names", lambda: [])
     rc = cli.main(["demo", "--out", str(tmp_path / "r")])
     err = capsys.readouterr().err
     assert rc == 2 and "itd3-env1, itd3-env2" in err
 
 
-@pytest.mark.skipif(not {"itd3-env1", "itd3-env2"} <= set(policy.shipped_names()), reason="no shipped planners yet")
+@pytest.mark.skipif(not {"itd3-env1", "itd3-env2"} <= set(trained.shipped_names()), reason="no shipped planners yet")
 def test_demo_on_shipped_planners(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("PARAFOIL_NO_JAX_CACHE", "1")
     rc = cli.main(["demo", "--tests", "50", "--out", str(tmp_path / "r"), "--quiet"])

@@ -1,38 +1,37 @@
 """The geometric guidance law and the `simulate` command."""
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from parafoil_rl.app import cli
-from parafoil_rl.sim import env as E
-from parafoil_rl.evaluation import rollout as R
+from parafoil_rl.sim import env
+from parafoil_rl.evaluation import rollout
 from parafoil_rl.planners.guidance import guidance_policy
 
-P1 = E.make_params("env1")
+P1 = env.make_params("env1")
 
 
 def test_policy_is_bounded_and_jittable():
-    obs = jax.random.normal(jax.random.PRNGKey(0), (256, E.OBS_SIZE))
+    obs = jax.random.normal(jax.random.PRNGKey(0), (256, env.OBS_SIZE))
     a = np.asarray(jax.jit(jax.vmap(guidance_policy, in_axes=(None, 0)))(None, obs))
     assert a.shape == (256,) and np.all(np.abs(a) <= 1.0) and np.all(np.isfinite(a))
 
 
 def test_policy_steers_toward_target_and_away_from_walls():
-    s = E.state_at(250.0, 250.0, 0.0, P1)  # target (400, 400) on the left
-    pol = jax.jit(lambda s: guidance_policy(None, E.observation(s, P1)))
+    s = env.state_at(250.0, 250.0, 0.0, P1)  # target (400, 400) on the left
+    pol = jax.jit(lambda s: guidance_policy(None, env.observation(s, P1)))
     assert float(pol(s)) > 0
-    s = E.state_at(250.0, 250.0, np.pi / 2 + 0.3, P1)  # target on the right
+    s = env.state_at(250.0, 250.0, np.pi / 2 + 0.3, P1)  # target on the right
     assert float(pol(s)) < 0
-    s = E.state_at(480.0, 250.0, 0.2, P1)  # east edge ahead, heading slightly north: turn left
+    s = env.state_at(480.0, 250.0, 0.2, P1)  # east edge ahead, heading slightly north: turn left
     assert float(pol(s)) == 1.0
 
 
 def test_guidance_lands_from_open_starts():
     starts = np.array([[150.0, 150.0, 0.0], [250.0, 250.0, 1.0], [400.0, 130.0, 2.0]], np.float32)
-    roll = R.to_numpy(R.fly(guidance_policy, None, P1, starts))
-    assert np.all(roll.outcome == E.LANDED)
+    roll = rollout.to_numpy(rollout.fly(guidance_policy, None, P1, starts))
+    assert np.all(roll.outcome == env.LANDED)
     assert np.all(roll.landing_error < 50.0)
 
 

@@ -10,7 +10,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import parafoil_rl  # noqa: F401  (registers the ids)
-from parafoil_rl.sim import env as E
+from parafoil_rl.sim import env as functional_env
 from parafoil_rl.sim.gym_env import ParafoilEnv
 
 
@@ -35,7 +35,7 @@ def test_registered_ids(tmp_path):
     p.write_text(open(parafoil_rl.sim.scenario.scenario_path("env2")).read().replace('name = "env2"', 'name = "mine"'))
     e3 = gym.make("parafoil_rl/Parafoil-v0", scenario=str(p))
     assert e3.unwrapped.scenario.name == "mine"
-    assert e1.observation_space.shape == (E.OBS_SIZE,) and e1.action_space.shape == (1,)
+    assert e1.observation_space.shape == (functional_env.OBS_SIZE,) and e1.action_space.shape == (1,)
 
 
 def _episode(env, seed, actions):
@@ -61,13 +61,13 @@ def test_same_seed_same_episode(env):
 
 
 def test_functional_and_gym_faces_agree(env):
-    params = E.make_params("env1")
+    params = functional_env.make_params("env1")
     start = (150.0, 150.0, 0.4)
-    acts = np.clip(np.cos(np.arange(E.max_steps(params)) * 0.1), -1, 1).astype(np.float32)
+    acts = np.clip(np.cos(np.arange(functional_env.max_steps(params)) * 0.1), -1, 1).astype(np.float32)
     obs, info = env.reset(options={"start": start})
-    s = E.state_at(*start, params)
-    np.testing.assert_allclose(obs, np.asarray(jax.jit(E.observation)(s, params)), atol=1e-5)
-    step = jax.jit(lambda s, a: E.step(None, s, a, params))
+    s = functional_env.state_at(*start, params)
+    np.testing.assert_allclose(obs, np.asarray(jax.jit(functional_env.observation)(s, params)), atol=1e-5)
+    step = jax.jit(lambda s, a: functional_env.step(None, s, a, params))
     for a in acts:
         o_f, s, r_f, d_f, _ = step(s, jnp.float32(a))
         o_g, r_g, term, _, info = env.step(np.array([a]))
@@ -96,7 +96,7 @@ def test_out_of_range_actions_are_clipped(env):
     env.reset(options=start)
     o2, r2, *_ , i2 = env.step(np.array([1.0]))
     np.testing.assert_array_equal(o1, o2)
-    assert r1 == r2 and o1[E.OBS_NAMES.index("previous_action")] == 1.0
+    assert r1 == r2 and o1[functional_env.OBS_NAMES.index("previous_action")] == 1.0
 
 
 def test_reset_start_option_and_bad_starts(env):

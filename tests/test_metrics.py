@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from parafoil_rl.evaluation import metrics as M
+from parafoil_rl.evaluation import metrics
 from parafoil_rl.sim.env import FLYING, LANDED, NO_FLY_ZONE, OUT_OF_AREA
 
 NAN = float("nan")
@@ -15,7 +15,7 @@ UNAV = np.array([False, False, False, False, True, False, False, False, False, T
 
 
 def test_summarize_by_hand():
-    m = M.summarize(OUT, ERR, UNAV)
+    m = metrics.summarize(OUT, ERR, UNAV)
     assert m["tests"] == 10
     assert m["lr10"] == pytest.approx(0.2)  # 4.0, 9.99 (10.0 is not below 10)
     assert m["lr20"] == pytest.approx(0.5)  # + 12, 19.9, 10
@@ -31,15 +31,15 @@ def test_summarize_by_hand():
 
 
 def test_summarize_without_labels_and_without_landings():
-    m = M.summarize(OUT, ERR)
+    m = metrics.summarize(OUT, ERR)
     assert math.isnan(m["avoidable_crash_rate"]) and math.isnan(m["unavoidable_share"])
-    m = M.summarize([NO_FLY_ZONE, OUT_OF_AREA], [NAN, NAN], [False, False])
+    m = metrics.summarize([NO_FLY_ZONE, OUT_OF_AREA], [NAN, NAN], [False, False])
     assert m["crash_rate"] == 1.0 and m["lr50"] == 0.0 and math.isnan(m["mean_landing_error_m"])
     # a flight still flying is neither landed nor crashed
-    m = M.summarize([FLYING, LANDED], [NAN, 3.0])
+    m = metrics.summarize([FLYING, LANDED], [NAN, 3.0])
     assert m["crash_rate"] == 0.0 and m["lr10"] == 0.5
     with pytest.raises(ValueError):
-        M.summarize([LANDED], [1.0, 2.0])
+        metrics.summarize([LANDED], [1.0, 2.0])
 
 
 def test_aggregate_single_model_is_a_test_bootstrap():
@@ -47,8 +47,8 @@ def test_aggregate_single_model_is_a_test_bootstrap():
     n = 400
     out = np.where(rng.random(n) < 0.1, NO_FLY_ZONE, LANDED)
     err = np.where(out == LANDED, rng.exponential(10.0, n), np.nan)
-    agg = M.aggregate([{"outcome": out, "landing_error": err, "unavoidable": np.zeros(n, bool)}], n_boot=1000)
-    s = M.summarize(out, err)
+    agg = metrics.aggregate([{"outcome": out, "landing_error": err, "unavoidable": np.zeros(n, bool)}], n_boot=1000)
+    s = metrics.summarize(out, err)
     assert agg["models"] == 1 and agg["tests"] == n
     c = agg["crash_rate"]
     assert c["mean"] == pytest.approx(s["crash_rate"])
@@ -66,21 +66,21 @@ def test_aggregate_over_models_includes_between_model_spread():
     for rate in (0.05, 0.30):  # two very different seeds
         out = np.where(rng.random(500) < rate, OUT_OF_AREA, LANDED)
         res.append({"outcome": out, "landing_error": np.where(out == LANDED, 5.0, np.nan)})
-    agg = M.aggregate(res, n_boot=1000, seed=3)
+    agg = metrics.aggregate(res, n_boot=1000, seed=3)
     c = agg["crash_rate"]
     assert c["mean"] == pytest.approx(np.mean(c["per_model"]))
     # resampling models makes the interval span most of the gap between them
     assert c["lo"] < 0.10 and c["hi"] > 0.25
-    single = M.aggregate(res[:1], n_boot=1000, seed=3)["crash_rate"]
+    single = metrics.aggregate(res[:1], n_boot=1000, seed=3)["crash_rate"]
     assert (single["hi"] - single["lo"]) < (c["hi"] - c["lo"]) / 2
-    again = M.aggregate(res, n_boot=1000, seed=3)["crash_rate"]
+    again = metrics.aggregate(res, n_boot=1000, seed=3)["crash_rate"]
     assert again["lo"] == c["lo"] and again["hi"] == c["hi"]
     assert math.isnan(agg["avoidable_crash_rate"]["mean"])
 
 
 def test_format_table():
-    agg = M.aggregate([{"outcome": OUT, "landing_error": ERR, "unavoidable": UNAV}], n_boot=200)
-    table = M.format_table([("ITD3", agg), ("guidance", M.summarize(OUT, ERR, UNAV))])
+    agg = metrics.aggregate([{"outcome": OUT, "landing_error": ERR, "unavoidable": UNAV}], n_boot=200)
+    table = metrics.format_table([("ITD3", agg), ("guidance", metrics.summarize(OUT, ERR, UNAV))])
     lines = table.splitlines()
     assert lines[0].startswith("| planner | LR10 | LR20 | LR50 | crash (avoidable / unavoidable) | mean error |")
     assert lines[2].startswith("| ITD3 | 20.0% [")

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from parafoil_rl.sim import env as E
+from parafoil_rl.sim import env
 from parafoil_rl.planners import ocp
 from parafoil_rl.sim.scenario import load_scenario
 
@@ -44,11 +44,11 @@ def _scenario(tmp_path, name, zones=(), wind=(0.0, 0.0)):
 
 def test_obstacle_free_lands_within_1m(tmp_path):
     sc = _scenario(tmp_path, "free")
-    params = E.make_params(sc)
+    params = env.make_params(sc)
     start = (300.0, 420.0, 2.5)  # 215 m from the target, 405 m of glide: spare altitude to burn
     res = ocp.plan(sc, start)
     assert res.success, res.status
-    assert len(res.actions) == E.max_steps(params)
+    assert len(res.actions) == env.max_steps(params)
     assert np.all(np.abs(res.actions) <= 1.0)
     chk = ocp.check(res, params, start)
     assert chk.outcome == "landed"
@@ -61,9 +61,9 @@ def test_obstacle_free_lands_within_1m(tmp_path):
 
 def test_wind_and_policy_guess(tmp_path):
     sc = _scenario(tmp_path, "windy", wind=(-2.0, 1.0))
-    params = E.make_params(sc)
+    params = env.make_params(sc)
     start = (700.0, 350.0, 0.0)
-    straight = np.zeros(E.max_steps(params))  # any rollout's actions serve as a "policy" guess
+    straight = np.zeros(env.max_steps(params))  # any rollout's actions serve as a "policy" guess
     res = ocp.plan(sc, start, guess="policy", policy_actions=straight[:30])
     assert res.guess == "policy" and res.success
     chk = ocp.check(res, params, start)
@@ -73,7 +73,7 @@ def test_wind_and_policy_guess(tmp_path):
 def test_zone_across_the_straight_line_is_avoided(tmp_path):
     zx, zy, zr = 375.0, 500.0, 40.0
     sc = _scenario(tmp_path, "zone", zones=[(zx, zy, zr)])
-    params = E.make_params(sc)
+    params = env.make_params(sc)
     start = (250.0, 500.0, 0.0)  # heading straight at the zone and the target behind it
     assert ocp.fly_actions(params, start, np.zeros(60))["outcome"] == "no_fly_zone"  # the test has teeth
     res = ocp.plan(sc, start)
@@ -118,7 +118,7 @@ def test_plan_cli_result(tmp_path):
 
 def test_warm_started_replan_is_cheap_and_consistent(tmp_path):
     sc = _scenario(tmp_path, "replan")
-    params = E.make_params(sc)
+    params = env.make_params(sc)
     start = (380.0, 600.0, -1.0)
     res = ocp.plan(sc, start)
     fl = ocp.check(res, params, start).flight

@@ -10,10 +10,9 @@ import jax
 import numpy as np
 import pytest
 
-from parafoil_rl.app import paper_cases as C
-from parafoil_rl.app import cli
-from parafoil_rl.learn import checkpoint, networks, train
-from parafoil_rl.sim import env as E
+from parafoil_rl.app import cli, paper_cases
+from parafoil_rl.learn import checkpoint, networks, trainer
+from parafoil_rl.sim import env
 from parafoil_rl.learn import agents
 from parafoil_rl.sim.scenario import load_scenario
 
@@ -22,8 +21,8 @@ def make_policy(stem, scenario_name="env1", seed=0):
     """A random (untrained) actor saved as a policy checkpoint: enough to fly, instantly made."""
     scenario = load_scenario(scenario_name)
     config = agents.load_config("itd3", {"episodes": 20, "warmup_steps": 1000, "buffer_size": 5000})
-    actor = networks.init_actor(jax.random.PRNGKey(seed), E.OBS_SIZE, tuple(config.hidden))
-    checkpoint.save(stem, actor, train.policy_manifest(config, scenario, 0))
+    actor = networks.init_actor(jax.random.PRNGKey(seed), env.OBS_SIZE, tuple(config.hidden))
+    checkpoint.save(stem, actor, trainer.policy_manifest(config, scenario, 0))
     return stem
 
 
@@ -53,7 +52,7 @@ def test_plan_writes_csv_json_png_consistent(policy_env1, tmp_path, capsys):
         assert key in data
     assert data["columns"] == ["t", "x", "y", "z", "heading", "action"]
     assert data["start"] == [150.0, 150.0] and data["heading_deg"] == 45.0
-    assert data["outcome"] in E.OUTCOMES[1:]
+    assert data["outcome"] in env.OUTCOMES[1:]
     assert 0 < data["plan_time_s"] < 5
     traj = data["trajectory"]
     assert len(traj) == len(rows) - 1 >= 2
@@ -157,32 +156,32 @@ def test_output_replaced_only_when_complete(policy_env1, tmp_path, capsys, monke
 
 def test_paper_cases_and_heading_rule():
     env1, env2 = load_scenario("env1"), load_scenario("env2")
-    c1, c2 = C.paper_cases(env1), C.paper_cases(env2)
+    c1, c2 = paper_cases.paper_cases(env1), paper_cases.paper_cases(env2)
     assert [(c.x, c.y) for c in c1] == [(150, 150), (100, 400), (250, 250), (400, 130), (434, 299), (72, 312),
                                         (339, 452), (20, 180), (120, 440)]
     assert [(c.x, c.y) for c in c2] == [(198, 432), (115, 234), (232, 56), (338, 456), (432, 325), (165, 99)]
     assert [c.source for c in c1][:4] == ["Fig. 10", "Fig. 11", "Fig. 12", "Fig. 13"]
-    assert [c.source for c in C.paper_cases(env1, "failures")] == ["Fig. 23", "Fig. 24"]
+    assert [c.source for c in paper_cases.paper_cases(env1, "failures")] == ["Fig. 23", "Fig. 24"]
     assert [c.heading_deg for c in c1[:4]] == [45, 0, 45, 90]
     for c in c1 + c2:
         assert c.heading_deg == round(c.heading_deg) and 0 <= c.heading_deg < 360
         bearing = math.degrees(math.atan2(400 - c.y, 400 - c.x)) % 360
         assert abs((c.heading_deg - bearing + 180) % 360 - 180) <= 0.5
         assert f"heading {c.heading_deg:g}°" in c.label
-    assert len(C.paper_cases(env1, "table5")) == 3 and len(C.paper_cases(env2, "figures")) == 4
+    assert len(paper_cases.paper_cases(env1, "table5")) == 3 and len(paper_cases.paper_cases(env2, "figures")) == 4
 
 
 def test_find_failure_prefers_avoidable_crash_then_worst_landing():
-    L, Z, O = E.LANDED, E.NO_FLY_ZONE, E.OUT_OF_AREA
+    L, Z, OUT = env.LANDED, env.NO_FLY_ZONE, env.OUT_OF_AREA
     starts = np.arange(15, dtype=float).reshape(5, 3)
-    outcome = np.array([L, Z, L, O, L])
+    outcome = np.array([L, Z, L, OUT, L])
     err = np.array([3.0, np.nan, 30.0, np.nan, 7.0])
-    f = C.find_failure(outcome, err, starts, unavoidable=np.array([0, 1, 0, 0, 0], bool))
+    f = paper_cases.find_failure(outcome, err, starts, unavoidable=np.array([0, 1, 0, 0, 0], bool))
     assert (f.kind, f.index, f.outcome) == ("avoidable crash", 3, "out_of_area")
-    f = C.find_failure(outcome, err, starts, unavoidable=np.array([0, 1, 0, 1, 0], bool))
+    f = paper_cases.find_failure(outcome, err, starts, unavoidable=np.array([0, 1, 0, 1, 0], bool))
     assert (f.kind, f.index, f.landing_error) == ("worst landing", 2, 30.0)
     assert f.start == (6.0, 7.0, 8.0)
-    f = C.find_failure(outcome, err, starts)
+    f = paper_cases.find_failure(outcome, err, starts)
     assert (f.kind, f.index) == ("crash", 1)
 
 
@@ -202,9 +201,9 @@ def test_plan_ocp_same_output(tmp_path, capsys):
 def test_plan_ocp_unavailable_is_a_clear_error(tmp_path, capsys, monkeypatch):
     import sys
 
-    import parafoil_rl
+    import parafoil_rl.planners
 
     monkeypatch.setitem(sys.modules, "parafoil_rl.planners.ocp", None)  # import now raises ImportError
-    monkeypatch.delattr(parafoil_rl, "ocp", raising=False)
+    monkeypatch.delattr(parafoil_rl.planners, "ocp", raising=False)
     rc, _, err = _plan(["--start", "300", "300", "--planner", "ocp", "--out", str(tmp_path / "o")], capsys)
     assert rc == 2 and "OCP planner not available" in err and len(err.strip().splitlines()) == 1

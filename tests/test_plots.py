@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from parafoil_rl.app import plots as P
+from parafoil_rl.app import plots
 from parafoil_rl.app.paper_cases import Flight
 from parafoil_rl.sim.scenario import load_scenario
 
@@ -32,17 +32,17 @@ def _png_ok(path):
 def test_case_and_comparison_figures(tmp_path, scen):
     s = load_scenario(scen)
     f1, f2 = _flight(150, 150, 0.1), _flight(150, 150, -0.2, outcome="no_fly_zone", label="b")
-    _png_ok(P.plot_case(f1, s, tmp_path / "one.png", title="case"))
-    _png_ok(P.plot_case([f1, f2], s, tmp_path / "cmp.png", labels=["itd3-env1", "td3-env1"]))
-    _png_ok(P.plot_paths([f1, f2], s, tmp_path / "paths.png", title="all"))
+    _png_ok(plots.plot_case(f1, s, tmp_path / "one.png", title="case"))
+    _png_ok(plots.plot_case([f1, f2], s, tmp_path / "cmp.png", labels=["itd3-env1", "td3-env1"]))
+    _png_ok(plots.plot_paths([f1, f2], s, tmp_path / "paths.png", title="all"))
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
     with pytest.raises(ValueError):
-        P.plot_case([], s, tmp_path / "none.png")
+        plots.plot_case([], s, tmp_path / "none.png")
 
 
 def test_yaw_breaks_at_wrap():
     f = _flight(250, 250, 0.375, n=30)  # a full-rate circle crosses 360 -> 0
-    yaw, t = P._yaw_deg(f)
+    yaw, t = plots._yaw_deg(f)
     assert np.isnan(yaw).sum() >= 1 and len(yaw) == len(t)
     finite = yaw[np.isfinite(yaw)]
     assert finite.min() >= 0 and finite.max() < 360
@@ -51,7 +51,7 @@ def test_yaw_breaks_at_wrap():
 
 def test_training_starts_scatter(tmp_path):
     xy = np.random.default_rng(0).uniform(0, 500, (300, 2))
-    _png_ok(P.plot_training_starts(xy, load_scenario("env1"), tmp_path / "starts.png"))
+    _png_ok(plots.plot_training_starts(xy, load_scenario("env1"), tmp_path / "starts.png"))
 
 
 def _write_run(folder, returns):
@@ -69,14 +69,14 @@ def test_reward_bands_and_curves(tmp_path):
     a = _write_run(tmp_path / "itd3" / "seed_0", np.full(n, 1.0))
     b = _write_run(tmp_path / "itd3" / "seed_1", np.full(n, 3.0))
     c = _write_run(tmp_path / "td3" / "seed_0", np.linspace(-50, 50, n + 30))
-    ep, mean, lo, hi = P.reward_bands([P.read_returns(a), P.read_returns(b)], window=10)
+    ep, mean, lo, hi = plots.reward_bands([plots.read_returns(a), plots.read_returns(b)], window=10)
     assert len(ep) == n and np.allclose(mean, 2.0)
     half = 12.706 * np.std([1.0, 3.0], ddof=1) / math.sqrt(2)  # Student t, 1 dof
     assert np.allclose(hi - mean, half) and np.allclose(mean - lo, half)
-    _, _, lo, hi = P.reward_bands([P.read_returns(a), P.read_returns(b)], window=10, band="minmax")
+    _, _, lo, hi = plots.reward_bands([plots.read_returns(a), plots.read_returns(b)], window=10, band="minmax")
     assert np.allclose(lo, 1.0) and np.allclose(hi, 3.0)
-    assert np.allclose(P.smooth(np.arange(5.0), 2), [0, 0.5, 1.5, 2.5, 3.5])
-    _png_ok(P.plot_reward_curves({"itd3": [a, b], "td3": [c]}, tmp_path / "fig9.png", window=20))
-    _png_ok(P.plot_reward_curves({"itd3": [a, b]}, tmp_path / "fig9mm.png", band="minmax"))
+    assert np.allclose(plots.smooth(np.arange(5.0), 2), [0, 0.5, 1.5, 2.5, 3.5])
+    _png_ok(plots.plot_reward_curves({"itd3": [a, b], "td3": [c]}, tmp_path / "fig9.png", window=20))
+    _png_ok(plots.plot_reward_curves({"itd3": [a, b]}, tmp_path / "fig9mm.png", band="minmax"))
     with pytest.raises(ValueError):
-        P.reward_bands([P.read_returns(a)], band="nope")
+        plots.reward_bands([plots.read_returns(a)], band="nope")

@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import json
 
-from parafoil_rl.app import reproduce as RP
+from parafoil_rl.app import reproduce
 from parafoil_rl.app.cli import main as cli_main
 
 
 def test_quick_plan_covers_the_paper_comparison_and_ablation():
-    names = {g.name for g in RP.plan_groups(quick=True)}
+    names = {g.name for g in reproduce.plan_groups(quick=True)}
     for sc in ("env1", "env2"):
         assert {f"ddpg-{sc}", f"td3-{sc}", f"itd3-{sc}"} <= names
-    full = RP.plan_groups(quick=False)
+    full = reproduce.plan_groups(quick=False)
     seeds = {g.name: len(g.seeds) for g in full}
     assert seeds["itd3-env1"] >= 5 and seeds["td3-env2"] >= 5 and seeds["ddpg-env1"] >= 3
     stds = {g.overrides.get("exploration_std") for g in full if g.name.startswith("td3-std")}

@@ -4,13 +4,12 @@ import math
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 import pytest
 
-from parafoil_rl.sim import env as E
+from parafoil_rl.sim import env
 from parafoil_rl.sim import reward as Rw
 
-STEP = jax.jit(lambda s, a, p: E.step(None, s, jnp.float32(a), p))
+STEP = jax.jit(lambda s, a, p: env.step(None, s, jnp.float32(a), p))
 
 
 def test_r_d_sign_rewards_a_shrinking_mismatch():
@@ -52,8 +51,8 @@ def _d(x, y, z):
 
 
 def test_step_reward_matches_hand_computation():
-    params = E.make_params("env1")
-    s = E.state_at(250.0, 250.0, 0.0, params)._replace(prev_action=jnp.float32(0.2))
+    params = env.make_params("env1")
+    s = env.state_at(250.0, 250.0, 0.0, params)._replace(prev_action=jnp.float32(0.2))
     _, s2, r, _, _ = STEP(s, 0.0, params)
     expected = 0.1 * (_d(250, 250, 500) - _d(257.5, 250, 500 - 3.7)) + 0.5 * (1 - 0 - 0.2)
     assert float(r) == pytest.approx(expected, abs=1e-3)
@@ -61,33 +60,33 @@ def test_step_reward_matches_hand_computation():
 
 
 def test_crash_reward_replaces_the_step_reward():
-    params = E.make_params("env1")
-    s = E.state_at(498.0, 250.0, 0.0, params)
+    params = env.make_params("env1")
+    s = env.state_at(498.0, 250.0, 0.0, params)
     _, s2, r, done, _ = STEP(s, 0.0, params)
-    assert bool(done) and int(s2.outcome) == E.OUT_OF_AREA
+    assert bool(done) and int(s2.outcome) == env.OUT_OF_AREA
     assert float(r) == -100.0
     # inside a no-fly zone's reach
-    s = E.state_at(300.0, 153.0, -math.pi / 2, params)
+    s = env.state_at(300.0, 153.0, -math.pi / 2, params)
     _, s2, r, done, _ = STEP(s, 0.0, params)
-    assert int(s2.outcome) == E.NO_FLY_ZONE and float(r) == -100.0
+    assert int(s2.outcome) == env.NO_FLY_ZONE and float(r) == -100.0
 
 
 def test_terminal_reward_is_added_to_the_last_step():
-    params = E.make_params("env1")
+    params = env.make_params("env1")
     # 1.85 m up: half a step; flying straight east from 3.75 m west of the target lands on it
-    s = E.state_at(396.25, 400.0, 0.0, params)._replace(z=jnp.float32(1.85))
+    s = env.state_at(396.25, 400.0, 0.0, params)._replace(z=jnp.float32(1.85))
     _, s2, r, done, _ = STEP(s, 0.0, params)
-    assert int(s2.outcome) == E.LANDED and float(s2.landing_error) == pytest.approx(0.0, abs=1e-3)
+    assert int(s2.outcome) == env.LANDED and float(s2.landing_error) == pytest.approx(0.0, abs=1e-3)
     d0, d1 = _d(396.25, 400, 1.85), _d(400, 400, 0.0)
     shaping = (2.0 if (d0 < 1 and d1 < 1) else 0.1 * (d0 - d1)) + 0.5
     assert float(r) == pytest.approx(shaping + 50.0, abs=1e-3)
 
 
 def test_far_landing_gets_M():
-    params = E.make_params("env1")
-    s = E.state_at(100.0, 400.0, 0.0, params)._replace(z=jnp.float32(1.0))
+    params = env.make_params("env1")
+    s = env.state_at(100.0, 400.0, 0.0, params)._replace(z=jnp.float32(1.0))
     _, s2, r, _, _ = STEP(s, 0.0, params)
-    assert int(s2.outcome) == E.LANDED and float(s2.landing_error) > 50
+    assert int(s2.outcome) == env.LANDED and float(s2.landing_error) > 50
     assert float(r) < -99.0 and float(r) > -100.0 - 5.0  # shaping + M
 
 
@@ -95,6 +94,6 @@ def test_K_and_M_configurable():
     from parafoil_rl.sim.scenario import load_scenario
 
     sc = load_scenario("env1").replace(reward={"K": 200.0, "M": -300.0, "wind_aware": False})
-    params = E.make_params(sc)
-    s = E.state_at(498.0, 250.0, 0.0, params)
+    params = env.make_params(sc)
+    s = env.state_at(498.0, 250.0, 0.0, params)
     assert float(STEP(s, 0.0, params)[2]) == -300.0

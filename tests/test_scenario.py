@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from parafoil_rl.sim import env as E
+from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import ScenarioError, load_scenario
 
 BASE = """
@@ -48,8 +48,8 @@ def test_user_file_works_like_a_name(tmp_path):
     p = write(tmp_path)
     sc = load_scenario(p)
     assert sc.name == "custom" and len(sc.zones) == 1
-    params = E.make_params(str(p))
-    assert params.zones.shape[0] >= E.N_ZONE_OBS
+    params = env.make_params(str(p))
+    assert params.zones.shape[0] >= env.N_ZONE_OBS
 
 
 @pytest.mark.parametrize("kwargs,field,problem", [

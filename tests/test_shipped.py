@@ -11,9 +11,9 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from parafoil_rl.app import paper_cases as C
-from parafoil_rl.sim import env as E
-from parafoil_rl.evaluation import metrics as M
+from parafoil_rl.app import paper_cases
+from parafoil_rl.sim import env
+from parafoil_rl.evaluation import metrics
 from parafoil_rl.planners.trained import default_planner_name, load_planner, shipped_names
 from parafoil_rl.sim.scenario import load_scenario
 
@@ -38,13 +38,13 @@ def test_shipped_planner_matches_manifest_and_lands_its_case(name):
     assert manifest["episode"] == manifest["config"]["episodes"] == 3000
     scenario_name = name.split("-")[-1]
     assert manifest["scenario"]["name"] == scenario_name
-    assert set(M.METRICS) <= set(manifest["metrics"])
+    assert set(metrics.METRICS) <= set(manifest["metrics"])
 
     scenario = load_scenario(scenario_name)
     planner = load_planner(name, scenario)
     assert planner.manifest["algo"] == name.split("-")[0]
     case = manifest["check_case"]
     start = (case["start"][0], case["start"][1], math.radians(case["heading_deg"]))
-    flight = C.fly_starts(planner.apply, planner.params, E.make_params(scenario), np.asarray([start]))[0]
+    flight = paper_cases.fly_starts(planner.apply, planner.params, env.make_params(scenario), np.asarray([start]))[0]
     assert flight.outcome == "landed"
     assert flight.landing_error == pytest.approx(case["landing_error_m"], abs=0.01)

@@ -17,10 +17,10 @@ import sys
 COMMANDS = {
     "demo": ("parafoil_rl.app.demo", "the main job: shipped planners on the paper's cases, tables and a report"),
     "plan": ("parafoil_rl.app.plan", "plan one flight from a start (learned policy or optimal control)"),
-    "train": ("parafoil_rl.learn.train", "train DDPG, TD3 or improved TD3 on a scenario"),
+    "train": ("parafoil_rl.app.train", "train DDPG, TD3 or improved TD3 on a scenario"),
     "evaluate": ("parafoil_rl.evaluation.evaluate", "score trained planners on random starts (the paper's table row)"),
     "reproduce": ("parafoil_rl.app.reproduce", "regenerate the paper comparison: training, tables, figures"),
-    "simulate": ("parafoil_rl.planners.guidance", "fly a simple geometric guidance law from a few starts and plot it"),
+    "simulate": ("parafoil_rl.app.simulate", "fly a simple geometric guidance law from a few starts and plot it"),
 }
 
 

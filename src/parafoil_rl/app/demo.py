@@ -37,12 +37,12 @@ import jax
 import numpy as np
 
 from parafoil_rl import __version__
-from parafoil_rl.app import paper_cases as C
-from parafoil_rl.sim import env as E
-from parafoil_rl.app import plots as P
-from parafoil_rl.planners import trained as POL
-from parafoil_rl.app import report as REP
-from parafoil_rl.evaluation import rollout as R
+from parafoil_rl.app import paper_cases
+from parafoil_rl.sim import env
+from parafoil_rl.app import plots
+from parafoil_rl.planners import trained
+from parafoil_rl.app import report
+from parafoil_rl.evaluation import rollout
 from parafoil_rl.sim.scenario import Scenario, load_scenario
 
 SCENARIOS = ("env1", "env2")
@@ -82,7 +82,7 @@ class Progress:
 def discover(planners_dir: str | Path | None = None) -> dict[str, Path]:
     """name -> policy stem: the shipped planners, or those in `planners_dir` (NAME/policy.json)."""
     if planners_dir is None:
-        return {n: POL.resolve(n) for n in POL.shipped_names()}
+        return {n: trained.resolve(n) for n in trained.shipped_names()}
     root = Path(planners_dir)
     if not root.is_dir():
         raise ValueError(f"--planners {root}: not a folder")
@@ -98,19 +98,19 @@ def _sort_key(name: str) -> tuple:
     return (ALGO_ORDER.index(algo) if algo in ALGO_ORDER else len(ALGO_ORDER), name)
 
 
-def planners_for(scenario: Scenario, available: dict[str, Path]) -> list[tuple[str, POL.Planner]]:
+def planners_for(scenario: Scenario, available: dict[str, Path]) -> list[tuple[str, trained.TrainedPlanner]]:
     """The planners named ALGO-<scenario name>, default (ITD3) first."""
     names = sorted((n for n in available if n.endswith(f"-{scenario.name}")), key=_sort_key)
     out = []
     for n in names:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            out.append((n, POL.load_planner(available[n], scenario)))
+            out.append((n, trained.load_planner(available[n], scenario)))
     return out
 
 
 def check_required(available: dict[str, Path], scenarios: list[Scenario], where: str) -> None:
-    missing = [POL.default_planner_name(s) for s in scenarios if POL.default_planner_name(s) not in available]
+    missing = [trained.default_planner_name(s) for s in scenarios if trained.default_planner_name(s) not in available]
     if missing:
         have = ", ".join(sorted(available)) or "none"
         raise ValueError(f"shipped planner(s) missing: {', '.join(missing)} (looked in {where}; found: {have}). "
@@ -124,44 +124,44 @@ def check_required(available: dict[str, Path], scenarios: list[Scenario], where:
 # feasibility labels once per scenario, metrics.aggregate for the 95% bootstrap CIs.
 
 
-def evaluate_planners(named: list[tuple[str, POL.Planner]], scenario: Scenario, tests: int, seed: int,
+def evaluate_planners(named: list[tuple[str, trained.TrainedPlanner]], scenario: Scenario, tests: int, seed: int,
                       extra_starts=()):
     """Fly every planner from the same `tests` random starts (then `extra_starts`, in the same batch,
     so one compile serves both).
 
     Returns (starts, labels, per-planner numpy rollouts of all starts, per-planner metrics of the
     tests in metrics.aggregate form, the table as Markdown)."""
-    from parafoil_rl.evaluation import metrics as M
+    from parafoil_rl.evaluation import metrics
 
     from parafoil_rl.evaluation.evaluate import test_starts
     from parafoil_rl.evaluation.feasibility import unavoidable
 
-    params = E.make_params(scenario)
+    params = env.make_params(scenario)
     starts = test_starts(params, tests, seed)
     labels = unavoidable(starts, params)
     batch = np.concatenate([starts, np.asarray(extra_starts, np.float32).reshape(-1, 3)]).astype(np.float32)
     flown, rows = {}, []
     for name, pl in named:
-        r = R.to_numpy(R.fly(pl.apply, pl.params, params, batch))
+        r = rollout.to_numpy(rollout.fly(pl.apply, pl.params, params, batch))
         flown[name] = r
         per_test = {"outcome": r.outcome[:tests], "landing_error": r.landing_error[:tests], "unavoidable": labels}
-        agg = M.aggregate([per_test])
+        agg = metrics.aggregate([per_test])
         rows.append((name, {k: v for k, v in agg.items() if isinstance(v, dict)}))
-    return starts, labels, flown, rows, M.format_table(rows)
+    return starts, labels, flown, rows, metrics.format_table(rows)
 
 
 # ---------------------------------------------------------------------------------------------
 # One scenario
 
 
-def _fly_padded(planner, params, starts: list, label: str) -> list[C.Flight]:
+def _fly_padded(planner, params, starts: list, label: str) -> list[paper_cases.Flight]:
     """Fly starts in batches of CASE_BATCH (padding with the first start) so the compile is shared."""
     out = []
     for i in range(0, len(starts), CASE_BATCH):
         chunk = list(starts[i:i + CASE_BATCH])
         n = len(chunk)
         chunk += [chunk[0]] * (CASE_BATCH - n)
-        out += C.fly_starts(planner.apply, planner.params, params, chunk, label)[:n]
+        out += paper_cases.fly_starts(planner.apply, planner.params, params, chunk, label)[:n]
     return out
 
 
@@ -174,11 +174,11 @@ def _guidance_baseline():
     return SimpleNamespace(apply=guidance_policy, params=np.zeros((), np.float32))  # params are ignored
 
 
-def run_scenario(scenario: Scenario, named: list[tuple[str, POL.Planner]], folder: Path, tests: int, seed: int,
+def run_scenario(scenario: Scenario, named: list[tuple[str, trained.TrainedPlanner]], folder: Path, tests: int, seed: int,
                  log: Progress, ocp: bool = False) -> dict[str, Any]:
-    params = E.make_params(scenario)
+    params = env.make_params(scenario)
     default_name, default = named[0]
-    cases = C.paper_cases(scenario)
+    cases = paper_cases.paper_cases(scenario)
     starts = [c.start for c in cases]
     figures: list[dict] = []
 
@@ -186,7 +186,7 @@ def run_scenario(scenario: Scenario, named: list[tuple[str, POL.Planner]], folde
         f"{', '.join(n for n, _ in named)}")
     padded = starts + [starts[0]] * (-len(starts) % CASE_BATCH)  # same batch shape for every scenario
     tstarts, labels, flown, rows, table = evaluate_planners(named, scenario, tests, seed, padded)
-    flights = {name: C.flights_from_rollout(_take(flown[name], slice(tests, tests + len(starts))), name)
+    flights = {name: paper_cases.flights_from_rollout(_take(flown[name], slice(tests, tests + len(starts))), name)
                for name, _ in named}
     g = _guidance_baseline()
     if g is not None:
@@ -223,7 +223,7 @@ def run_scenario(scenario: Scenario, named: list[tuple[str, POL.Planner]], folde
 
     # Failure case among the same tests, for the default planner.
     r = flown[default_name]
-    fail = C.find_failure(r.outcome[:tests], r.landing_error[:tests], tstarts, labels)
+    fail = paper_cases.find_failure(r.outcome[:tests], r.landing_error[:tests], tstarts, labels)
 
     log(f"{scenario.name}: drawing figures")
     # Per-case figures (Figs 10-17): the default planner alone.
@@ -231,7 +231,7 @@ def run_scenario(scenario: Scenario, named: list[tuple[str, POL.Planner]], folde
     for i in fig_cases:
         c = cases[i]
         path = f"{c.slug}.png"
-        P.plot_case(flights[default_name][i], scenario, folder / path, title=f"{scenario.name}, {c.label}",
+        plots.plot_case(flights[default_name][i], scenario, folder / path, title=f"{scenario.name}, {c.label}",
                     labels=[default_name])
         figures.append({"caption": f"{c.source} case, {scenario.name}: start ({c.x:g}, {c.y:g}), heading "
                                    f"{c.heading_deg:g}° (toward the target), planner {default_name}", "path": path})
@@ -242,13 +242,13 @@ def run_scenario(scenario: Scenario, named: list[tuple[str, POL.Planner]], folde
             c = cases[i]
             names = [n for n in flights if flights[n][i] is not None]
             path = f"{c.slug}-compare.png"
-            P.plot_case([flights[n][i] for n in names], scenario, folder / path,
+            plots.plot_case([flights[n][i] for n in names], scenario, folder / path,
                         title=f"{scenario.name}, {c.label}: planners compared", labels=names)
             figures.append({"caption": f"Comparison on the {c.source} case ({scenario.name}, heading "
                                        f"{c.heading_deg:g}°): {', '.join(names)}", "path": path})
     # All case starts on one map (Table 5 and the figure cases).
     path = f"{scenario.name}-cases.png"
-    P.plot_paths(flights[default_name], scenario, folder / path,
+    plots.plot_paths(flights[default_name], scenario, folder / path,
                  title=f"{scenario.name}: {default_name} from the paper's case starts (heading toward the target)",
                  labels=[c.label for c in cases])
     figures.append({"caption": f"All case starts of {scenario.name} (Figs 10-17 and Table 5), planner {default_name}",
@@ -256,9 +256,9 @@ def run_scenario(scenario: Scenario, named: list[tuple[str, POL.Planner]], folde
     # Failure case (Figs 23-24).
     failure = None
     if fail.index >= 0:
-        ff = C.flights_from_rollout(_take(r, slice(fail.index, fail.index + 1)), default_name)[0]
+        ff = paper_cases.flights_from_rollout(_take(r, slice(fail.index, fail.index + 1)), default_name)[0]
         path = f"{scenario.name}-failure.png"
-        P.plot_case(ff, scenario, folder / path, title=f"{scenario.name}, failure case: {fail.label}",
+        plots.plot_case(ff, scenario, folder / path, title=f"{scenario.name}, failure case: {fail.label}",
                     labels=[default_name])
         figures.append({"caption": f"Failure case of {default_name} among the {tests} tests: {fail.label}"
                                    + ("" if labels is not None else " (avoidability not labelled: "
@@ -267,7 +267,7 @@ def run_scenario(scenario: Scenario, named: list[tuple[str, POL.Planner]], folde
                    "heading_deg": fail.heading_deg, "outcome": fail.outcome, "landing_error_m": fail.landing_error}
     # Starts (Fig. 8): the test starts, drawn from the training distribution.
     path = f"{scenario.name}-starts.png"
-    P.plot_training_starts(tstarts[:, :2], scenario, folder / path,
+    plots.plot_training_starts(tstarts[:, :2], scenario, folder / path,
                            title=f"{scenario.name}: {tests} random starts (the training start distribution)")
     figures.append({"caption": f"{tests} random starts of {scenario.name} drawn from the training start "
                                "distribution (Fig. 8 style; the tests above)", "path": path})
@@ -279,7 +279,7 @@ def run_scenario(scenario: Scenario, named: list[tuple[str, POL.Planner]], folde
             logs.setdefault(_algo_of(name, pl.manifest), []).append(csv_path)
     if logs:
         path = f"{scenario.name}-reward.png"
-        P.plot_reward_curves(logs, folder / path, window=50,
+        plots.plot_reward_curves(logs, folder / path, window=50,
                              title=f"{scenario.name}: training return of the shipped planners (50-episode mean)")
         figures.append({"caption": f"Training return of the shipped planners on {scenario.name} (Fig. 9 style; "
                                    "one seed each, so no band)", "path": path})
@@ -288,15 +288,15 @@ def run_scenario(scenario: Scenario, named: list[tuple[str, POL.Planner]], folde
         "name": scenario.name, "description": getattr(scenario, "description", "") or "",
         "wind": list(scenario.wind), "tests": tests, "seed": seed, "table": table,
         "evaluation": [{"label": n, **m} for n, m in rows],
-        "evaluation_method": how, "paper": REP.PAPER.get(scenario.name), "cases": case_rows,
+        "evaluation_method": how, "paper": report.PAPER.get(scenario.name), "cases": case_rows,
         "failure": failure, "figures": figures,
     }
 
 
-def _take(r: R.Rollout, i: slice) -> R.Rollout:
+def _take(r: rollout.Rollout, i: slice) -> rollout.Rollout:
     """The flights `i` (a slice) of a numpy rollout."""
-    states = E.EnvState(*[np.asarray(v)[:, i] for v in r.states])
-    return R.Rollout(states=states, actions=r.actions[:, i], rewards=r.rewards[:, i], alive=r.alive[:, i],
+    states = env.EnvState(*[np.asarray(v)[:, i] for v in r.states])
+    return rollout.Rollout(states=states, actions=r.actions[:, i], rewards=r.rewards[:, i], alive=r.alive[:, i],
                      outcome=r.outcome[i], landing_point=r.landing_point[i], landing_error=r.landing_error[i],
                      returns=r.returns[i])
 
@@ -313,7 +313,7 @@ def run_demo(out: str | Path = "parafoil-report", tests: int = 1000, seed: int =
     log = Progress(quiet)
     scens = [load_scenario(s) for s in (scenarios or SCENARIOS)]
     available = discover(planners_dir)
-    where = str(planners_dir) if planners_dir else f"the package's {POL.SHIPPED_DIR}/ folder"
+    where = str(planners_dir) if planners_dir else f"the package's {trained.SHIPPED_DIR}/ folder"
     check_required(available, scens, where)
     per = {s.name: planners_for(s, available) for s in scens}
     log(f"loaded {sum(len(v) for v in per.values())} planner(s): "
@@ -330,11 +330,11 @@ def run_demo(out: str | Path = "parafoil-report", tests: int = 1000, seed: int =
         rep = {
             "title": "parafoil-rl demo: the shipped planners on the paper's cases and random tests",
             "command": command, "created": _dt.datetime.now().isoformat(timespec="seconds"),
-            "version": __version__, "wall_s": 0.0, "heading_rule": C.HEADING_RULE,
+            "version": __version__, "wall_s": 0.0, "heading_rule": paper_cases.HEADING_RULE,
             "notes": [
                 "Landing rates LR10/LR20/LR50: share of all tests that land within 10/20/50 m; crashes count "
                 "against them.",
-                "Case starts are the paper's (Table 5, Figs 10-17); their headings are ours: " + C.HEADING_RULE + ".",
+                "Case starts are the paper's (Table 5, Figs 10-17); their headings are ours: " + paper_cases.HEADING_RULE + ".",
                 f"Evaluation: {sections[0]['evaluation_method']}." if sections else "",
                 "Plan any start yourself: parafoil-rl plan --scenario env1 --start 150 150 --heading 45.",
             ],
@@ -349,7 +349,7 @@ def run_demo(out: str | Path = "parafoil-report", tests: int = 1000, seed: int =
         for s in sections:
             print(f"\n{s['name']}: {s['tests']} random tests (seed {s['seed']}); {s['evaluation_method']}")
             print(s["table"])
-            print(f"{s['name']}: the paper's case starts ({C.HEADING_RULE})")
+            print(f"{s['name']}: the paper's case starts ({paper_cases.HEADING_RULE})")
             for c in s["cases"]:
                 err = c["landing_error_m"]
                 err = f"{err:6.2f} m" if err is not None and math.isfinite(err) else "     -  "
@@ -361,7 +361,7 @@ def run_demo(out: str | Path = "parafoil-report", tests: int = 1000, seed: int =
         rep["process_wall_s"] = process_age()
         rep["cpu_s"] = time.process_time()
         rep["compile_cache"] = compile_cache
-        REP.write_report(tmp, rep)
+        report.write_report(tmp, rep)
         old = None
         if out.exists():
             old = out.with_name(f".{out.name}.old-{os.getpid()}")

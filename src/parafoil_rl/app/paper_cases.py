@@ -23,8 +23,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from parafoil_rl.sim import env as E
-from parafoil_rl.evaluation import rollout as R
+from parafoil_rl.sim import env
+from parafoil_rl.evaluation import rollout
 from parafoil_rl.sim.scenario import Scenario
 
 HEADING_RULE = "start heading toward the target, rounded to a whole degree (the paper gives none)"
@@ -149,9 +149,9 @@ class Flight:
                    float("nan") if landing_error is None else float(landing_error), label, dict(extra))
 
 
-def flights_from_rollout(r: R.Rollout, label: str = "") -> list[Flight]:
+def flights_from_rollout(r: rollout.Rollout, label: str = "") -> list[Flight]:
     """Cut a (time-major) batch rollout into one `Flight` per start."""
-    r = R.to_numpy(r)
+    r = rollout.to_numpy(r)
     s = r.states
     out = []
     for i in range(r.outcome.shape[0]):
@@ -162,19 +162,19 @@ def flights_from_rollout(r: R.Rollout, label: str = "") -> list[Flight]:
         out.append(Flight(
             t=s.time[: n + 1, i].astype(float), x=s.x[: n + 1, i].astype(float), y=s.y[: n + 1, i].astype(float),
             z=s.z[: n + 1, i].astype(float), heading=s.heading[: n + 1, i].astype(float), action=action,
-            outcome=E.OUTCOMES[code], landing_point=(float(r.landing_point[i, 0]), float(r.landing_point[i, 1])),
+            outcome=env.OUTCOMES[code], landing_point=(float(r.landing_point[i, 0]), float(r.landing_point[i, 1])),
             landing_error=float(r.landing_error[i]), label=label,
         ))
     return out
 
 
-def fly_starts(policy_apply, policy_params, params: E.EnvParams, starts, label: str = "") -> list[Flight]:
-    """Fly a policy (e.g. a `Planner`'s apply/params) from (N, 3) starts (x, y, heading_rad)."""
+def fly_starts(policy_apply, policy_params, params: env.EnvParams, starts, label: str = "") -> list[Flight]:
+    """Fly a policy (e.g. a `TrainedPlanner`'s apply/params) from (N, 3) starts (x, y, heading_rad)."""
     starts = np.asarray(starts, np.float32).reshape(-1, 3)
-    return flights_from_rollout(R.fly(policy_apply, policy_params, params, starts), label)
+    return flights_from_rollout(rollout.fly(policy_apply, policy_params, params, starts), label)
 
 
-def fly_cases(planner, params: E.EnvParams, cases: Sequence[Case], label: str = "") -> list[Flight]:
+def fly_cases(planner, params: env.EnvParams, cases: Sequence[Case], label: str = "") -> list[Flight]:
     """Fly `planner` (anything with .apply and .params) from each case start, in one batch."""
     if not cases:
         return []
@@ -215,7 +215,7 @@ def find_failure(outcome, landing_error, starts, unavoidable=None) -> FailureCas
     outcome = np.asarray(outcome)
     err = np.asarray(landing_error, dtype=float)
     starts = np.asarray(starts, dtype=float).reshape(-1, 3)
-    crashed = (outcome != E.LANDED) & (outcome != E.FLYING)
+    crashed = (outcome != env.LANDED) & (outcome != env.FLYING)
     if unavoidable is not None:
         crashes = np.flatnonzero(crashed & ~np.asarray(unavoidable, bool))
         kind = "avoidable crash"
@@ -225,9 +225,9 @@ def find_failure(outcome, landing_error, starts, unavoidable=None) -> FailureCas
     if len(crashes):
         i = int(crashes[0])
     else:
-        landed = np.flatnonzero(outcome == E.LANDED)
+        landed = np.flatnonzero(outcome == env.LANDED)
         if not len(landed):
             return FailureCase("none", -1, (math.nan,) * 3, "none", math.nan)
         i = int(landed[np.argmax(err[landed])])
         kind = "worst landing"
-    return FailureCase(kind, i, tuple(float(v) for v in starts[i]), E.OUTCOMES[int(outcome[i])], float(err[i]))
+    return FailureCase(kind, i, tuple(float(v) for v in starts[i]), env.OUTCOMES[int(outcome[i])], float(err[i]))

@@ -38,8 +38,8 @@ from typing import Any
 import jax
 import numpy as np
 
-from parafoil_rl.sim import env as E
-from parafoil_rl.evaluation import rollout as R
+from parafoil_rl.sim import env
+from parafoil_rl.evaluation import rollout
 from parafoil_rl.app.paper_cases import Flight, flights_from_rollout, heading_toward
 from parafoil_rl.planners.trained import default_planner_name, load_planner
 from parafoil_rl.sim.scenario import Scenario, load_scenario
@@ -77,13 +77,13 @@ def load_for(model: str, scenario: Scenario, any_scenario: bool = False):
 
 def plan_policy(planner, scenario: Scenario, start) -> tuple[Flight, dict[str, Any]]:
     """Fly `planner` from `start` = (x, y, heading_rad); returns the flight and its timings."""
-    params = E.make_params(scenario)
+    params = env.make_params(scenario)
     starts = np.asarray([start], np.float32)
     t0 = time.perf_counter()
-    jax.block_until_ready(R.fly(planner.apply, planner.params, params, starts))  # compile (or cache hit)
+    jax.block_until_ready(rollout.fly(planner.apply, planner.params, params, starts))  # compile (or cache hit)
     compile_s = time.perf_counter() - t0
     t0, c0 = time.perf_counter(), time.process_time()
-    result = jax.block_until_ready(R.fly(planner.apply, planner.params, params, starts))
+    result = jax.block_until_ready(rollout.fly(planner.apply, planner.params, params, starts))
     plan_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
     flight = flights_from_rollout(result)[0]
     n = len(flight.t) - 1

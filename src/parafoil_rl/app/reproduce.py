@@ -27,9 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from parafoil_rl.learn import agents as A
-from parafoil_rl.sim import env as E
-from parafoil_rl.evaluation import metrics as M
+from parafoil_rl.learn import agents
+from parafoil_rl.sim import env
+from parafoil_rl.evaluation import metrics
 from parafoil_rl.app.paper_cases import PAPER_TABLES
 from parafoil_rl.sim.scenario import load_scenario
 
@@ -64,7 +64,7 @@ def plan_groups(quick: bool) -> list[Group]:
     return groups
 
 
-def _check_same_config(run_dir: Path, wanted: A.AgentConfig) -> None:
+def _check_same_config(run_dir: Path, wanted: agents.AgentConfig) -> None:
     """Refuse to reuse (skip or resume) a run that was trained with another configuration."""
     path = run_dir / "config.json"
     if not path.exists():
@@ -84,17 +84,17 @@ def train_all(groups: list[Group], runs: Path, episodes: int | None, workers: in
               progress: bool = True) -> None:
     """Every unfinished seed of every group in one pool, so no core idles between groups.
     Finished seeds are skipped; interrupted ones resume from their last checkpoint."""
-    from parafoil_rl.learn.train import run_jobs, seed_job
+    from parafoil_rl.app.train import run_jobs, seed_job
 
     jobs = []
     for g in groups:
         overrides = {**g.overrides, **extra}
         sets = [f"{k}={json.dumps(v) if not isinstance(v, str) else v}" for k, v in overrides.items()]
-        n_episodes = episodes or A.load_config(g.algo, overrides).episodes
+        n_episodes = episodes or agents.load_config(g.algo, overrides).episodes
         scenario = load_scenario(g.scenario)
         for s in g.seeds:
             run_dir = runs / g.name / f"seed_{s}"
-            _check_same_config(run_dir, A.load_config(g.algo, {**overrides, "episodes": n_episodes, "seed": s}))
+            _check_same_config(run_dir, agents.load_config(g.algo, {**overrides, "episodes": n_episodes, "seed": s}))
             if (run_dir / "train_summary.json").exists():
                 continue
             jobs.append(seed_job(g.algo, scenario, s, run_dir, n_episodes, sets))
@@ -153,7 +153,7 @@ def _copy_logs(g: Group, runs: Path, out: Path) -> None:
 
 
 def _cell(agg: dict, key: str, percent: bool) -> str:
-    return M._fmt(agg[key], percent)
+    return metrics._fmt(agg[key], percent)
 
 
 def write_results(out: Path, results: dict[str, dict], groups: list[Group], runs: Path, quick: bool,
@@ -192,7 +192,7 @@ def write_results(out: Path, results: dict[str, dict], groups: list[Group], runs
             r = results.get(f"{algo}-{sc}")
             if r is None:
                 continue
-            per = "; ".join(f"seed {s}: {m['lr10']:.1%}, {M._fmt(m['mean_landing_error_m'], False)}, "
+            per = "; ".join(f"seed {s}: {m['lr10']:.1%}, {metrics._fmt(m['mean_landing_error_m'], False)}, "
                             f"{m['avoidable_crash_rate']:.1%}"
                             for s, m in zip(r["group"]["seeds"], r["per_model"]))
             lines.append(f"- {algo.upper()}: {per}")
@@ -226,27 +226,27 @@ def write_results(out: Path, results: dict[str, dict], groups: list[Group], runs
 
 def table5_lines(results: dict[str, dict]) -> list[str]:
     """Table 5: landing error of the best seed of each algorithm from the paper's case starts."""
-    from parafoil_rl.app import paper_cases as C
+    from parafoil_rl.app import paper_cases
     from parafoil_rl.planners.trained import load_planner
 
     lines = ["## Table 5: the paper's case starts (best seed of each algorithm)", "",
-             f"Heading rule: {C.HEADING_RULE}. Landing error in m; 'crash' where the flight crashed.", "",
+             f"Heading rule: {paper_cases.HEADING_RULE}. Landing error in m; 'crash' where the flight crashed.", "",
              "| scenario | start | heading | DDPG | TD3 | ITD3 |", "|---|---|---|---|---|---|"]
     any_row = False
     for sc in ("env1", "env2"):
         scenario = load_scenario(sc)
-        params = E.make_params(scenario)
+        params = env.make_params(scenario)
         planners = {a: load_planner(results[f"{a}-{sc}"]["best_model"], scenario)
                     for a in ("ddpg", "td3", "itd3") if f"{a}-{sc}" in results}
         if not planners:
             continue
-        for case in C.paper_cases(scenario, "table5"):
+        for case in paper_cases.paper_cases(scenario, "table5"):
             cells = []
             for a in ("ddpg", "td3", "itd3"):
                 if a not in planners:
                     cells.append("-")
                     continue
-                f = C.fly_cases(planners[a], params, [case])[0]
+                f = paper_cases.fly_cases(planners[a], params, [case])[0]
                 cells.append(f"{f.landing_error:.1f}" if f.landed else f.outcome.replace("_", " "))
             lines.append(f"| {sc} | ({case.x:g}, {case.y:g}) | {case.heading_deg:g}° | " + " | ".join(cells) + " |")
             any_row = True
@@ -256,8 +256,8 @@ def table5_lines(results: dict[str, dict]) -> list[str]:
 
 def make_figures(out: Path, results: dict[str, dict], runs: Path) -> list[Path]:
     """Figs 8-24 from the runs and the best seed of each group."""
-    from parafoil_rl.app import paper_cases as C
-    from parafoil_rl.app import plots as P
+    from parafoil_rl.app import paper_cases
+    from parafoil_rl.app import plots
     from parafoil_rl.planners.trained import load_planner
 
     fig_dir = out / "figures"
@@ -265,52 +265,52 @@ def make_figures(out: Path, results: dict[str, dict], runs: Path) -> list[Path]:
     made: list[Path] = []
     for sc in ("env1", "env2"):
         scenario = load_scenario(sc)
-        params = E.make_params(scenario)
+        params = env.make_params(scenario)
         # Fig. 8: training starts of the best ITD3 seed.
         if f"itd3-{sc}" in results:
             best = Path(results[f"itd3-{sc}"]["best_model"])
             rows = np.genfromtxt(best / "episodes.csv", delimiter=",", names=True)
-            made.append(P.plot_training_starts(np.stack([rows["start_x"], rows["start_y"]], -1), scenario,
+            made.append(plots.plot_training_starts(np.stack([rows["start_x"], rows["start_y"]], -1), scenario,
                                                fig_dir / f"fig08-training-starts-{sc}.png",
                                                title=f"{sc}: starts of {len(rows)} training episodes (ITD3 seed {results[f'itd3-{sc}']['best_seed']})"))
         # Fig. 9: reward curves over seeds.
         curves = {r["group"]["label"]: r["run_dirs"] for k, r in results.items()
                   if k in (f"ddpg-{sc}", f"td3-{sc}", f"itd3-{sc}")}
         if curves:
-            made.append(P.plot_reward_curves(curves, fig_dir / f"fig09-reward-{sc}.png",
+            made.append(plots.plot_reward_curves(curves, fig_dir / f"fig09-reward-{sc}.png",
                                              title=f"{sc}: mean episode return over seeds (band: 95% CI)"))
         planners = {algo: load_planner(results[f"{algo}-{sc}"]["best_model"], scenario)
                     for algo in ("ddpg", "td3", "itd3") if f"{algo}-{sc}" in results}
         if "itd3" in planners:
-            for case in C.paper_cases(scenario, "figures"):
-                flight = C.fly_cases(planners["itd3"], params, [case], label="ITD3")[0]
+            for case in paper_cases.paper_cases(scenario, "figures"):
+                flight = paper_cases.fly_cases(planners["itd3"], params, [case], label="ITD3")[0]
                 tag = case.source.replace(". ", "").lower()
-                made.append(P.plot_case(flight, scenario, fig_dir / f"{tag}-itd3-{sc}.png",
+                made.append(plots.plot_case(flight, scenario, fig_dir / f"{tag}-itd3-{sc}.png",
                                         title=f"ITD3, {sc}, {case.label}"))
         if not planners:
             continue
-        for i, case in enumerate(C.paper_cases(scenario, "table5")):
-            flights = [C.fly_cases(p, params, [case], label=a.upper())[0] for a, p in planners.items()]
-            made.append(P.plot_case(flights, scenario, fig_dir / f"table5-case{i + 1}-{sc}.png",
+        for i, case in enumerate(paper_cases.paper_cases(scenario, "table5")):
+            flights = [paper_cases.fly_cases(p, params, [case], label=a.upper())[0] for a, p in planners.items()]
+            made.append(plots.plot_case(flights, scenario, fig_dir / f"table5-case{i + 1}-{sc}.png",
                                     title=f"{sc}, {case.label}", labels=[a.upper() for a in planners]))
-        for case in C.paper_cases(scenario, "failures"):  # Figs 23-24: the paper's own failure starts
-            flights = [C.fly_cases(p, params, [case], label=a.upper())[0] for a, p in planners.items()]
+        for case in paper_cases.paper_cases(scenario, "failures"):  # Figs 23-24: the paper's own failure starts
+            flights = [paper_cases.fly_cases(p, params, [case], label=a.upper())[0] for a, p in planners.items()]
             tag = case.source.replace(". ", "").lower()
-            made.append(P.plot_case(flights, scenario, fig_dir / f"{tag}-{sc}.png",
+            made.append(plots.plot_case(flights, scenario, fig_dir / f"{tag}-{sc}.png",
                                     title=f"{sc}, {case.label}", labels=[a.upper() for a in planners]))
         if "itd3" in planners:  # and a failure of ITD3 among the test starts
-            from parafoil_rl.evaluation import rollout as R
+            from parafoil_rl.evaluation import rollout
             from parafoil_rl.evaluation.evaluate import test_starts
             from parafoil_rl.evaluation.feasibility import unavoidable
 
             best = planners["itd3"]
             starts = test_starts(params, 1000, TEST_SEED)
-            r = R.fly(best.apply, best.params, params, starts)
-            fail = C.find_failure(np.asarray(r.outcome), np.asarray(r.landing_error), starts,
+            r = rollout.fly(best.apply, best.params, params, starts)
+            fail = paper_cases.find_failure(np.asarray(r.outcome), np.asarray(r.landing_error), starts,
                                   unavoidable(starts, params))
             if fail.index >= 0:
-                flight = C.fly_starts(best.apply, best.params, params, np.asarray([fail.start]), label="ITD3")[0]
-                made.append(P.plot_case(flight, scenario, fig_dir / f"failure-itd3-{sc}.png",
+                flight = paper_cases.fly_starts(best.apply, best.params, params, np.asarray([fail.start]), label="ITD3")[0]
+                made.append(plots.plot_case(flight, scenario, fig_dir / f"failure-itd3-{sc}.png",
                                         title=f"ITD3 failure case, {sc}: {fail.label}"))
     return made
 
@@ -334,7 +334,7 @@ def ship(results: dict[str, dict], dest_root: Path, command: str, commit: str) -
             "trained_by": f"parafoil-rl train --algo {r['group']['algo']} --scenario {name.split('-')[-1]} "
                           f"--seed {r['best_seed']}" + "".join(f" --set {k}={v}" for k, v in r["group"]["overrides"].items()),
             "selected_on": f"validation starts seed {VALIDATION_SEED}, {r['validation']['tests']} tests",
-            "metrics": {k: r["per_model"][r["group"]["seeds"].index(r["best_seed"])][k] for k in M.METRICS},
+            "metrics": {k: r["per_model"][r["group"]["seeds"].index(r["best_seed"])][k] for k in metrics.METRICS},
             "metrics_tests": r["tests"], "metrics_seed": TEST_SEED,
         })
         manifest["check_case"] = _check_case(src, name.split("-")[-1])
@@ -345,13 +345,13 @@ def ship(results: dict[str, dict], dest_root: Path, command: str, commit: str) -
 
 def _check_case(policy_stem: Path, scenario_name: str) -> dict[str, Any]:
     """The paper case start this planner lands best, recorded so a test can fly it again."""
-    from parafoil_rl.app import paper_cases as C
+    from parafoil_rl.app import paper_cases
     from parafoil_rl.planners.trained import load_planner
 
     scenario = load_scenario(scenario_name)
     planner = load_planner(policy_stem, scenario)
-    cases = C.paper_cases(scenario, "all")
-    flights = C.fly_cases(planner, E.make_params(scenario), cases)
+    cases = paper_cases.paper_cases(scenario, "all")
+    flights = paper_cases.fly_cases(planner, env.make_params(scenario), cases)
     landed = [(f.landing_error, c) for f, c in zip(flights, cases) if f.landed]
     if not landed:
         return {}
@@ -375,7 +375,8 @@ def configure_cli(p) -> None:
 
 
 def run_cli(args) -> int:
-    from parafoil_rl.learn.train import git_commit, parse_overrides
+    from parafoil_rl.app.train import parse_overrides
+    from parafoil_rl.learn.trainer import git_commit
 
     quick = args.quick
     out = Path(args.out or ("results-quick" if quick else "results"))

@@ -19,25 +19,25 @@ from typing import Any
 import jax
 import numpy as np
 
-from parafoil_rl.sim import env as E
-from parafoil_rl.evaluation import metrics as M
-from parafoil_rl.evaluation import rollout as R
+from parafoil_rl.sim import env
+from parafoil_rl.evaluation import metrics
+from parafoil_rl.evaluation import rollout
 from parafoil_rl.evaluation.feasibility import unavoidable
-from parafoil_rl.planners.trained import Planner, default_planner_name, load_planner
+from parafoil_rl.planners.trained import TrainedPlanner, default_planner_name, load_planner
 from parafoil_rl.sim.scenario import Scenario, load_scenario
 
 
-_random_starts = jax.jit(R.random_starts, static_argnums=1)  # one compile, not one per op
+_random_starts = jax.jit(rollout.random_starts, static_argnums=1)  # one compile, not one per op
 
 
-def test_starts(params: E.EnvParams, tests: int, seed: int) -> np.ndarray:
+def test_starts(params: env.EnvParams, tests: int, seed: int) -> np.ndarray:
     """The (tests, 3) starts of an evaluation: the same for every model given the seed."""
     return np.asarray(_random_starts(jax.random.PRNGKey(seed), tests, params))
 
 
-def run_tests(planner: Planner, params: E.EnvParams, starts: np.ndarray, labels: np.ndarray) -> dict[str, np.ndarray]:
+def run_tests(planner: TrainedPlanner, params: env.EnvParams, starts: np.ndarray, labels: np.ndarray) -> dict[str, np.ndarray]:
     """Fly `planner` from every start; per-test arrays for metrics.summarize / aggregate."""
-    result = R.fly(planner.apply, planner.params, params, starts)
+    result = rollout.fly(planner.apply, planner.params, params, starts)
     return {
         "outcome": np.asarray(result.outcome),
         "landing_error": np.asarray(result.landing_error),
@@ -60,11 +60,11 @@ def evaluate(models: list[str], scenario: Scenario, tests: int = 1000, seed: int
     if tests < 1:
         raise ValueError(f"--tests must be >= 1, got {tests}")
     planners = [load_planner(m, scenario) for m in expand_models(models)]
-    params = E.make_params(scenario)
+    params = env.make_params(scenario)
     starts = test_starts(params, tests, seed)
     labels = unavoidable(starts, params)
     per_model = [run_tests(p, params, starts, labels) for p in planners]
-    summaries = [M.summarize(**r) for r in per_model]
+    summaries = [metrics.summarize(**r) for r in per_model]
     result: dict[str, Any] = {
         "scenario": scenario.name,
         "tests": tests,
@@ -72,12 +72,12 @@ def evaluate(models: list[str], scenario: Scenario, tests: int = 1000, seed: int
         "models": [p.source for p in planners],
         "per_model": summaries,
     }
-    agg = M.aggregate(per_model)
+    agg = metrics.aggregate(per_model)
     # Flat keys are the point estimates: the single model's value, or the mean over models.
-    result.update({k: agg[k]["mean"] for k in M.METRICS if k != "tests"})
-    result["ci95"] = {k: [agg[k]["lo"], agg[k]["hi"]] for k in M.METRICS if k != "tests"}
+    result.update({k: agg[k]["mean"] for k in metrics.METRICS if k != "tests"})
+    result["ci95"] = {k: [agg[k]["lo"], agg[k]["hi"]] for k in metrics.METRICS if k != "tests"}
     result["aggregate"] = {k: {"mean": agg[k]["mean"], "lo": agg[k]["lo"], "hi": agg[k]["hi"]}
-                           for k in M.METRICS if k != "tests"}
+                           for k in metrics.METRICS if k != "tests"}
     return result
 
 
@@ -108,7 +108,7 @@ def run_cli(args) -> int:
     result = evaluate(models, scenario, args.tests, args.seed)
     label = models[0] if len(models) == 1 else f"{len(result['models'])} models"
     print(f"{scenario.name}: {label}, {args.tests} tests (seed {args.seed}), 95% bootstrap CIs")
-    print(M.format_table([(label, result["aggregate"])]))
+    print(metrics.format_table([(label, result["aggregate"])]))
     if args.json:
         path = Path(args.json)
         path.parent.mkdir(parents=True, exist_ok=True)

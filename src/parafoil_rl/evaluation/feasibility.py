@@ -30,19 +30,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from parafoil_rl.sim import env as E
-from parafoil_rl.evaluation import rollout as R
+from parafoil_rl.sim import env
+from parafoil_rl.evaluation import rollout
 
 T2_CHOICES = tuple(range(0, 21, 2))
 
 
-def circle_steps(params: E.EnvParams) -> int:
+def circle_steps(params: env.EnvParams) -> int:
     """Steps of one full circle at the maximum turn rate (17 for the paper's vehicle)."""
     v = params.vehicle
     return int(math.ceil(2.0 * math.pi / float(v.max_turn_rate) / float(v.dt) - 1e-9))
 
 
-def manoeuvres(params: E.EnvParams, full: bool = True) -> np.ndarray:
+def manoeuvres(params: env.EnvParams, full: bool = True) -> np.ndarray:
     """(M, 4) float32 rows (s1, T1, T2, s2) in steps; `full=False`: the four cheap ones."""
     tc = circle_steps(params)
     rows = []
@@ -58,19 +58,19 @@ def manoeuvres(params: E.EnvParams, full: bool = True) -> np.ndarray:
 
 
 @partial(jax.jit, static_argnames=("n_steps", "t_circle"))
-def _survives(starts, man, params: E.EnvParams, n_steps: int, t_circle: int):
+def _survives(starts, man, params: env.EnvParams, n_steps: int, t_circle: int):
     """(N, M) bool: manoeuvre m flown from start n survives its horizon T1 + T2 + T_circle."""
     n, m = starts.shape[0], man.shape[0]
-    states = R.starts_to_states(jnp.repeat(starts, m, axis=0), params)
+    states = rollout.starts_to_states(jnp.repeat(starts, m, axis=0), params)
     s1, t1, t2, s2 = (jnp.tile(man[:, i], n) for i in range(4))
     dt = params.vehicle.dt
-    vstep = jax.vmap(E.step, in_axes=(None, 0, 0, None))
+    vstep = jax.vmap(env.step, in_axes=(None, 0, 0, None))
 
     horizon = (t1 + t2 + t_circle) * dt
 
     def pending(state):  # still flying, not yet past its horizon, and its start not yet settled
         flying = ~state.done & (state.time <= horizon + 1e-3 * dt)
-        survived = (~state.done | (state.outcome == E.LANDED)) & (state.time > horizon + 1e-3 * dt)
+        survived = (~state.done | (state.outcome == env.LANDED)) & (state.time > horizon + 1e-3 * dt)
         settled = jnp.any(survived.reshape(n, m), axis=1)
         return flying & ~jnp.repeat(settled, m)
 
@@ -86,7 +86,7 @@ def _survives(starts, man, params: E.EnvParams, n_steps: int, t_circle: int):
         return k + 1, nxt
 
     _, final = jax.lax.while_loop(cond, body, (jnp.int32(0), states))
-    crashed = (final.outcome == E.NO_FLY_ZONE) | (final.outcome == E.OUT_OF_AREA)
+    crashed = (final.outcome == env.NO_FLY_ZONE) | (final.outcome == env.OUT_OF_AREA)
     ok = ~crashed | (final.time > horizon + 1e-3 * dt)
     return ok.reshape(n, m)
 
@@ -95,7 +95,7 @@ STAGE1_CHUNK = 1024  # starts per call of the cheap stage (fixed shapes: one com
 STAGE2_CHUNK = 64  # starts per call of the full family (64 x 804 manoeuvres)
 
 
-def unavoidable(starts, params: E.EnvParams, final_circles: int = 1) -> np.ndarray:
+def unavoidable(starts, params: env.EnvParams, final_circles: int = 1) -> np.ndarray:
     """(N,) bool: True where no manoeuvre of the family avoids a crash from the (N, 3) starts
     (x, y, heading_rad), at the scenario's altitude. Starts inside a zone or outside the area
     are unavoidable (the first step already crashes).
@@ -133,7 +133,7 @@ def unavoidable(starts, params: E.EnvParams, final_circles: int = 1) -> np.ndarr
     return result
 
 
-def random_search_escapes(starts, params: E.EnvParams, key, n_seq: int = 4096, horizon: int = 60,
+def random_search_escapes(starts, params: env.EnvParams, key, n_seq: int = 4096, horizon: int = 60,
                           hold_max: int = 4, levels=(-1.0, -0.5, 0.0, 0.5, 1.0)) -> np.ndarray:
     """(N,) bool: whether any of `n_seq` random piecewise-constant action sequences (levels
     held for 1..hold_max steps) survives `horizon` steps from each start. A denser, unstructured
@@ -161,15 +161,15 @@ def _random_search_one(start, params, key, n_seq, horizon, hold_max, levels):
         return levels[lv_row[idx]]
 
     actions = jax.vmap(seq_actions)(lv, switch)  # (n_seq, horizon)
-    states = R.starts_to_states(jnp.repeat(start[None], n_seq, axis=0), params)
-    vstep = jax.vmap(E.step, in_axes=(None, 0, 0, None))
+    states = rollout.starts_to_states(jnp.repeat(start[None], n_seq, axis=0), params)
+    vstep = jax.vmap(env.step, in_axes=(None, 0, 0, None))
 
     def body(state, a):
         _, nxt, _, _, _ = vstep(None, state, a, params)
         return nxt, None
 
     final, _ = jax.lax.scan(body, states, actions.T)
-    crashed = (final.outcome == E.NO_FLY_ZONE) | (final.outcome == E.OUT_OF_AREA)
+    crashed = (final.outcome == env.NO_FLY_ZONE) | (final.outcome == env.OUT_OF_AREA)
     return jnp.any(~crashed)
 
 
@@ -186,8 +186,8 @@ def measure(scenario: str, n: int = 20_000, seed: int = 0) -> dict:
     """Unavoidable share over `n` uniform random starts (SPEC section 2), with a Wilson 95% CI."""
     import time
 
-    params = E.make_params(scenario)
-    starts = np.asarray(R.random_starts(jax.random.PRNGKey(seed), n, params))
+    params = env.make_params(scenario)
+    starts = np.asarray(rollout.random_starts(jax.random.PRNGKey(seed), n, params))
     unavoidable(starts[:64], params)  # compile
     t0 = time.perf_counter()
     lab = unavoidable(starts, params)
@@ -212,7 +212,7 @@ def main(argv=None) -> int:
         print(f"{sc}: {r['unavoidable']}/{r['starts']} unavoidable = {100 * r['share']:.2f}% "
               f"[95% CI {100 * r['lo']:.2f}, {100 * r['hi']:.2f}] in {r['seconds']:.2f} s", flush=True)
         if args.validate:
-            params = E.make_params(sc)
+            params = env.make_params(sc)
             rng = np.random.default_rng(args.seed)
             lab, st = r["labels"], r["start_array"]
             un = rng.permutation(np.nonzero(lab)[0])[: args.validate]

@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from parafoil_rl.sim import env as E
+from parafoil_rl.sim import env
 
 
 class Rollout(NamedTuple):
@@ -22,7 +22,7 @@ class Rollout(NamedTuple):
     the final state; `alive[t]` says whether step t was still flown.
     """
 
-    states: E.EnvState  # each field (T + 1, N)
+    states: env.EnvState  # each field (T + 1, N)
     actions: jax.Array  # (T, N), the clipped actions flown
     rewards: jax.Array  # (T, N)
     alive: jax.Array  # (T, N) bool
@@ -35,22 +35,22 @@ class Rollout(NamedTuple):
 PolicyFn = Callable[[object, jax.Array], jax.Array]  # (policy_params, observation) -> action ()
 
 
-def starts_to_states(starts, params: E.EnvParams) -> E.EnvState:
+def starts_to_states(starts, params: env.EnvParams) -> env.EnvState:
     """(N, 3) array of (x, y, heading_rad) -> batched EnvState."""
     starts = jnp.asarray(starts, jnp.float32)
-    return jax.vmap(lambda s: E.state_at(s[0], s[1], s[2], params))(starts)
+    return jax.vmap(lambda s: env.state_at(s[0], s[1], s[2], params))(starts)
 
 
-def random_starts(key, n: int, params: E.EnvParams):
+def random_starts(key, n: int, params: env.EnvParams):
     """(n, 3) starts from the training distribution (SPEC section 2)."""
     keys = jax.random.split(key, n)
-    x, y, h = jax.vmap(lambda k: E.sample_start(k, params))(keys)
+    x, y, h = jax.vmap(lambda k: env.sample_start(k, params))(keys)
     return jnp.stack([x, y, h], axis=-1)
 
 
 @partial(jax.jit, static_argnames=("policy", "n_steps"))
-def rollout(policy: PolicyFn, policy_params, params: E.EnvParams, states: E.EnvState, n_steps: int) -> Rollout:
-    """Fly `policy` from each of the batched `states` for `n_steps` steps (E.max_steps for a full flight).
+def rollout(policy: PolicyFn, policy_params, params: env.EnvParams, states: env.EnvState, n_steps: int) -> Rollout:
+    """Fly `policy` from each of the batched `states` for `n_steps` steps (env.max_steps for a full flight).
 
     `policy(policy_params, obs)` maps one observation to one action. It is a static argument
     (a module-level function), and its weights `policy_params` are traced, so new weights do
@@ -58,9 +58,9 @@ def rollout(policy: PolicyFn, policy_params, params: E.EnvParams, states: E.EnvS
     """
 
     def one_step(state, _):
-        obs = jax.vmap(E.observation, in_axes=(0, None))(state, params)
+        obs = jax.vmap(env.observation, in_axes=(0, None))(state, params)
         action = jax.vmap(policy, in_axes=(None, 0))(policy_params, obs)
-        _, nxt, reward, _, _ = jax.vmap(E.step, in_axes=(None, 0, 0, None))(None, state, action, params)
+        _, nxt, reward, _, _ = jax.vmap(env.step, in_axes=(None, 0, 0, None))(None, state, action, params)
         return nxt, (nxt, jnp.clip(jnp.reshape(action, (-1,)), -1, 1), reward, ~state.done)
 
     final, (traj, actions, rewards, alive) = jax.lax.scan(one_step, states, None, length=n_steps)
@@ -77,9 +77,9 @@ def rollout(policy: PolicyFn, policy_params, params: E.EnvParams, states: E.EnvS
     )
 
 
-def fly(policy: PolicyFn, policy_params, params: E.EnvParams, starts) -> Rollout:
+def fly(policy: PolicyFn, policy_params, params: env.EnvParams, starts) -> Rollout:
     """Full flights of `policy` from (N, 3) starts (x, y, heading_rad)."""
-    return rollout(policy, policy_params, params, starts_to_states(starts, params), E.max_steps(params))
+    return rollout(policy, policy_params, params, starts_to_states(starts, params), env.max_steps(params))
 
 
 def to_numpy(r: Rollout) -> Rollout:

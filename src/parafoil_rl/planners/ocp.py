@@ -65,7 +65,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from parafoil_rl.sim import env as E
+from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import Scenario, load_scenario
 
 __all__ = [
@@ -118,8 +118,8 @@ class Problem:
         return bulge + dip + extra, bulge + extra
 
 
-def problem_for(scenario: Scenario | E.EnvParams | str | Path) -> tuple[Problem, E.EnvParams]:
-    params = scenario if isinstance(scenario, E.EnvParams) else E.make_params(
+def problem_for(scenario: Scenario | env.EnvParams | str | Path) -> tuple[Problem, env.EnvParams]:
+    params = scenario if isinstance(scenario, env.EnvParams) else env.make_params(
         scenario if isinstance(scenario, Scenario) else load_scenario(scenario))
     v = params.vehicle
     zones = tuple((float(z[0]), float(z[1]), float(z[2])) for z in np.asarray(params.zones) if z[2] > 0)
@@ -471,7 +471,7 @@ def _fly_scan():
     @jax.jit
     def run(params, state, actions):
         def body(st, a):
-            _, nxt, _, _, _ = E.step(None, st, a, params)
+            _, nxt, _, _, _ = env.step(None, st, a, params)
             return nxt, nxt
 
         _, traj = jax.lax.scan(body, state, actions)
@@ -483,7 +483,7 @@ def _fly_scan():
 _FLY = None
 
 
-def fly_actions(params: E.EnvParams, start, actions, *, altitude: float | None = None,
+def fly_actions(params: env.EnvParams, start, actions, *, altitude: float | None = None,
                 prev_action: float = 0.0, turn_rate: float = 0.0, time0: float = 0.0) -> dict:
     """Fly an action sequence in the simulator (`env.step`, float32) from `start` = (x, y, heading).
 
@@ -495,7 +495,7 @@ def fly_actions(params: E.EnvParams, start, actions, *, altitude: float | None =
     global _FLY
     if _FLY is None:
         _FLY = _fly_scan()
-    state = E.state_at(start[0], start[1], start[2], params)
+    state = env.state_at(start[0], start[1], start[2], params)
     f = jnp.float32
     state = state._replace(prev_action=f(prev_action), turn_rate=f(turn_rate), time=f(time0))
     if altitude is not None:
@@ -514,7 +514,7 @@ def fly_actions(params: E.EnvParams, start, actions, *, altitude: float | None =
     return {
         "t": traj["time"][: end + 1], "x": traj["x"][: end + 1], "y": traj["y"][: end + 1],
         "z": traj["z"][: end + 1], "heading": traj["heading"][: end + 1], "action": flown[: end + 1],
-        "outcome": E.OUTCOMES[code], "landing_point": (float(traj["x"][end]), float(traj["y"][end])),
+        "outcome": env.OUTCOMES[code], "landing_point": (float(traj["x"][end]), float(traj["y"][end])),
         "landing_error": float(traj["landing_error"][end]), "n_flown": end,
     }
 
@@ -533,7 +533,7 @@ class CheckResult:
 
 def check(result: OCPResult, params, start=None, **kwargs) -> CheckResult:
     """Fly `result.actions` in the simulator; its landing error is the one to report."""
-    if not isinstance(params, E.EnvParams):
+    if not isinstance(params, env.EnvParams):
         params = problem_for(params)[1]
     flight = fly_actions(params, result.start if start is None else start, result.actions, **kwargs)
     return CheckResult(flight["landing_point"], flight["landing_error"], flight["outcome"], flight)
@@ -568,7 +568,7 @@ def plan_cli_result(scenario, start: Sequence[float], *, guess="geometric", poli
     fl = chk.flight
     rows = [[float(fl["t"][i]), float(fl["x"][i]), float(fl["y"][i]), float(fl["z"][i]),
              float(fl["heading"][i]), float(fl["action"][i])] for i in range(len(fl["t"]))]
-    name = scenario.name if isinstance(scenario, Scenario) else str(scenario) if not isinstance(scenario, E.EnvParams) else "params"
+    name = scenario.name if isinstance(scenario, Scenario) else str(scenario) if not isinstance(scenario, env.EnvParams) else "params"
     return {
         "planner": "ocp", "scenario": name, "start": [float(s) for s in start],
         "landing_point": list(chk.landing_point), "landing_error_m": chk.landing_error,

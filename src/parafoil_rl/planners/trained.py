@@ -16,14 +16,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from parafoil_rl.learn import checkpoint as ckpt
-from parafoil_rl.sim import env as E
+from parafoil_rl.sim import env
 from parafoil_rl.learn import networks as nets
 from parafoil_rl.sim.scenario import Scenario
 
 SHIPPED_DIR = "zoo"
 
 
-class Planner(NamedTuple):
+class TrainedPlanner(NamedTuple):
     apply: Any  # (params, obs) -> action, jittable; pass to rollout.fly
     params: Any
     manifest: dict
@@ -75,25 +75,25 @@ def resolve(name_or_path: str | Path) -> Path:
     raise ckpt.CheckpointError(f"model {text}: not found (a run folder, a policy.npz/.json, or a shipped name: {shipped})")
 
 
-def load_planner(name_or_path: str | Path, scenario: Scenario | None = None) -> Planner:
+def load_planner(name_or_path: str | Path, scenario: Scenario | None = None) -> TrainedPlanner:
     """Load a trained policy; with `scenario`, check that it can fly it."""
     stem = resolve(name_or_path)
     manifest = ckpt.read_manifest(stem)
     if manifest.get("kind") != "policy":
         raise ckpt.CheckpointError(f"model {name_or_path}: {stem}.json is a '{manifest.get('kind')}' checkpoint, not a policy")
     obs_size = manifest.get("obs_size")
-    if obs_size != E.OBS_SIZE:
+    if obs_size != env.OBS_SIZE:
         raise ckpt.CheckpointError(
-            f"model {name_or_path}: observation size {obs_size} does not match this version's {E.OBS_SIZE}"
+            f"model {name_or_path}: observation size {obs_size} does not match this version's {env.OBS_SIZE}"
         )
     hidden = tuple(manifest.get("hidden", ()))
-    template = nets.init_actor(jax.random.PRNGKey(0), E.OBS_SIZE, hidden)
+    template = nets.init_actor(jax.random.PRNGKey(0), env.OBS_SIZE, hidden)
     template = jax.tree_util.tree_map(np.asarray, template)
     params, manifest = ckpt.load(stem, template)
     params = jax.tree_util.tree_map(jnp.asarray, params)
     if scenario is not None:
         check_scenario(manifest, scenario, str(name_or_path))
-    return Planner(apply=actor_apply, params=params, manifest=manifest, source=str(stem))
+    return TrainedPlanner(apply=actor_apply, params=params, manifest=manifest, source=str(stem))
 
 
 def check_scenario(manifest: dict, scenario: Scenario, label: str) -> None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import gymnasium.spaces
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -108,6 +109,27 @@ def make_params(scenario: Scenario | str) -> EnvParams:
 def max_steps(params: EnvParams) -> int:
     """Number of steps of a full flight (the last one cut at landing). Needs concrete params."""
     return int(np.ceil(float(params.altitude) / float(params.vehicle.sink_rate) / float(params.vehicle.dt) - 1e-6))
+
+
+def observation_space(params: EnvParams) -> gymnasium.spaces.Box:
+    """The observation: OBS_SIZE unbounded float32 values (names in OBS_NAMES)."""
+    del params  # the same layout for every scenario
+    return gymnasium.spaces.Box(-np.inf, np.inf, (OBS_SIZE,), np.float32)
+
+
+def action_space(params: EnvParams) -> gymnasium.spaces.Box:
+    """The action: one float in [-1, 1], the commanded turn rate as a share of the maximum."""
+    del params
+    return gymnasium.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+
+def __getattr__(name: str):
+    """`default_params`: the parameters of the paper's environment 1, built on first use."""
+    if name == "default_params":
+        global default_params
+        default_params = make_params("env1")
+        return default_params
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -217,7 +239,9 @@ def preview_reward(state: EnvState, action, params: EnvParams):
 
 
 def info(state: EnvState) -> dict:
+    """The info dict of `step` (the keys of `sim.contract.INFO_KEYS`, and the position and heading)."""
     return {
+        "truncated": jnp.zeros_like(state.done),  # no time limit: every flight lands or crashes
         "position": jnp.stack([state.x, state.y, state.z]),
         "heading": state.heading,
         "outcome": state.outcome,
@@ -261,7 +285,7 @@ def _nearest_zones(x, y, c, s, zones_xyr, passthrough=()):
     c, s, slots, extra = jax.lax.fori_loop(
         0, zones_xyr.shape[0], body,
         (c * one, s * one, tuple((inf, zero, zero) for _ in range(N_ZONE_OBS)), tuple(v * one for v in passthrough)))
-    feats = [v / L for cl, f, l in slots for v in (f, l, cl)]
+    feats = [v / L for clearance, fwd, left in slots for v in (fwd, left, clearance)]
     return feats, c, s, extra
 
 

@@ -24,53 +24,52 @@ import gymnasium as gym
 import jax
 import jax.numpy as jnp
 import numpy as np
-from gymnasium import spaces
 
-from parafoil_rl.sim import env as E
+from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import Scenario, load_scenario
 
-_STATE_FIELDS = E.EnvState._fields  # x, y, z, heading, prev_action, turn_rate, time, done, outcome, landing_error
+_STATE_FIELDS = env.EnvState._fields  # x, y, z, heading, prev_action, turn_rate, time, done, outcome, landing_error
 _N_STATE = len(_STATE_FIELDS)
 _OUT_STATE = slice(0, _N_STATE)
-_OUT_OBS = slice(_N_STATE, _N_STATE + E.OBS_SIZE)
-_OUT_REWARD = _N_STATE + E.OBS_SIZE
+_OUT_OBS = slice(_N_STATE, _N_STATE + env.OBS_SIZE)
+_OUT_REWARD = _N_STATE + env.OBS_SIZE
 
 
-def _pack(state: E.EnvState) -> jax.Array:
+def _pack(state: env.EnvState) -> jax.Array:
     return jnp.stack([jnp.asarray(getattr(state, f), jnp.float32) for f in _STATE_FIELDS])
 
 
-def _unpack(vec: jax.Array) -> E.EnvState:
+def _unpack(vec: jax.Array) -> env.EnvState:
     fields = dict(zip(_STATE_FIELDS, vec))
     fields["done"] = fields["done"] > 0.5
     fields["outcome"] = fields["outcome"].astype(jnp.int32)
-    return E.EnvState(**fields)
+    return env.EnvState(**fields)
 
 
 class _Compiled:
     """The jitted functions of one scenario (params closed over as constants)."""
 
     def __init__(self, scenario: Scenario):
-        params = E.make_params(scenario)
+        params = env.make_params(scenario)
         self.params = params
 
         @jax.jit
         def step(packed, action):
-            _, nxt, reward, _, _ = E.step(None, _unpack(packed), action, params)
-            return jnp.concatenate([_pack(nxt), E.observation(nxt, params), jnp.reshape(reward, (1,)).astype(jnp.float32)])
+            _, nxt, reward, _, _ = env.step(None, _unpack(packed), action, params)
+            return jnp.concatenate([_pack(nxt), env.observation(nxt, params), jnp.reshape(reward, (1,)).astype(jnp.float32)])
 
         @jax.jit
         def start(x, y, heading):
-            state = E.state_at(x, y, heading, params)
-            return jnp.concatenate([_pack(state), E.observation(state, params)])
+            state = env.state_at(x, y, heading, params)
+            return jnp.concatenate([_pack(state), env.observation(state, params)])
 
         @jax.jit
         def sample(key):
-            return jnp.stack(E.sample_start(key, params))
+            return jnp.stack(env.sample_start(key, params))
 
         @jax.jit
         def preview(packed, action):
-            return E.preview_reward(_unpack(packed), action, params)
+            return env.preview_reward(_unpack(packed), action, params)
 
         self.step, self.start, self.sample, self.preview = step, start, sample, preview
 
@@ -135,8 +134,8 @@ class ParafoilEnv(gym.Env):
         self._fn = _compiled(self.scenario)
         self.params = self._fn.params
         self.render_mode = render_mode
-        self.observation_space = spaces.Box(-np.inf, np.inf, (E.OBS_SIZE,), np.float32)
-        self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+        self.observation_space = env.observation_space(self.params)
+        self.action_space = env.action_space(self.params)
         self._packed: jax.Array | None = None
         self._state_np: np.ndarray | None = None
         self._path: list[tuple[float, float]] = []
@@ -160,8 +159,8 @@ class ParafoilEnv(gym.Env):
         }
         if s[7] > 0.5:
             code = int(round(float(s[8])))
-            info["outcome"] = E.OUTCOMES[code]
-            if code == E.LANDED:
+            info["outcome"] = env.OUTCOMES[code]
+            if code == env.LANDED:
                 info["landing_error"] = float(s[9])
         return info
 
@@ -216,7 +215,7 @@ class ParafoilEnv(gym.Env):
         return float(self._fn.preview(self._packed, self._action(action)))
 
     @property
-    def state(self) -> E.EnvState:
+    def state(self) -> env.EnvState:
         """The current functional state (env.EnvState of jax scalars)."""
         if self._packed is None:
             raise RuntimeError("call reset() first")

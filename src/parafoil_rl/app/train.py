@@ -1,0 +1,174 @@
+"""The `train` command: train one seed, several seeds in parallel processes, or resume a run.
+
+    parafoil-rl train --algo itd3 --scenario env1 --episodes 3000 --seed 0 --out runs/itd3-env1
+    parafoil-rl train --algo td3 --scenario env2 --seeds 0 1 2 3 4 --out runs/td3-env2
+    parafoil-rl train --resume runs/itd3-env1
+
+Several seeds run as one process each (`run_jobs`, also used by `reproduce`), with XLA pinned
+to one thread per process.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any, NamedTuple
+
+from parafoil_rl.learn import agents
+from parafoil_rl.learn.trainer import train
+from parafoil_rl.sim.scenario import Scenario, load_scenario
+
+ONE_THREAD_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false"  # XLA CPU: run each op on one thread
+
+def configure_cli(p) -> None:
+    p.add_argument("--algo", choices=agents.ALGOS, default="itd3", help="learner configuration (default itd3)")
+    p.add_argument("--scenario", default="env1", help="scenario name (env1, env2) or TOML path (default env1)")
+    p.add_argument("--episodes", type=int, help="training episodes (default: the config's, 3000 = paper)")
+    p.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
+    p.add_argument("--seeds", type=int, nargs="+", help="train several seeds, in parallel processes; "
+                   "each goes to OUT/seed_N")
+    p.add_argument("--workers", type=int, default=None, help="parallel processes for --seeds (default: cores)")
+    p.add_argument("--config", help="a training config TOML to start from instead of configs/ALGO.toml")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config value, e.g. --set noise_final_scale=0.05 --set hidden=[128,128] "
+                        "(repeatable; values are TOML)")
+    p.add_argument("--out", help="run folder (default runs/ALGO-SCENARIO-seedN)")
+    p.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its last checkpoint")
+    p.add_argument("--checkpoint-every", type=int, default=500, help="episodes between checkpoints (default 500)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    import tomllib
+
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
+        key, value = item.split("=", 1)
+        try:
+            out[key.strip()] = tomllib.loads(f"v = {value}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key.strip()] = value  # a bare string such as exploration=fixed
+    return out
+
+
+def run_cli(args) -> int:
+    if args.checkpoint_every < 1:
+        raise ValueError(f"--checkpoint-every must be >= 1, got {args.checkpoint_every}")
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    command = "parafoil-rl train " + " ".join(sys.argv[2:]) if len(sys.argv) > 1 else ""
+    if args.resume:
+        run_dir = Path(args.resume)
+        cfg_file = run_dir / "config.json"
+        if not cfg_file.is_file():
+            raise ValueError(f"--resume {run_dir}: no config.json there (is it a run folder?)")
+        try:
+            saved = json.loads(cfg_file.read_text())
+            config = agents.config_from_dict(saved["config"], str(cfg_file))
+            source, name = saved["scenario"]["source"], saved["scenario"]["name"]
+        except (json.JSONDecodeError, KeyError, TypeError) as exc:
+            raise ValueError(f"--resume {run_dir}: {cfg_file} is not a run config ({exc!r})") from None
+        scenario = load_scenario(source) if Path(source).is_file() else load_scenario(name)
+        summary = train(config, scenario, run_dir, resume=True, checkpoint_every=args.checkpoint_every,
+                        progress=not args.no_progress, command=command)
+        print(json.dumps(summary))
+        return 0
+
+    overrides = parse_overrides(args.overrides)
+    if args.episodes is not None:
+        overrides["episodes"] = args.episodes
+    scenario = load_scenario(args.scenario)
+    base = agents.load_config(args.algo, overrides, path=args.config)
+    if args.config is None and base.algo != args.algo:
+        raise ValueError(f"--algo {args.algo} conflicts with --set algo={base.algo}")
+
+    if args.seeds:
+        out = Path(args.out or f"runs/{base.algo}-{scenario.name}")
+        return train_seeds(args, base, scenario, out)
+    config = agents.config_from_dict({**base.to_dict(), "seed": args.seed})
+    out = Path(args.out or f"runs/{config.algo}-{scenario.name}-seed{config.seed}")
+    if (out / "checkpoint" / "state.json").exists():
+        raise ValueError(f"{out} already holds a run; use --resume {out} or another --out")
+    summary = train(config, scenario, out, checkpoint_every=args.checkpoint_every,
+                    progress=not args.no_progress, command=command)
+    print(f"trained {config.algo} on {scenario.name}, seed {config.seed}: {summary['episodes']} episodes, "
+          f"{summary['steps']} steps in {summary['wall_s']:.0f} s ({summary['steps_per_s']:,.0f} steps/s) -> {out}")
+    return 0
+
+
+class Job(NamedTuple):
+    """One training process: a label for the progress line, its command, its run folder."""
+
+    label: str
+    cmd: list[str]
+    run_dir: Path
+    episodes: int
+
+
+def seed_job(algo: str, scenario: Scenario, seed: int, run_dir: Path, episodes: int, overrides: list[str],
+             config: str | None = None, checkpoint_every: int = 500) -> Job:
+    """The job that trains (or, if `run_dir` holds a checkpoint, resumes) one seed."""
+    base = [sys.executable, "-m", "parafoil_rl.app.cli", "train", "--no-progress",
+            "--checkpoint-every", str(checkpoint_every)]
+    if (run_dir / "checkpoint" / "state.json").exists():
+        return Job(f"{run_dir} (resume)", base + ["--resume", str(run_dir)], run_dir, episodes)
+    cmd = base + ["--algo", algo, "--scenario", scenario.source if Path(scenario.source).is_file() else scenario.name,
+                  "--seed", str(seed), "--out", str(run_dir), "--episodes", str(episodes)]
+    if config:
+        cmd += ["--config", config]
+    for item in overrides:
+        cmd += ["--set", item]
+    return Job(str(run_dir), cmd, run_dir, episodes)
+
+
+def run_jobs(jobs: list[Job], workers: int, progress: bool = True, desc: str = "training") -> list[Job]:
+    """Run training processes `workers` at a time, each with XLA pinned to one thread, with one
+    progress bar over all their episodes. Returns the jobs that failed (see their train.log)."""
+    from tqdm import tqdm
+
+    pending, running, failed = list(jobs), {}, []
+    child_env = dict(os.environ, XLA_FLAGS=(os.environ.get("XLA_FLAGS", "") + " " + ONE_THREAD_XLA_FLAGS).strip())
+    bar = tqdm(total=sum(j.episodes for j in jobs), unit="ep", desc=desc, disable=not progress, dynamic_ncols=True)
+
+    def episodes_logged(job: Job) -> int:
+        try:
+            with (job.run_dir / "episodes.csv").open() as f:
+                return max(sum(1 for _ in f) - 1, 0)
+        except OSError:
+            return 0
+
+    while pending or running:
+        while pending and len(running) < workers:
+            job = pending.pop(0)
+            job.run_dir.mkdir(parents=True, exist_ok=True)
+            log = open(job.run_dir / "train.log", "a")
+            running[id(job)] = (job, subprocess.Popen(job.cmd, stdout=log, stderr=subprocess.STDOUT, env=child_env))
+        time.sleep(2)
+        for key, (job, proc) in list(running.items()):
+            if proc.poll() is not None:
+                del running[key]
+                if proc.returncode != 0:
+                    failed.append(job)
+                bar.write(f"  {job.label}: " + ("done" if proc.returncode == 0 else
+                                                 f"FAILED (exit {proc.returncode}, see {job.run_dir}/train.log)"))
+        bar.update(sum(episodes_logged(j) for j in jobs) - bar.n)
+        bar.set_postfix(running=len(running), left=len(pending))
+    bar.close()
+    return failed
+
+
+def train_seeds(args, base: agents.AgentConfig, scenario: Scenario, out: Path) -> int:
+    """`train --seeds`: one process per seed, `--workers` at a time (default: the cores)."""
+    workers = args.workers or os.cpu_count() or 1
+    print(f"training {base.algo} on {scenario.name}, seeds {list(args.seeds)}, {workers} at a time -> {out}/seed_N")
+    jobs = [seed_job(base.algo, scenario, seed, out / f"seed_{seed}", base.episodes, args.overrides, args.config,
+                     args.checkpoint_every) for seed in args.seeds]
+    failed = run_jobs(jobs, workers, progress=not args.no_progress,
+                      desc=f"{base.algo} {scenario.name} {len(jobs)} seeds")
+    return 1 if failed else 0

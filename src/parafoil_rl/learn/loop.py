@@ -1,0 +1,128 @@
+"""The compiled training loop: DDPG, TD3 or improved TD3 in one jitted `lax.scan`.
+
+Acting (with ITD3's reward preview), the environment, the replay buffer, sampling and the
+updates all run inside one jitted `lax.scan` over a chunk of steps (`make_train`). Python
+only sees chunks (`learn/trainer.py` logs them and writes checkpoints). The full training
+state is one pytree, so a checkpoint of it resumes exactly.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from parafoil_rl.learn import agents
+from parafoil_rl.learn import networks as nets
+from parafoil_rl.learn import replay
+from parafoil_rl.sim import contract
+from parafoil_rl.sim import env as parafoil_env
+
+CHUNK_STEPS = 4096
+
+
+class TrainState(NamedTuple):
+    learner: agents.LearnerState
+    buffer: replay.ReplayBuffer
+    env_state: parafoil_env.EnvState
+    obs: jax.Array
+    key: jax.Array
+    steps: jax.Array  # env steps taken
+    episodes: jax.Array  # episodes finished
+    ep_return: jax.Array
+    ep_length: jax.Array
+    ep_sigma: jax.Array  # sum of sigma over the episode, for the log
+    ep_start: jax.Array  # (3,) x, y, heading at the episode's start, for the log (Fig. 8)
+
+
+class StepLog(NamedTuple):
+    done: jax.Array
+    ret: jax.Array
+    length: jax.Array
+    outcome: jax.Array
+    landing_error: jax.Array
+    sigma_mean: jax.Array
+    start: jax.Array
+
+
+def _start_of(env_state):
+    """(x, y, heading) of a parafoil state, for the log (Fig. 8); zeros for another env's state."""
+    if isinstance(env_state, parafoil_env.EnvState):
+        return jnp.stack([env_state.x, env_state.y, env_state.heading]).astype(jnp.float32)
+    return jnp.zeros((3,), jnp.float32)
+
+
+def make_train(config: agents.AgentConfig, params, chunk_steps: int = CHUNK_STEPS, env=parafoil_env):
+    """Returns (init(key) -> TrainState, run_chunk(TrainState) -> (TrainState, StepLog)); both jitted.
+
+    `env` is a functional environment (`parafoil_rl.sim.contract.FunctionalEnv`: the parafoil
+    env by default; the Pendulum port for the sanity benchmark). Its `done` is a true terminal
+    (no bootstrap); `info["truncated"]` only ends the episode.
+    """
+    contract.check_env(env)
+    obs_size = contract.obs_size(env, params)
+    preview = config.exploration == "reward_preview"
+
+    def init(key):
+        k_learner, k_env, k_run = jax.random.split(key, 3)
+        obs, env_state = env.reset(k_env, params)
+        f0 = jnp.float32(0.0)
+        return TrainState(
+            learner=agents.init_learner(k_learner, config, obs_size),
+            buffer=replay.init_buffer(config.buffer_size, obs_size),
+            env_state=env_state, obs=obs, key=k_run, steps=jnp.int32(0), episodes=jnp.int32(0),
+            ep_return=f0, ep_length=jnp.int32(0), ep_sigma=f0, ep_start=_start_of(env_state),
+        )
+
+    def live_step(ts: TrainState):
+        key, k_act, k_rand, k_update, k_reset = jax.random.split(ts.key, 5)
+        mean_action = nets.actor(ts.learner.actor, ts.obs)
+        r_predict = env.preview_reward(ts.env_state, mean_action, params) if preview else jnp.float32(0.0)
+        noisy, sigma = agents.explore(k_act, config, mean_action, r_predict, ts.episodes)
+        warm = ts.steps < config.warmup_steps
+        action = jnp.where(warm, jax.random.uniform(k_rand, minval=-1.0, maxval=1.0), noisy)
+
+        next_obs, env_state, reward, done, info = env.step(None, ts.env_state, action, params)
+        buffer = replay.add(ts.buffer, ts.obs, action, reward, done, next_obs)
+        done = done | info["truncated"]  # ends the episode, but was stored as non-terminal
+        def learn(learner):
+            def one_update(i, learner_i):
+                ks, ku = jax.random.split(jax.random.fold_in(k_update, i))
+                return agents.update(ku, learner_i, replay.sample(ks, buffer, config.batch_size), config)[0]
+
+            return jax.lax.fori_loop(0, config.updates_per_step, one_update, learner)
+
+        learner = jax.lax.cond(warm, lambda unchanged: unchanged, learn, ts.learner)
+
+        ep_return, ep_length, ep_sigma = ts.ep_return + reward, ts.ep_length + 1, ts.ep_sigma + sigma
+        log = StepLog(done=done, ret=ep_return, length=ep_length,
+                      outcome=info["outcome"].astype(jnp.int32),
+                      landing_error=info["landing_error"].astype(jnp.float32),
+                      sigma_mean=ep_sigma / ep_length, start=ts.ep_start)
+        reset_obs, reset_state = env.reset(k_reset, params)
+        pick = lambda fresh, cur: jnp.where(done, fresh, cur)  # noqa: E731
+        zero = jnp.zeros_like
+        ts = TrainState(
+            learner=learner, buffer=buffer,
+            env_state=jax.tree_util.tree_map(pick, reset_state, env_state),
+            obs=pick(reset_obs, next_obs), key=key, steps=ts.steps + 1,
+            episodes=ts.episodes + done.astype(jnp.int32),
+            ep_return=pick(zero(ep_return), ep_return), ep_length=pick(zero(ep_length), ep_length),
+            ep_sigma=pick(zero(ep_sigma), ep_sigma),
+            ep_start=pick(_start_of(reset_state), ts.ep_start),
+        )
+        return ts, log
+
+    def idle_step(ts: TrainState):
+        f = jnp.float32(jnp.nan)
+        return ts, StepLog(done=jnp.bool_(False), ret=f, length=jnp.int32(0), outcome=jnp.int32(0),
+                           landing_error=f, sigma_mean=f, start=jnp.full((3,), jnp.nan))
+
+    def scan_body(ts, _):
+        return jax.lax.cond(ts.episodes < config.episodes, live_step, idle_step, ts)
+
+    def run_chunk(ts):
+        return jax.lax.scan(scan_body, ts, None, length=chunk_steps)
+
+    return jax.jit(init), jax.jit(run_chunk, donate_argnums=0)
