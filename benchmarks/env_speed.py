@@ -20,9 +20,7 @@ from __future__ import annotations
 
 import os
 
-os.environ["XLA_FLAGS"] = (
-    os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false"
-).strip()
+os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
 
 import argparse  # noqa: E402
 import platform  # noqa: E402
@@ -35,8 +33,8 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from parafoil_rl.sim import env  # noqa: E402
 from parafoil_rl.evaluation import rollout  # noqa: E402
+from parafoil_rl.sim import env  # noqa: E402
 
 
 def make_runner(params, n_steps):
@@ -169,7 +167,7 @@ closed form when there is no wind), and a feature-major observation layout.
     if "## Environment" in text:
         start = text.index("## Environment")
         nxt = text.find("\n## ", start + 1)
-        text = text[:start] + section + (text[nxt + 1:] if nxt >= 0 else "")
+        text = text[:start] + section + (text[nxt + 1 :] if nxt >= 0 else "")
     else:
         text = text.rstrip("\n") + "\n\n" + section
     path.write_text(text, encoding="utf-8")

@@ -18,14 +18,13 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 
 import jax
 import numpy as np
-from pathlib import Path
 
-from parafoil_rl.learn import agents
+from parafoil_rl.learn import agents, loop
 from parafoil_rl.learn import networks as nets
-from parafoil_rl.learn import loop
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 import pendulum_env  # noqa: E402  (the port lives beside its test)
@@ -55,10 +54,21 @@ def main() -> int:
     chunk = 2_000
     ok = True
     for seed in args.seeds:
-        cfg = agents.load_config("td3", {
-            "gamma": 0.98, "critic_lr": 1e-3, "actor_lr": 1e-3, "tau": 0.005, "policy_delay": 2,
-            "exploration_std": 0.1, "buffer_size": 200_000, "warmup_steps": 1_000,
-            "episodes": args.steps // pendulum_env.MAX_EPISODE_STEPS, "seed": seed})
+        cfg = agents.load_config(
+            "td3",
+            {
+                "gamma": 0.98,
+                "critic_lr": 1e-3,
+                "actor_lr": 1e-3,
+                "tau": 0.005,
+                "policy_delay": 2,
+                "exploration_std": 0.1,
+                "buffer_size": 200_000,
+                "warmup_steps": 1_000,
+                "episodes": args.steps // pendulum_env.MAX_EPISODE_STEPS,
+                "seed": seed,
+            },
+        )
         init, run = loop.make_train(cfg, pendulum_env.PendulumParams(), chunk, env=pendulum_env)
         t = time.perf_counter()
         state = init(jax.random.PRNGKey(seed))
@@ -68,8 +78,10 @@ def main() -> int:
         returns = evaluate(state.learner.actor, jax.random.PRNGKey(1000 + seed))
         passed = returns.mean() >= THRESHOLD
         ok &= bool(passed)
-        print(f"seed {seed}: mean return {returns.mean():.1f} +- {returns.std():.1f} over {returns.size} episodes "
-              f"after {int(state.steps)} steps ({time.perf_counter() - t:.0f} s) -> {'PASS' if passed else 'FAIL'}")
+        print(
+            f"seed {seed}: mean return {returns.mean():.1f} +- {returns.std():.1f} over {returns.size} episodes "
+            f"after {int(state.steps)} steps ({time.perf_counter() - t:.0f} s) -> {'PASS' if passed else 'FAIL'}"
+        )
     print(f"TD3 on Pendulum-v1, threshold {THRESHOLD}: {'PASS' if ok else 'FAIL'}")
     return 0 if ok else 1
 

@@ -31,9 +31,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from parafoil_rl.sim import env
-from parafoil_rl.planners import ocp
 from parafoil_rl.evaluation import rollout
+from parafoil_rl.planners import ocp
+from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import load_scenario
 
 
@@ -62,7 +62,12 @@ def stats(values) -> dict:
     v = np.asarray([x for x in values if np.isfinite(x)], float)
     if len(v) == 0:
         return {"n": 0, "mean": float("nan"), "median": float("nan"), "p95": float("nan")}
-    return {"n": int(len(v)), "mean": float(v.mean()), "median": float(np.median(v)), "p95": float(np.percentile(v, 95))}
+    return {
+        "n": int(len(v)),
+        "mean": float(v.mean()),
+        "median": float(np.median(v)),
+        "p95": float(np.percentile(v, 95)),
+    }
 
 
 def time_calls(fn, repeats: int) -> dict:
@@ -89,21 +94,36 @@ def ocp_runs(params, starts, guesses: dict, max_iter: int) -> dict:
             kw = {"guess": "policy", "policy_actions": g[i]} if g is not None else {"guess": "geometric"}
             res = ocp.plan(params, s, max_iter=max_iter, raise_on_failure=False, **kw)
             chk = ocp.check(res, params, s)
-            out[name].append({
-                "success": res.success, "status": res.status, "iterations": res.iterations,
-                "solve_time_s": res.solve_time_s, "cpu_time_s": res.cpu_time_s, "outcome": chk.outcome, "error": chk.landing_error,
-                "predicted_error": res.predicted_landing_error,
-            })
+            out[name].append(
+                {
+                    "success": res.success,
+                    "status": res.status,
+                    "iterations": res.iterations,
+                    "solve_time_s": res.solve_time_s,
+                    "cpu_time_s": res.cpu_time_s,
+                    "outcome": chk.outcome,
+                    "error": chk.landing_error,
+                    "predicted_error": res.predicted_landing_error,
+                }
+            )
         if (i + 1) % 25 == 0:
             print(f"  {i + 1}/{len(starts)} starts", file=sys.stderr, flush=True)
     best = []
     for i in range(len(starts)):
         cands = [out[n][i] for n in guesses]
         good = [c for c in cands if c["success"] and c["outcome"] == "landed"]
-        pick = min(good, key=lambda c: c["error"]) if good else min(
-            cands, key=lambda c: (c["outcome"] != "landed", np.nan_to_num(c["error"], nan=1e9)))
-        best.append({**pick, "solve_time_s": sum(c["solve_time_s"] for c in cands),
-                     "cpu_time_s": sum(c["cpu_time_s"] for c in cands)})
+        pick = (
+            min(good, key=lambda c: c["error"])
+            if good
+            else min(cands, key=lambda c: (c["outcome"] != "landed", np.nan_to_num(c["error"], nan=1e9)))
+        )
+        best.append(
+            {
+                **pick,
+                "solve_time_s": sum(c["solve_time_s"] for c in cands),
+                "cpu_time_s": sum(c["cpu_time_s"] for c in cands),
+            }
+        )
     out["best of guesses"] = best
     return out
 
@@ -124,8 +144,9 @@ def summarize(rows) -> dict:
     }
 
 
-def replanning(params, starts, base_plans, n_flights: int, kick_time: int, kick_deg: float,
-               cold_every: int, max_iter: int) -> dict:
+def replanning(
+    params, starts, base_plans, n_flights: int, kick_time: int, kick_deg: float, cold_every: int, max_iter: int
+) -> dict:
     """Kick the heading at t = kick_time, then replan every second: warm (previous plan and its
     multipliers shifted by one step, IPOPT warm_start_init_point), and every `cold_every`
     replans also primal-only warm (shifted actions) and cold (geometric guess) on the same state."""
@@ -147,9 +168,16 @@ def replanning(params, starts, base_plans, n_flights: int, kick_time: int, kick_
             _, st0, _, _, _ = step(None, st0, jnp.float32(a), params)
         for sign in (1.0, -1.0):  # an optimal plan rides its constraints: a kick toward one can be unrecoverable
             st = st0._replace(heading=jnp.mod(st0.heading + sign * math.radians(kick_deg), 2 * math.pi))
-            probe = ocp.plan(params, (float(st.x), float(st.y), float(st.heading)), altitude=float(st.z),
-                             prev_action=float(st.prev_action), turn_rate=float(st.turn_rate),
-                             guess="geometric", max_iter=max_iter, raise_on_failure=False)
+            probe = ocp.plan(
+                params,
+                (float(st.x), float(st.y), float(st.heading)),
+                altitude=float(st.z),
+                prev_action=float(st.prev_action),
+                turn_rate=float(st.turn_rate),
+                guess="geometric",
+                max_iter=max_iter,
+                raise_on_failure=False,
+            )
             if probe.success:
                 break
         flipped += sign < 0
@@ -157,8 +185,13 @@ def replanning(params, starts, base_plans, n_flights: int, kick_time: int, kick_
         k = 0
         while not bool(st.done):
             x, y, z, hd = float(st.x), float(st.y), float(st.z), float(st.heading)
-            common = dict(altitude=z, prev_action=float(st.prev_action), turn_rate=float(st.turn_rate),
-                          max_iter=max_iter, raise_on_failure=False)
+            common = dict(
+                altitude=z,
+                prev_action=float(st.prev_action),
+                turn_rate=float(st.turn_rate),
+                max_iter=max_iter,
+                raise_on_failure=False,
+            )
 
             def solve(**kw):
                 r = ocp.plan(params, (x, y, hd), **common, **kw)
@@ -185,11 +218,17 @@ def replanning(params, starts, base_plans, n_flights: int, kick_time: int, kick_
             k += 1
         outcomes.append(env.OUTCOMES[int(st.outcome)])
         errors.append(float(st.landing_error))
-    out = {"flights": flights, "kick": f"heading +{kick_deg:g} deg at t = {kick_time} s (-{kick_deg:g} where + is unrecoverable)",
-           "kicks_flipped": int(flipped),
-           "replans": len(t["first"]) + len(t["warm"]), "failed_replans": len(fails),
-           "failed_statuses": sorted(set(fails)), "landing_error": stats(errors), "outcomes": outcomes,
-           "solver_builds": stats(builds)}
+    out = {
+        "flights": flights,
+        "kick": f"heading +{kick_deg:g} deg at t = {kick_time} s (-{kick_deg:g} where + is unrecoverable)",
+        "kicks_flipped": int(flipped),
+        "replans": len(t["first"]) + len(t["warm"]),
+        "failed_replans": len(fails),
+        "failed_statuses": sorted(set(fails)),
+        "landing_error": stats(errors),
+        "outcomes": outcomes,
+        "solver_builds": stats(builds),
+    }
     for k in keys:
         out[f"{k}_replan_time"] = stats(t[k])
         out[f"{k}_replan_cpu_time"] = stats(c[k])
@@ -233,21 +272,43 @@ def feasibility_check(params, n: int, seed: int, max_iter: int, extra=()) -> dic
     for i, s in enumerate(starts):
         res = ocp.plan(params, s, objective="survive", max_iter=max_iter, raise_on_failure=False)
         chk = ocp.check(res, params, s)
-        verdict = ("feasible" if res.success and chk.outcome == "landed" else
-                   "infeasible" if res.status == "Infeasible_Problem_Detected" else "unknown")
-        rows.append({"start": s.tolist(), "kind": kinds[i], "status": res.status, "sim_outcome": chk.outcome, "ocp": verdict,
-                     "label_unavoidable": None if labels is None else bool(labels[i]),
-                     "time_s": res.solve_time_s, "cpu_time_s": res.cpu_time_s})
-    out = {"n": len(rows), "label_source": source,
-           "ocp_verdicts": {v: sum(r["ocp"] == v for r in rows) for v in ("feasible", "infeasible", "unknown")},
-           "survive_time": stats([r["time_s"] for r in rows]),
-           "survive_cpu_time": stats([r["cpu_time_s"] for r in rows])}
+        verdict = (
+            "feasible"
+            if res.success and chk.outcome == "landed"
+            else "infeasible"
+            if res.status == "Infeasible_Problem_Detected"
+            else "unknown"
+        )
+        rows.append(
+            {
+                "start": s.tolist(),
+                "kind": kinds[i],
+                "status": res.status,
+                "sim_outcome": chk.outcome,
+                "ocp": verdict,
+                "label_unavoidable": None if labels is None else bool(labels[i]),
+                "time_s": res.solve_time_s,
+                "cpu_time_s": res.cpu_time_s,
+            }
+        )
+    out = {
+        "n": len(rows),
+        "label_source": source,
+        "ocp_verdicts": {v: sum(r["ocp"] == v for r in rows) for v in ("feasible", "infeasible", "unknown")},
+        "survive_time": stats([r["time_s"] for r in rows]),
+        "survive_cpu_time": stats([r["cpu_time_s"] for r in rows]),
+    }
     if labels is not None:
         out["agreement"] = {
-            kind: {f"label {'unavoidable' if lab else 'avoidable'} / ocp {v}": sum(
-                r["kind"] == kind and r["label_unavoidable"] == lab and r["ocp"] == v for r in rows)
-                for lab in (True, False) for v in ("feasible", "infeasible", "unknown")}
-            for kind in sorted(set(kinds))}
+            kind: {
+                f"label {'unavoidable' if lab else 'avoidable'} / ocp {v}": sum(
+                    r["kind"] == kind and r["label_unavoidable"] == lab and r["ocp"] == v for r in rows
+                )
+                for lab in (True, False)
+                for v in ("feasible", "infeasible", "unknown")
+            }
+            for kind in sorted(set(kinds))
+        }
     out["rows"] = rows
     return out
 
@@ -265,8 +326,11 @@ def main(argv=None) -> int:
     ap.add_argument("--cold-every", type=int, default=10)
     ap.add_argument("--timing-repeats", type=int, default=50)
     ap.add_argument("--feasibility", type=int, default=0, help="near-boundary starts for the survive cross-check")
-    ap.add_argument("--feasibility-extra", default=None,
-                    help="earlier --json results: add their no_guess_converged starts to the cross-check")
+    ap.add_argument(
+        "--feasibility-extra",
+        default=None,
+        help="earlier --json results: add their no_guess_converged starts to the cross-check",
+    )
     ap.add_argument("--skip-comparison", action="store_true", help="only the feasibility cross-check")
     ap.add_argument("--replan-only", action="store_true", help="only the closed-loop replanning experiment")
     ap.add_argument("--json", default=None, help="write all results here")
@@ -299,8 +363,9 @@ def main(argv=None) -> int:
                     base.append(None)
                 if sum(b is not None for b in base) >= args.replan_flights:
                     break
-            res["replanning"] = replanning(params, starts, base, args.replan_flights, args.kick_time,
-                                           args.kick_deg, args.cold_every, args.max_iter)
+            res["replanning"] = replanning(
+                params, starts, base, args.replan_flights, args.kick_time, args.kick_deg, args.cold_every, args.max_iter
+            )
             report["scenarios"][name] = res
             print(json.dumps(res, indent=1, default=str), flush=True)
             continue
@@ -311,18 +376,28 @@ def main(argv=None) -> int:
 
             planner = load_planner(args.policy, sc)
             roll = rollout.to_numpy(rollout.fly(planner.apply, planner.params, params, starts))
-            pol_rows = [{"success": True, "status": "-", "iterations": 0, "solve_time_s": 0.0,
-                         "outcome": env.OUTCOMES[int(roll.outcome[i])], "error": float(roll.landing_error[i])}
-                        for i in range(len(starts))]
+            pol_rows = [
+                {
+                    "success": True,
+                    "status": "-",
+                    "iterations": 0,
+                    "solve_time_s": 0.0,
+                    "outcome": env.OUTCOMES[int(roll.outcome[i])],
+                    "error": float(roll.landing_error[i]),
+                }
+                for i in range(len(starts))
+            ]
             res["itd3"] = summarize(pol_rows)
             one = jnp.asarray(starts[:1], jnp.float32)
             res["itd3"]["rollout_time"] = time_calls(
                 lambda: jax.block_until_ready(rollout.fly(planner.apply, planner.params, params, one).landing_point),
-                args.timing_repeats)
+                args.timing_repeats,
+            )
             obs = env.observation(env.state_at(starts[0, 0], starts[0, 1], starts[0, 2], params), params)
             fwd = jax.jit(planner.apply)
             res["itd3"]["decision_time"] = time_calls(
-                lambda: jax.block_until_ready(fwd(planner.params, obs)), args.timing_repeats * 10)
+                lambda: jax.block_until_ready(fwd(planner.params, obs)), args.timing_repeats * 10
+            )
             guess_source = f"learned policy '{args.policy}'"
         else:
             roll = rollout.to_numpy(rollout.fly(pursuit_policy, None, params, starts))
@@ -339,27 +414,40 @@ def main(argv=None) -> int:
         res["ocp_wall_s"] = time.perf_counter() - t0
         res["ocp"] = {k: summarize(v) for k, v in runs.items()}
         # unavoidable-looking starts: no guess converged
-        res["no_guess_converged"] = [starts[i].tolist() for i in range(len(starts))
-                                     if not any(runs[g][i]["success"] for g in ("geometric", "policy rollout"))]
+        res["no_guess_converged"] = [
+            starts[i].tolist()
+            for i in range(len(starts))
+            if not any(runs[g][i]["success"] for g in ("geometric", "policy rollout"))
+        ]
         if planner is not None:
-            both = [i for i in range(len(starts)) if runs["best of guesses"][i]["outcome"] == "landed"
-                    and pol_rows[i]["outcome"] == "landed"]
+            both = [
+                i
+                for i in range(len(starts))
+                if runs["best of guesses"][i]["outcome"] == "landed" and pol_rows[i]["outcome"] == "landed"
+            ]
             res["gap_on_common_landed"] = {
                 "n": len(both),
                 "itd3_mean": float(np.mean([pol_rows[i]["error"] for i in both])) if both else float("nan"),
-                "ocp_mean": float(np.mean([runs["best of guesses"][i]["error"] for i in both])) if both else float("nan"),
+                "ocp_mean": float(np.mean([runs["best of guesses"][i]["error"] for i in both]))
+                if both
+                else float("nan"),
             }
 
         base = []
         for i, s in enumerate(starts):
             r = runs["geometric"][i]
-            base.append(ocp.plan(params, s, max_iter=args.max_iter) if (r["success"] and r["outcome"] == "landed") else None)
+            base.append(
+                ocp.plan(params, s, max_iter=args.max_iter) if (r["success"] and r["outcome"] == "landed") else None
+            )
             if sum(b is not None for b in base) >= args.replan_flights:
                 break
-        res["replanning"] = replanning(params, starts, base, args.replan_flights, args.kick_time,
-                                       args.kick_deg, args.cold_every, args.max_iter)
+        res["replanning"] = replanning(
+            params, starts, base, args.replan_flights, args.kick_time, args.kick_deg, args.cold_every, args.max_iter
+        )
         report["scenarios"][name] = res
-        print(json.dumps({k: v for k, v in res.items() if k != "no_guess_converged"}, indent=1, default=str), flush=True)
+        print(
+            json.dumps({k: v for k, v in res.items() if k != "no_guess_converged"}, indent=1, default=str), flush=True
+        )
     report["loadavg_end"] = os.getloadavg()
     if args.json:
         with open(args.json, "w") as f:

@@ -30,10 +30,12 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from parafoil_rl.learn import agents  # noqa: E402
+from parafoil_rl.learn import (
+    agents,  # noqa: E402
+    loop,  # noqa: E402
+    replay,  # noqa: E402
+)
 from parafoil_rl.sim import env  # noqa: E402
-from parafoil_rl.learn import replay  # noqa: E402
-from parafoil_rl.learn import loop  # noqa: E402
 
 
 def cpu_name() -> str:
@@ -78,14 +80,18 @@ def update_cost(reps: int = 2000) -> tuple[float, float]:
     cfg = agents.load_config("td3")
     learner = agents.init_learner(jax.random.PRNGKey(0), cfg, env.OBS_SIZE)
     buf = replay.init_buffer(10_000, env.OBS_SIZE)
-    buf = buf._replace(size=jnp.int32(10_000), obs=jax.random.normal(jax.random.PRNGKey(1), buf.obs.shape),
-                       next_obs=jax.random.normal(jax.random.PRNGKey(2), buf.obs.shape))
+    buf = buf._replace(
+        size=jnp.int32(10_000),
+        obs=jax.random.normal(jax.random.PRNGKey(1), buf.obs.shape),
+        next_obs=jax.random.normal(jax.random.PRNGKey(2), buf.obs.shape),
+    )
 
     @jax.jit
     def many(learner, key):
         def body(learner_i, k):
             ks, ku = jax.random.split(k)
             return agents.update(ku, learner_i, replay.sample(ks, buf, cfg.batch_size), cfg)[0], None
+
         return jax.lax.scan(body, learner, jax.random.split(key, reps))[0]
 
     jax.block_until_ready(many(learner, jax.random.PRNGKey(3)))
@@ -94,9 +100,11 @@ def update_cost(reps: int = 2000) -> tuple[float, float]:
     per = 1.0 / _rates(reps, t)[1]  # CPU seconds per update
     # Flops: a dense layer (B x i) @ (i x o) is 2 B i o forward; backward costs 2x forward.
     o, h, b = env.OBS_SIZE, cfg.hidden, cfg.batch_size
+
     def net(i):
         dims = (i, *h, 1)
         return sum(2 * b * x * y for x, y in zip(dims[:-1], dims[1:]))
+
     actor_f, critic_f = net(o), net(o + 1)
     critic_update = 2 * critic_f * 3 + actor_f + 2 * critic_f  # 2 critics fwd+bwd, target actor, 2 target critics
     actor_update = (actor_f + critic_f) * 3  # actor through critic 1, fwd+bwd
@@ -127,12 +135,26 @@ def sb3(steps: int) -> tuple[float, float] | None:
     torch.set_num_threads(1)
     cfg = agents.load_config("td3")
     env = gym.make("parafoil_rl/Env1-v0")
-    model = TD3("MlpPolicy", env, learning_rate=cfg.actor_lr, buffer_size=cfg.buffer_size, learning_starts=1000,
-                batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma, train_freq=1, gradient_steps=1,
-                action_noise=NormalActionNoise(np.zeros(1), cfg.exploration_std * np.ones(1)),
-                policy_delay=cfg.policy_delay, target_policy_noise=cfg.target_noise,
-                target_noise_clip=cfg.target_noise_clip, policy_kwargs={"net_arch": list(cfg.hidden)},
-                device="cpu", seed=0, verbose=0)
+    model = TD3(
+        "MlpPolicy",
+        env,
+        learning_rate=cfg.actor_lr,
+        buffer_size=cfg.buffer_size,
+        learning_starts=1000,
+        batch_size=cfg.batch_size,
+        tau=cfg.tau,
+        gamma=cfg.gamma,
+        train_freq=1,
+        gradient_steps=1,
+        action_noise=NormalActionNoise(np.zeros(1), cfg.exploration_std * np.ones(1)),
+        policy_delay=cfg.policy_delay,
+        target_policy_noise=cfg.target_noise,
+        target_noise_clip=cfg.target_noise_clip,
+        policy_kwargs={"net_arch": list(cfg.hidden)},
+        device="cpu",
+        seed=0,
+        verbose=0,
+    )
     model.learn(total_timesteps=1500)  # warm-up and first updates
     t = _clocks()
     model.learn(total_timesteps=steps, reset_num_timesteps=False)
@@ -152,15 +174,24 @@ def main() -> int:
         print(f"ours {algo}: {wall:,.0f} env steps/s wall, {cpu:,.0f} per CPU-second (1 update per step)", flush=True)
     per, flops = update_cost()
     thr = matmul_throughput()  # both per CPU second
-    res.update(td3_update_ms=per * 1e3, td3_update_mflop=flops / 1e6, matmul_gflops=thr / 1e9,
-               update_bound_ms=flops / thr * 1e3)
-    print(f"TD3 update alone: {per * 1e3:.3f} ms; {flops / 1e6:.1f} MFLOP at {thr / 1e9:.1f} GFLOP/s "
-          f"-> bound {flops / thr * 1e3:.3f} ms ({flops / thr / per:.0%} of the bound reached)", flush=True)
+    res.update(
+        td3_update_ms=per * 1e3,
+        td3_update_mflop=flops / 1e6,
+        matmul_gflops=thr / 1e9,
+        update_bound_ms=flops / thr * 1e3,
+    )
+    print(
+        f"TD3 update alone: {per * 1e3:.3f} ms; {flops / 1e6:.1f} MFLOP at {thr / 1e9:.1f} GFLOP/s "
+        f"-> bound {flops / thr * 1e3:.3f} ms ({flops / thr / per:.0%} of the bound reached)",
+        flush=True,
+    )
     s = sb3(args.sb3_steps)
     if s:
         res["sb3_td3_steps_per_s"], res["sb3_td3_steps_per_cpu_s"] = s
-        print(f"SB3 TD3: {s[0]:,.0f} env steps/s wall, {s[1]:,.0f} per CPU-second; ours TD3 / SB3 = "
-              f"{res['td3_steps_per_s'] / s[0]:.1f}x (wall), {res['td3_steps_per_cpu_s'] / s[1]:.1f}x (CPU)")
+        print(
+            f"SB3 TD3: {s[0]:,.0f} env steps/s wall, {s[1]:,.0f} per CPU-second; ours TD3 / SB3 = "
+            f"{res['td3_steps_per_s'] / s[0]:.1f}x (wall), {res['td3_steps_per_cpu_s'] / s[1]:.1f}x (CPU)"
+        )
     else:
         print("SB3 not installed (pip install -e '.[sb3]'): comparison skipped")
     eps = 3000 * 136 / res["itd3_steps_per_cpu_s"]

@@ -51,8 +51,11 @@ def _obs(s: PendulumState):
 
 def reset(key, params: PendulumParams = PendulumParams()):
     k1, k2 = jax.random.split(key)
-    s = PendulumState(theta=jax.random.uniform(k1, minval=-jnp.pi, maxval=jnp.pi),
-                      theta_dot=jax.random.uniform(k2, minval=-1.0, maxval=1.0), t=jnp.int32(0))
+    s = PendulumState(
+        theta=jax.random.uniform(k1, minval=-jnp.pi, maxval=jnp.pi),
+        theta_dot=jax.random.uniform(k2, minval=-1.0, maxval=1.0),
+        t=jnp.int32(0),
+    )
     return _obs(s), s
 
 

@@ -10,14 +10,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from parafoil_rl.learn import agents
-from parafoil_rl.learn import checkpoint as ckpt
-from parafoil_rl.sim import env
-from parafoil_rl.learn import networks as nets
-from parafoil_rl.evaluation import rollout
-from parafoil_rl.learn import loop, trainer
 from parafoil_rl.app.cli import main as cli_main
+from parafoil_rl.evaluation import rollout
+from parafoil_rl.learn import agents, loop, trainer
+from parafoil_rl.learn import checkpoint as ckpt
+from parafoil_rl.learn import networks as nets
 from parafoil_rl.planners.trained import load_planner
+from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import load_scenario
 
 OPEN_SCENARIO = """
@@ -101,11 +100,28 @@ def test_three_algorithms_are_configurations_of_one_learner():
     assert (d.n_critics, d.policy_delay, d.target_noise) == (1, 1, 0.0)
     assert (t.n_critics, t.policy_delay, t.target_noise, t.target_noise_clip) == (2, 3, 0.2, 0.5)
     assert i.exploration == "reward_preview" and t.exploration == "fixed"
-    shared = ("episodes", "gamma", "tau", "critic_lr", "actor_lr", "buffer_size", "batch_size", "hidden", "warmup_steps")
+    shared = (
+        "episodes",
+        "gamma",
+        "tau",
+        "critic_lr",
+        "actor_lr",
+        "buffer_size",
+        "batch_size",
+        "hidden",
+        "warmup_steps",
+    )
     for name in shared:  # paper: the three share every hyperparameter
         assert getattr(d, name) == getattr(t, name) == getattr(i, name), name
-    assert (i.episodes, i.gamma, i.tau, i.critic_lr, i.actor_lr, i.buffer_size, i.batch_size) == \
-        (3000, 0.99, 0.01, 5e-4, 1e-3, 500_000, 256)
+    assert (i.episodes, i.gamma, i.tau, i.critic_lr, i.actor_lr, i.buffer_size, i.batch_size) == (
+        3000,
+        0.99,
+        0.01,
+        5e-4,
+        1e-3,
+        500_000,
+        256,
+    )
 
 
 def test_config_errors_are_clear():
@@ -121,9 +137,13 @@ def test_config_errors_are_clear():
 
 def test_ddpg_update_changes_actor_every_step_td3_every_third():
     obs_size = env.OBS_SIZE
-    batch = agents.Batch(obs=jax.random.normal(jax.random.PRNGKey(1), (32, obs_size)), action=jnp.zeros(32),
-                    reward=jnp.ones(32), done=jnp.zeros(32),
-                    next_obs=jax.random.normal(jax.random.PRNGKey(2), (32, obs_size)))
+    batch = agents.Batch(
+        obs=jax.random.normal(jax.random.PRNGKey(1), (32, obs_size)),
+        action=jnp.zeros(32),
+        reward=jnp.ones(32),
+        done=jnp.zeros(32),
+        next_obs=jax.random.normal(jax.random.PRNGKey(2), (32, obs_size)),
+    )
     for algo, changed in (("ddpg", [True, True, True]), ("td3", [False, False, True])):
         cfg = tiny_config(algo)
         state = agents.init_learner(jax.random.PRNGKey(0), cfg, obs_size)
@@ -191,8 +211,9 @@ def test_train_cli_resume_continues_to_the_same_parameters(tmp_path, open_scenar
     while int(state.episodes) < 8:
         state, _ = run(state)
     (tmp_path / "part").mkdir()
-    (tmp_path / "part" / "config.json").write_text(json.dumps({
-        "config": half.to_dict(), "scenario": open_scenario.to_dict()}))
+    (tmp_path / "part" / "config.json").write_text(
+        json.dumps({"config": half.to_dict(), "scenario": open_scenario.to_dict()})
+    )
     trainer.save_checkpoints(tmp_path / "part", state, half, open_scenario, int(state.episodes), 0.0)
     trainer.train(half, open_scenario, tmp_path / "part", resume=True, progress=False, chunk_steps=256)
     full = load_planner(tmp_path / "full")
@@ -250,7 +271,6 @@ def test_observation_size_mismatch_is_refused(tmp_path):
 
 def test_pendulum_port_matches_gymnasium():
     import gymnasium as gym
-
     import pendulum_env
 
     genv = gym.make("Pendulum-v1")
@@ -271,8 +291,12 @@ def test_pendulum_port_matches_gymnasium():
 def test_evaluate_cli_writes_the_table_row_json(saved_policy, tmp_path, capsys):
     stem, _ = saved_policy
     out = tmp_path / "eval.json"
-    assert cli_main(["evaluate", "--model", str(stem), "--scenario", "env1", "--tests", "40", "--seed", "5",
-                     "--json", str(out)]) == 0
+    assert (
+        cli_main(
+            ["evaluate", "--model", str(stem), "--scenario", "env1", "--tests", "40", "--seed", "5", "--json", str(out)]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     assert "| planner | LR10 |" in printed
     result = json.loads(out.read_text())

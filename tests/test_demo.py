@@ -36,16 +36,26 @@ def test_demo_end_to_end(tmp_path, capsys, monkeypatch):
     make_policy(planners / "itd3-env1" / "policy", "env1", 0)
     make_policy(planners / "td3-env1" / "policy", "env1", 1, "td3")
     out = tmp_path / "report"
-    rc = cli.main(["demo", "--planners", str(planners), "--tests", "50", "--seed", "7", "--scenario", "env1",
-                   "--out", str(out)])
+    rc = cli.main(
+        ["demo", "--planners", str(planners), "--tests", "50", "--seed", "7", "--scenario", "env1", "--out", str(out)]
+    )
     cap = capsys.readouterr()
     assert rc == 0, cap.err
     assert f"report: {out / 'report.md'}" in cap.out  # names the folder at the end
     assert "| itd3-env1 |" in cap.out and "| td3-env1 |" in cap.out  # the table was printed
     assert "[" in cap.out and "s]" in cap.out  # progress lines
     md = (out / "report.md").read_text()
-    for word in ("itd3-env1", "td3-env1", "LR10", "Fig. 10", "Table 5", "(434, 299)", "heading toward the target",
-                 "Failure case", "The paper's numbers"):
+    for word in (
+        "itd3-env1",
+        "td3-env1",
+        "LR10",
+        "Fig. 10",
+        "Table 5",
+        "(434, 299)",
+        "heading toward the target",
+        "Failure case",
+        "The paper's numbers",
+    ):
         assert word in md, word
     rep = json.loads((out / "report.json").read_text())
     sec = rep["scenarios"][0]

@@ -7,8 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from parafoil_rl.sim import env
 from parafoil_rl.evaluation import rollout
+from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import load_scenario
 
 P1 = env.make_params("env1")
@@ -116,13 +116,28 @@ def _reference_observation(state, params):
     a = np.asarray(params.area, np.float64)
     w = np.asarray(params.wind, np.float64) / float(params.vehicle.airspeed)
     named = dict(
-        target_dx=dx / L, target_dy=dy / L, target_forward=fwd / L, target_left=left / L, target_distance=dist / L,
-        target_forward_fine=math.tanh(fwd / 25), target_left_fine=math.tanh(left / 25),
-        target_bearing_cos=fwd / max(dist, 1e-3), target_bearing_sin=left / max(dist, 1e-3),
-        glide_distance=glide / L, glide_mismatch=mis / L, glide_mismatch_fine=math.tanh(mis / 25),
-        heading_cos=c, heading_sin=s, previous_action=float(state.prev_action),
-        turn_rate=float(state.turn_rate) / float(params.vehicle.max_turn_rate), wind_x=w[0], wind_y=w[1],
-        edge_west=(x - a[0]) / L, edge_east=(a[1] - x) / L, edge_south=(y - a[2]) / L, edge_north=(a[3] - y) / L,
+        target_dx=dx / L,
+        target_dy=dy / L,
+        target_forward=fwd / L,
+        target_left=left / L,
+        target_distance=dist / L,
+        target_forward_fine=math.tanh(fwd / 25),
+        target_left_fine=math.tanh(left / 25),
+        target_bearing_cos=fwd / max(dist, 1e-3),
+        target_bearing_sin=left / max(dist, 1e-3),
+        glide_distance=glide / L,
+        glide_mismatch=mis / L,
+        glide_mismatch_fine=math.tanh(mis / 25),
+        heading_cos=c,
+        heading_sin=s,
+        previous_action=float(state.prev_action),
+        turn_rate=float(state.turn_rate) / float(params.vehicle.max_turn_rate),
+        wind_x=w[0],
+        wind_y=w[1],
+        edge_west=(x - a[0]) / L,
+        edge_east=(a[1] - x) / L,
+        edge_south=(y - a[2]) / L,
+        edge_north=(a[3] - y) / L,
     )
     for i in range(env.N_ZONE_OBS):
         for j, k in enumerate(("forward", "left", "clearance")):
@@ -155,7 +170,7 @@ def test_nearest_zone_order_with_more_zones_than_slots():
     obs = np.asarray(jax.jit(env.observation)(s, params))
     np.testing.assert_allclose(obs, _reference_observation(s, params), atol=2e-5)
     first = env.OBS_NAMES.index("zone0_forward")
-    clear = obs[first:first + 3 * env.N_ZONE_OBS].reshape(env.N_ZONE_OBS, 3)[:, 2]
+    clear = obs[first : first + 3 * env.N_ZONE_OBS].reshape(env.N_ZONE_OBS, 3)[:, 2]
     assert np.all(np.diff(clear) >= 0)
 
 

@@ -6,24 +6,27 @@ import jax
 import numpy as np
 import pytest
 
-from parafoil_rl.sim import env
 from parafoil_rl.evaluation import feasibility
+from parafoil_rl.sim import env
 
 P1 = env.make_params("env1")
 P2 = env.make_params("env2")
 
 
 def test_known_cases_env1():
-    starts = np.array([
-        [499.0, 250.0, 0.0],            # 1 m from the east edge, heading out: unavoidable
-        [250.0, 250.0, 0.0],            # in the open: avoidable
-        [1.0, 250.0, math.pi],          # west edge, heading out
-        [1.0, 250.0, math.pi / 2],      # west edge, heading along it: turn right (inward)
-        [499.0, 250.0, math.pi / 2],    # east edge, heading along it: turn left (inward)
-        [300.0, 152.0, -math.pi / 2],   # 2 m from zone (300, 100), heading at its centre
-        [300.0, 250.0, -math.pi / 2],   # 100 m from that zone: room to turn
-        [30.0, 250.0, math.pi],         # 30 m from the west edge heading out: a 20 m turn fits
-    ], np.float32)
+    starts = np.array(
+        [
+            [499.0, 250.0, 0.0],  # 1 m from the east edge, heading out: unavoidable
+            [250.0, 250.0, 0.0],  # in the open: avoidable
+            [1.0, 250.0, math.pi],  # west edge, heading out
+            [1.0, 250.0, math.pi / 2],  # west edge, heading along it: turn right (inward)
+            [499.0, 250.0, math.pi / 2],  # east edge, heading along it: turn left (inward)
+            [300.0, 152.0, -math.pi / 2],  # 2 m from zone (300, 100), heading at its centre
+            [300.0, 250.0, -math.pi / 2],  # 100 m from that zone: room to turn
+            [30.0, 250.0, math.pi],  # 30 m from the west edge heading out: a 20 m turn fits
+        ],
+        np.float32,
+    )
     lab = feasibility.unavoidable(starts, P1)
     np.testing.assert_array_equal(lab, [True, False, True, False, False, True, False, False])
 
@@ -50,8 +53,9 @@ def test_labels_agree_with_random_search_on_a_few_starts():
     starts = np.array([[499.0, 250.0, 0.0], [300.0, 152.0, -math.pi / 2]], np.float32)
     esc = feasibility.random_search_escapes(starts, P1, jax.random.PRNGKey(0), n_seq=512, horizon=40)
     assert not esc.any()
-    assert feasibility.random_search_escapes(np.array([[250.0, 250.0, 0.0]], np.float32), P1,
-                                   jax.random.PRNGKey(0), n_seq=512, horizon=40).all()
+    assert feasibility.random_search_escapes(
+        np.array([[250.0, 250.0, 0.0]], np.float32), P1, jax.random.PRNGKey(0), n_seq=512, horizon=40
+    ).all()
 
 
 def test_share_on_random_starts_is_a_few_percent():

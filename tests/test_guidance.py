@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from parafoil_rl.app import cli
-from parafoil_rl.sim import env
 from parafoil_rl.evaluation import rollout
 from parafoil_rl.planners.guidance import guidance_policy
+from parafoil_rl.sim import env
 
 P1 = env.make_params("env1")
 
@@ -44,10 +44,13 @@ def test_simulate_cli_writes_a_plot(tmp_path, capsys):
     assert len(pngs) == 1 and pngs[0].read_bytes()[:4] == b"\x89PNG"
 
 
-@pytest.mark.parametrize("argv,msg", [
-    (["--scenario", "nowhere"], "no such file"),
-    (["--starts", "0"], "--starts"),
-])
+@pytest.mark.parametrize(
+    "argv,msg",
+    [
+        (["--scenario", "nowhere"], "no such file"),
+        (["--starts", "0"], "--starts"),
+    ],
+)
 def test_simulate_cli_bad_input(tmp_path, capsys, argv, msg):
     rc = cli.main(["simulate", "--out", str(tmp_path)] + argv)
     assert rc == 2

@@ -92,9 +92,9 @@ def test_nan_and_inf_actions_raise(env):
 def test_out_of_range_actions_are_clipped(env):
     start = {"start": (250.0, 250.0, 0.0)}
     env.reset(options=start)
-    o1, r1, *_ , i1 = env.step(np.array([5.0]))
+    o1, r1, *_, i1 = env.step(np.array([5.0]))
     env.reset(options=start)
-    o2, r2, *_ , i2 = env.step(np.array([1.0]))
+    o2, r2, *_, i2 = env.step(np.array([1.0]))
     np.testing.assert_array_equal(o1, o2)
     assert r1 == r2 and o1[functional_env.OBS_NAMES.index("previous_action")] == 1.0
 
@@ -135,7 +135,8 @@ def test_info_keys_and_final_outcome(env):
     while not term:
         obs, r, term, trunc, info = env.step(np.array([1.0]))
     assert info["outcome"] == "landed" and info["landing_error"] == pytest.approx(
-        math.hypot(info["position"][0] - 400, info["position"][1] - 400), abs=1e-3)
+        math.hypot(info["position"][0] - 400, info["position"][1] - 400), abs=1e-3
+    )
     assert info["position"][2] == 0.0
 
 

@@ -7,8 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from parafoil_rl.sim import env
-from parafoil_rl.sim import dynamics
+from parafoil_rl.sim import dynamics, env
 
 V = dynamics.VehicleParams()
 STEP = jax.jit(lambda s, a, p: env.step(None, s, jnp.float32(a), p))
@@ -84,8 +83,9 @@ def test_flight_time_is_z0_over_vz_and_landing_is_cut():
     # the last step lasts z / v_z, and the landing point is the position at that instant
     h = z_before / 3.7
     assert 0 < h < 1
-    x, y, _, _ = dynamics.propagate(x_before, y_before, z_before, phi_before, float(params.vehicle.max_turn_rate), h,
-                             params.wind, params.vehicle)
+    x, y, _, _ = dynamics.propagate(
+        x_before, y_before, z_before, phi_before, float(params.vehicle.max_turn_rate), h, params.wind, params.vehicle
+    )
     assert float(s.x) == pytest.approx(float(x), abs=1e-4)
     assert float(s.y) == pytest.approx(float(y), abs=1e-4)
 
@@ -110,7 +110,9 @@ def test_fast_crash_check_matches_reference():
     y = rng.uniform(-5, 505, n).astype(np.float32)
     phi = rng.uniform(0, 2 * np.pi, n).astype(np.float32)
     rate = rng.uniform(-0.375, 0.375, n).astype(np.float32)
-    fast = jax.jit(jax.vmap(lambda x, y, p, r: dynamics.path_crash_check(x, y, p, r, 1.0, wind, V, zones, area, 8)))(x, y, phi, rate)
+    fast = jax.jit(jax.vmap(lambda x, y, p, r: dynamics.path_crash_check(x, y, p, r, 1.0, wind, V, zones, area, 8)))(
+        x, y, phi, rate
+    )
 
     def ref(x, y, p, r):
         pts = dynamics.path_points(x, y, p, r, 1.0, wind, V, 8)

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from parafoil_rl.sim import env
 from parafoil_rl.planners import ocp
+from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import load_scenario
 
 BASE = """
@@ -86,8 +86,15 @@ def test_zone_across_the_straight_line_is_avoided(tmp_path):
     # and between the states: dense points along each flown step (exact arcs, as the simulator flies them)
     prob, _ = ocp.problem_for(sc)
     for k in range(len(fl["x"]) - 1):
-        dense = ocp._predict(prob, float(fl["x"][k]), float(fl["y"][k]), float(res.path[k, 3]), 0.0,
-                             np.full(20, res.actions[k]), np.full(20, res.durations[k] / 20))
+        dense = ocp._predict(
+            prob,
+            float(fl["x"][k]),
+            float(fl["y"][k]),
+            float(res.path[k, 3]),
+            0.0,
+            np.full(20, res.actions[k]),
+            np.full(20, res.durations[k] / 20),
+        )
         assert np.all(np.hypot(dense[:, 0] - zx, dense[:, 1] - zy) > zr)
     # the plan hugs the zone (it is an optimum, not a wide detour), but within the stated margin
     gap = np.min(np.hypot(fl["x"] - zx, fl["y"] - zy)) - zr
@@ -123,9 +130,15 @@ def test_warm_started_replan_is_cheap_and_consistent(tmp_path):
     res = ocp.plan(sc, start)
     fl = ocp.check(res, params, start).flight
     guess, warm = ocp.shifted(res, 1)
-    nxt = ocp.plan(sc, (float(fl["x"][1]), float(fl["y"][1]), float(fl["heading"][1])),
-                   altitude=float(fl["z"][1]), prev_action=float(res.actions[0]),
-                   turn_rate=float(res.actions[0]) * float(params.vehicle.max_turn_rate), guess=guess, warm=warm)
+    nxt = ocp.plan(
+        sc,
+        (float(fl["x"][1]), float(fl["y"][1]), float(fl["heading"][1])),
+        altitude=float(fl["z"][1]),
+        prev_action=float(res.actions[0]),
+        turn_rate=float(res.actions[0]) * float(params.vehicle.max_turn_rate),
+        guess=guess,
+        warm=warm,
+    )
     assert nxt.success and nxt.iterations <= 10, (nxt.status, nxt.iterations)
     assert len(nxt.actions) == len(res.actions) - 1
     assert np.allclose(nxt.actions, res.actions[1:], atol=2e-2)  # Bellman: the tail of an optimum is optimal

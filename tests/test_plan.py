@@ -11,9 +11,8 @@ import numpy as np
 import pytest
 
 from parafoil_rl.app import cli, paper_cases
-from parafoil_rl.learn import checkpoint, networks, trainer
+from parafoil_rl.learn import agents, checkpoint, networks, trainer
 from parafoil_rl.sim import env
-from parafoil_rl.learn import agents
 from parafoil_rl.sim.scenario import load_scenario
 
 
@@ -39,16 +38,39 @@ def _plan(argv, capsys):
 
 def test_plan_writes_csv_json_png_consistent(policy_env1, tmp_path, capsys):
     out = tmp_path / "out"
-    rc, stdout, err = _plan(["--scenario", "env1", "--start", "150", "150", "--heading", "45",
-                             "--model", str(policy_env1), "--out", str(out)], capsys)
+    rc, stdout, err = _plan(
+        [
+            "--scenario",
+            "env1",
+            "--start",
+            "150",
+            "150",
+            "--heading",
+            "45",
+            "--model",
+            str(policy_env1),
+            "--out",
+            str(out),
+        ],
+        capsys,
+    )
     assert rc == 0, err
     for word in ("landing point", "landing error", "outcome", "plan time", "after a JIT warm-up"):
         assert word in stdout
     rows = list(csv.reader((out / "trajectory.csv").open()))
     assert rows[0] == ["t", "x", "y", "z", "heading", "action"]
     data = json.loads((out / "trajectory.json").read_text())
-    for key in ("landing_point", "landing_error_m", "outcome", "plan_time_s", "scenario", "model", "start",
-                "heading_deg", "trajectory"):
+    for key in (
+        "landing_point",
+        "landing_error_m",
+        "outcome",
+        "plan_time_s",
+        "scenario",
+        "model",
+        "start",
+        "heading_deg",
+        "trajectory",
+    ):
         assert key in data
     assert data["columns"] == ["t", "x", "y", "z", "heading", "action"]
     assert data["start"] == [150.0, 150.0] and data["heading_deg"] == 45.0
@@ -80,8 +102,22 @@ def test_plan_writes_csv_json_png_consistent(policy_env1, tmp_path, capsys):
 @pytest.mark.parametrize("heading, axis, sign", [(90, 1, 1), (180, 0, -1)])
 def test_heading_degrees_counter_clockwise_from_x(policy_env1, tmp_path, capsys, heading, axis, sign):
     out = tmp_path / f"h{heading}"
-    rc, _, err = _plan(["--scenario", "env1", "--start", "250", "250", "--heading", str(heading),
-                        "--model", str(policy_env1), "--out", str(out)], capsys)
+    rc, _, err = _plan(
+        [
+            "--scenario",
+            "env1",
+            "--start",
+            "250",
+            "250",
+            "--heading",
+            str(heading),
+            "--model",
+            str(policy_env1),
+            "--out",
+            str(out),
+        ],
+        capsys,
+    )
     assert rc == 0, err
     traj = json.loads((out / "trajectory.json").read_text())["trajectory"]
     d = np.array(traj[1][1:3]) - np.array(traj[0][1:3])
@@ -92,22 +128,26 @@ def test_heading_degrees_counter_clockwise_from_x(policy_env1, tmp_path, capsys,
 
 def test_default_heading_points_at_target(policy_env1, tmp_path, capsys):
     out = tmp_path / "o"
-    rc, stdout, _ = _plan(["--scenario", "env1", "--start", "100", "100", "--model", str(policy_env1),
-                           "--out", str(out)], capsys)
+    rc, stdout, _ = _plan(
+        ["--scenario", "env1", "--start", "100", "100", "--model", str(policy_env1), "--out", str(out)], capsys
+    )
     assert rc == 0
     assert json.loads((out / "trajectory.json").read_text())["heading_deg"] == 45.0
     assert "toward the target" in stdout
 
 
-@pytest.mark.parametrize("argv, words", [
-    (["--start", "100", "200"], "inside no-fly zone"),
-    (["--start", "600", "100"], "outside the area"),
-    (["--start", "-1", "100"], "outside the area"),
-    (["--start", "nan", "100"], "finite"),
-    (["--start", "100", "100", "--heading", "nan"], "finite"),
-    (["--start", "100", "100", "--model", "no-such-model"], "not found"),
-    (["--start", "100", "100", "--scenario", "env9"], "env9"),
-])
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["--start", "100", "200"], "inside no-fly zone"),
+        (["--start", "600", "100"], "outside the area"),
+        (["--start", "-1", "100"], "outside the area"),
+        (["--start", "nan", "100"], "finite"),
+        (["--start", "100", "100", "--heading", "nan"], "finite"),
+        (["--start", "100", "100", "--model", "no-such-model"], "not found"),
+        (["--start", "100", "100", "--scenario", "env9"], "env9"),
+    ],
+)
 def test_bad_input_exit_2_one_line(policy_env1, tmp_path, capsys, argv, words):
     out = tmp_path / "o"
     base = ["--model", str(policy_env1)] if "--model" not in argv else []
@@ -127,12 +167,13 @@ def test_corrupt_checkpoint_and_wrong_scenario(tmp_path, capsys):
     rc, _, err = _plan(["--start", "100", "100", "--model", str(stem), "--out", str(out)], capsys)
     assert rc == 2 and "corrupt" in err and len(err.strip().splitlines()) == 1
     env2 = make_policy(tmp_path / "e2" / "policy", "env2")
-    rc, _, err = _plan(["--scenario", "env1", "--start", "100", "100", "--model", str(env2), "--out", str(out)],
-                       capsys)
+    rc, _, err = _plan(["--scenario", "env1", "--start", "100", "100", "--model", str(env2), "--out", str(out)], capsys)
     assert rc == 2 and "trained on scenario 'env2'" in err
     assert not out.exists()
-    rc, _, err = _plan(["--scenario", "env1", "--start", "100", "100", "--model", str(env2), "--any-scenario",
-                        "--out", str(out)], capsys)
+    rc, _, err = _plan(
+        ["--scenario", "env1", "--start", "100", "100", "--model", str(env2), "--any-scenario", "--out", str(out)],
+        capsys,
+    )
     assert rc == 0, err
 
 
@@ -157,8 +198,17 @@ def test_output_replaced_only_when_complete(policy_env1, tmp_path, capsys, monke
 def test_paper_cases_and_heading_rule():
     env1, env2 = load_scenario("env1"), load_scenario("env2")
     c1, c2 = paper_cases.paper_cases(env1), paper_cases.paper_cases(env2)
-    assert [(c.x, c.y) for c in c1] == [(150, 150), (100, 400), (250, 250), (400, 130), (434, 299), (72, 312),
-                                        (339, 452), (20, 180), (120, 440)]
+    assert [(c.x, c.y) for c in c1] == [
+        (150, 150),
+        (100, 400),
+        (250, 250),
+        (400, 130),
+        (434, 299),
+        (72, 312),
+        (339, 452),
+        (20, 180),
+        (120, 440),
+    ]
     assert [(c.x, c.y) for c in c2] == [(198, 432), (115, 234), (232, 56), (338, 456), (432, 325), (165, 99)]
     assert [c.source for c in c1][:4] == ["Fig. 10", "Fig. 11", "Fig. 12", "Fig. 13"]
     assert [c.source for c in paper_cases.paper_cases(env1, "failures")] == ["Fig. 23", "Fig. 24"]
@@ -187,8 +237,10 @@ def test_find_failure_prefers_avoidable_crash_then_worst_landing():
 
 def test_plan_ocp_same_output(tmp_path, capsys):
     out = tmp_path / "ocp"
-    rc, stdout, err = _plan(["--scenario", "env1", "--start", "300", "300", "--heading", "45", "--planner", "ocp",
-                             "--out", str(out)], capsys)
+    rc, stdout, err = _plan(
+        ["--scenario", "env1", "--start", "300", "300", "--heading", "45", "--planner", "ocp", "--out", str(out)],
+        capsys,
+    )
     assert rc == 0, err
     data = json.loads((out / "trajectory.json").read_text())
     assert data["planner"] == "ocp" and data["columns"] == ["t", "x", "y", "z", "heading", "action"]

@@ -31,9 +31,15 @@ def test_readme_commands_exist():
 
 @pytest.mark.parametrize(
     "name",
-    ["parafoil_rl.env", "parafoil_rl.Scenario", "parafoil_rl.load_scenario", "parafoil_rl.ScenarioError",
-     "parafoil_rl.sim.contract.FunctionalEnv", "parafoil_rl.planners.trained.load_planner",
-     "parafoil_rl.evaluation.rollout.fly"],
+    [
+        "parafoil_rl.env",
+        "parafoil_rl.Scenario",
+        "parafoil_rl.load_scenario",
+        "parafoil_rl.ScenarioError",
+        "parafoil_rl.sim.contract.FunctionalEnv",
+        "parafoil_rl.planners.trained.load_planner",
+        "parafoil_rl.evaluation.rollout.fly",
+    ],
 )
 def test_public_names_import(name):
     import importlib

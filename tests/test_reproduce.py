@@ -21,9 +21,26 @@ def test_quick_plan_covers_the_paper_comparison_and_ablation():
 
 def test_reproduce_quick_runs(tmp_path, capsys):
     out, runs, ship = tmp_path / "out", tmp_path / "runs", tmp_path / "ship"
-    rc = cli_main(["reproduce", "--quick", "--only", "itd3-env1", "td3-env1", "ddpg-env1",
-                   "--episodes", "8", "--tests", "30", "--runs", str(runs), "--out", str(out),
-                   "--ship", str(ship)])
+    rc = cli_main(
+        [
+            "reproduce",
+            "--quick",
+            "--only",
+            "itd3-env1",
+            "td3-env1",
+            "ddpg-env1",
+            "--episodes",
+            "8",
+            "--tests",
+            "30",
+            "--runs",
+            str(runs),
+            "--out",
+            str(out),
+            "--ship",
+            str(ship),
+        ]
+    )
     assert rc == 0
     text = (out / "results.md").read_text()
     assert "## Table 3: env1" in text and "| ITD3 | 2 |" in text and "## Table 5" in text

@@ -25,10 +25,21 @@ def test_r_u_penalises_effort_and_change():
     assert float(Rw.shaping_reward(3.0, 3.0, -1.0, 1.0)) == pytest.approx(0.5 * (1 - 1 - 2))
 
 
-@pytest.mark.parametrize("D,expected", [
-    (0.0, 50.0), (3.0, 48.5), (5.0, 47.5), (5.01, (100 - 5.01) / 4), (10.0, 22.5), (20.0, 20.0),
-    (30.0, 70.0 / 6), (50.0, 50.0 / 6), (50.5, -100.0), (300.0, -100.0),
-])
+@pytest.mark.parametrize(
+    "D,expected",
+    [
+        (0.0, 50.0),
+        (3.0, 48.5),
+        (5.0, 47.5),
+        (5.01, (100 - 5.01) / 4),
+        (10.0, 22.5),
+        (20.0, 20.0),
+        (30.0, 70.0 / 6),
+        (50.0, 50.0 / 6),
+        (50.5, -100.0),
+        (300.0, -100.0),
+    ],
+)
 def test_terminal_tiers(D, expected):
     assert float(Rw.terminal_reward(D, 100.0, -100.0)) == pytest.approx(expected, rel=1e-6)
 

@@ -52,24 +52,31 @@ def test_user_file_works_like_a_name(tmp_path):
     assert params.zones.shape[0] >= env.N_ZONE_OBS
 
 
-@pytest.mark.parametrize("kwargs,field,problem", [
-    (dict(extra="colour = 'red'"), "no_fly_zones[0].colour", "unknown key"),
-    (dict(extra="[vehicle]\nwingspan = 3.0"), "vehicle.wingspan", "unknown key"),
-    (dict(tx='"far"'), "target.x", "must be a number"),
-    (dict(radius="0.0"), "no_fly_zones[0].radius", "must be > 0"),
-    (dict(radius="-5.0"), "no_fly_zones[0].radius", "must be > 0"),
-    (dict(zx="600.0"), "no_fly_zones[0]", "outside the area"),
-    (dict(tx="700.0"), "target", "outside the area"),
-    (dict(tx="100.0", extra="[[no_fly_zones]]\nx = 100.0\ny = 400.0\nradius = 30.0"), "target", "inside no_fly_zones[1]"),
-    (dict(altitude="0.0"), "start.altitude", "must be > 0"),
-    (dict(altitude="-10.0"), "start.altitude", "must be > 0"),
-    (dict(altitude="nan"), "start.altitude", "finite"),
-    (dict(radius="inf"), "no_fly_zones[0].radius", "finite"),
-    (dict(tx="-inf"), "target.x", "finite"),
-    (dict(extra="[reward]\nK = 40.0"), "reward.K", "> 50"),
-    (dict(extra="[reward]\nM = 5.0"), "reward.M", "< 0"),
-    (dict(extra="[reward]\nwind_aware = 1"), "reward.wind_aware", "true or false"),
-])
+@pytest.mark.parametrize(
+    "kwargs,field,problem",
+    [
+        (dict(extra="colour = 'red'"), "no_fly_zones[0].colour", "unknown key"),
+        (dict(extra="[vehicle]\nwingspan = 3.0"), "vehicle.wingspan", "unknown key"),
+        (dict(tx='"far"'), "target.x", "must be a number"),
+        (dict(radius="0.0"), "no_fly_zones[0].radius", "must be > 0"),
+        (dict(radius="-5.0"), "no_fly_zones[0].radius", "must be > 0"),
+        (dict(zx="600.0"), "no_fly_zones[0]", "outside the area"),
+        (dict(tx="700.0"), "target", "outside the area"),
+        (
+            dict(tx="100.0", extra="[[no_fly_zones]]\nx = 100.0\ny = 400.0\nradius = 30.0"),
+            "target",
+            "inside no_fly_zones[1]",
+        ),
+        (dict(altitude="0.0"), "start.altitude", "must be > 0"),
+        (dict(altitude="-10.0"), "start.altitude", "must be > 0"),
+        (dict(altitude="nan"), "start.altitude", "finite"),
+        (dict(radius="inf"), "no_fly_zones[0].radius", "finite"),
+        (dict(tx="-inf"), "target.x", "finite"),
+        (dict(extra="[reward]\nK = 40.0"), "reward.K", "> 50"),
+        (dict(extra="[reward]\nM = 5.0"), "reward.M", "< 0"),
+        (dict(extra="[reward]\nwind_aware = 1"), "reward.wind_aware", "true or false"),
+    ],
+)
 def test_validation_errors_name_file_and_field(tmp_path, kwargs, field, problem):
     p = write(tmp_path, **kwargs)
     with pytest.raises(ScenarioError) as exc:
@@ -81,7 +88,10 @@ def test_validation_errors_name_file_and_field(tmp_path, kwargs, field, problem)
 
 
 def test_unknown_top_level_key(tmp_path):
-    p = write(tmp_path, text="colour = 'red'\n" + BASE.format(altitude="500.0", tx="400.0", zx="100.0", radius="50.0", extra=""))
+    p = write(
+        tmp_path,
+        text="colour = 'red'\n" + BASE.format(altitude="500.0", tx="400.0", zx="100.0", radius="50.0", extra=""),
+    )
     with pytest.raises(ScenarioError, match="field 'colour': unknown key") as exc:
         load_scenario(p)
     assert str(p) in str(exc.value)
@@ -103,7 +113,7 @@ def test_bad_toml(tmp_path):
 
 
 def test_missing_required_table(tmp_path):
-    p = write(tmp_path, text='[area]\nx_min = 0.0\nx_max = 1.0\ny_min = 0.0\ny_max = 1.0\n[target]\nx = 0.5\ny = 0.5\n')
+    p = write(tmp_path, text="[area]\nx_min = 0.0\nx_max = 1.0\ny_min = 0.0\ny_max = 1.0\n[target]\nx = 0.5\ny = 0.5\n")
     with pytest.raises(ScenarioError, match="'start'.*missing"):
         load_scenario(p)
 

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from parafoil_rl.app import paper_cases
-from parafoil_rl.sim import env
 from parafoil_rl.evaluation import metrics
 from parafoil_rl.planners.trained import default_planner_name, load_planner, shipped_names
+from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import load_scenario
 
 REQUIRED = ("itd3-env1", "itd3-env2")

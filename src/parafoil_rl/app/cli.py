@@ -49,8 +49,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
             continue
         module = importlib.import_module(module_name)
         doc = (module.__doc__ or help_text).strip()
-        p = sub.add_parser(name, help=help_text, description=doc,
-                           formatter_class=argparse.RawDescriptionHelpFormatter)
+        p = sub.add_parser(name, help=help_text, description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
         module.configure_cli(p)
         p.set_defaults(_run=module.run_cli)
     return parser

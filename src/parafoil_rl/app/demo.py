@@ -37,12 +37,10 @@ import jax
 import numpy as np
 
 from parafoil_rl import __version__
-from parafoil_rl.app import paper_cases
-from parafoil_rl.sim import env
-from parafoil_rl.app import plots
-from parafoil_rl.planners import trained
-from parafoil_rl.app import report
+from parafoil_rl.app import paper_cases, plots, report
 from parafoil_rl.evaluation import rollout
+from parafoil_rl.planners import trained
+from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import Scenario, load_scenario
 
 SCENARIOS = ("env1", "env2")
@@ -113,9 +111,11 @@ def check_required(available: dict[str, Path], scenarios: list[Scenario], where:
     missing = [trained.default_planner_name(s) for s in scenarios if trained.default_planner_name(s) not in available]
     if missing:
         have = ", ".join(sorted(available)) or "none"
-        raise ValueError(f"shipped planner(s) missing: {', '.join(missing)} (looked in {where}; found: {have}). "
-                         f"Train one with `parafoil-rl train --algo itd3 --scenario SCENARIO` and pass "
-                         f"--planners, or reinstall the package")
+        raise ValueError(
+            f"shipped planner(s) missing: {', '.join(missing)} (looked in {where}; found: {have}). "
+            f"Train one with `parafoil-rl train --algo itd3 --scenario SCENARIO` and pass "
+            f"--planners, or reinstall the package"
+        )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -124,15 +124,15 @@ def check_required(available: dict[str, Path], scenarios: list[Scenario], where:
 # feasibility labels once per scenario, metrics.aggregate for the 95% bootstrap CIs.
 
 
-def evaluate_planners(named: list[tuple[str, trained.TrainedPlanner]], scenario: Scenario, tests: int, seed: int,
-                      extra_starts=()):
+def evaluate_planners(
+    named: list[tuple[str, trained.TrainedPlanner]], scenario: Scenario, tests: int, seed: int, extra_starts=()
+):
     """Fly every planner from the same `tests` random starts (then `extra_starts`, in the same batch,
     so one compile serves both).
 
     Returns (starts, labels, per-planner numpy rollouts of all starts, per-planner metrics of the
     tests in metrics.aggregate form, the table as Markdown)."""
     from parafoil_rl.evaluation import metrics
-
     from parafoil_rl.evaluation.evaluate import test_starts
     from parafoil_rl.evaluation.feasibility import unavoidable
 
@@ -158,7 +158,7 @@ def _fly_padded(planner, params, starts: list, label: str) -> list[paper_cases.F
     """Fly starts in batches of CASE_BATCH (padding with the first start) so the compile is shared."""
     out = []
     for i in range(0, len(starts), CASE_BATCH):
-        chunk = list(starts[i:i + CASE_BATCH])
+        chunk = list(starts[i : i + CASE_BATCH])
         n = len(chunk)
         chunk += [chunk[0]] * (CASE_BATCH - n)
         out += paper_cases.fly_starts(planner.apply, planner.params, params, chunk, label)[:n]
@@ -174,20 +174,31 @@ def _guidance_baseline():
     return SimpleNamespace(apply=guidance_policy, params=np.zeros((), np.float32))  # params are ignored
 
 
-def run_scenario(scenario: Scenario, named: list[tuple[str, trained.TrainedPlanner]], folder: Path, tests: int, seed: int,
-                 log: Progress, ocp: bool = False) -> dict[str, Any]:
+def run_scenario(
+    scenario: Scenario,
+    named: list[tuple[str, trained.TrainedPlanner]],
+    folder: Path,
+    tests: int,
+    seed: int,
+    log: Progress,
+    ocp: bool = False,
+) -> dict[str, Any]:
     params = env.make_params(scenario)
     default_name, default = named[0]
     cases = paper_cases.paper_cases(scenario)
     starts = [c.start for c in cases]
     figures: list[dict] = []
 
-    log(f"{scenario.name}: flying {len(cases)} case starts and {tests} random tests (seed {seed}) with "
-        f"{', '.join(n for n, _ in named)}")
+    log(
+        f"{scenario.name}: flying {len(cases)} case starts and {tests} random tests (seed {seed}) with "
+        f"{', '.join(n for n, _ in named)}"
+    )
     padded = starts + [starts[0]] * (-len(starts) % CASE_BATCH)  # same batch shape for every scenario
     tstarts, labels, flown, rows, table = evaluate_planners(named, scenario, tests, seed, padded)
-    flights = {name: paper_cases.flights_from_rollout(_take(flown[name], slice(tests, tests + len(starts))), name)
-               for name, _ in named}
+    flights = {
+        name: paper_cases.flights_from_rollout(_take(flown[name], slice(tests, tests + len(starts))), name)
+        for name, _ in named
+    }
     g = _guidance_baseline()
     if g is not None:
         try:
@@ -212,14 +223,26 @@ def run_scenario(scenario: Scenario, named: list[tuple[str, trained.TrainedPlann
         for c, f in zip(cases, fl):
             if f is None:
                 continue
-            case_rows.append({
-                "source": c.source, "x": c.x, "y": c.y, "heading_deg": c.heading_deg, "planner": name,
-                "outcome": f.outcome, "landing_x": f.landing_point[0], "landing_y": f.landing_point[1],
-                "landing_error_m": f.landing_error, "flight_time_s": float(f.t[-1]),
-            })
+            case_rows.append(
+                {
+                    "source": c.source,
+                    "x": c.x,
+                    "y": c.y,
+                    "heading_deg": c.heading_deg,
+                    "planner": name,
+                    "outcome": f.outcome,
+                    "landing_x": f.landing_point[0],
+                    "landing_y": f.landing_point[1],
+                    "landing_error_m": f.landing_error,
+                    "flight_time_s": float(f.t[-1]),
+                }
+            )
 
-    how = ("95% bootstrap CIs (metrics.aggregate); crashes split by feasibility.unavoidable" if labels is not None
-           else "95% bootstrap CIs (metrics.aggregate); no avoidable/unavoidable split (feasibility unavailable)")
+    how = (
+        "95% bootstrap CIs (metrics.aggregate); crashes split by feasibility.unavoidable"
+        if labels is not None
+        else "95% bootstrap CIs (metrics.aggregate); no avoidable/unavoidable split (feasibility unavailable)"
+    )
 
     # Failure case among the same tests, for the default planner.
     r = flown[default_name]
@@ -231,10 +254,20 @@ def run_scenario(scenario: Scenario, named: list[tuple[str, trained.TrainedPlann
     for i in fig_cases:
         c = cases[i]
         path = f"{c.slug}.png"
-        plots.plot_case(flights[default_name][i], scenario, folder / path, title=f"{scenario.name}, {c.label}",
-                    labels=[default_name])
-        figures.append({"caption": f"{c.source} case, {scenario.name}: start ({c.x:g}, {c.y:g}), heading "
-                                   f"{c.heading_deg:g}° (toward the target), planner {default_name}", "path": path})
+        plots.plot_case(
+            flights[default_name][i],
+            scenario,
+            folder / path,
+            title=f"{scenario.name}, {c.label}",
+            labels=[default_name],
+        )
+        figures.append(
+            {
+                "caption": f"{c.source} case, {scenario.name}: start ({c.x:g}, {c.y:g}), heading "
+                f"{c.heading_deg:g}° (toward the target), planner {default_name}",
+                "path": path,
+            }
+        )
     # Comparison (Figs 18-22 style): every planner on each figure case, when there are several.
     others = [n for n in flights if n != default_name]
     if others:
@@ -242,35 +275,78 @@ def run_scenario(scenario: Scenario, named: list[tuple[str, trained.TrainedPlann
             c = cases[i]
             names = [n for n in flights if flights[n][i] is not None]
             path = f"{c.slug}-compare.png"
-            plots.plot_case([flights[n][i] for n in names], scenario, folder / path,
-                        title=f"{scenario.name}, {c.label}: planners compared", labels=names)
-            figures.append({"caption": f"Comparison on the {c.source} case ({scenario.name}, heading "
-                                       f"{c.heading_deg:g}°): {', '.join(names)}", "path": path})
+            plots.plot_case(
+                [flights[n][i] for n in names],
+                scenario,
+                folder / path,
+                title=f"{scenario.name}, {c.label}: planners compared",
+                labels=names,
+            )
+            figures.append(
+                {
+                    "caption": f"Comparison on the {c.source} case ({scenario.name}, heading "
+                    f"{c.heading_deg:g}°): {', '.join(names)}",
+                    "path": path,
+                }
+            )
     # All case starts on one map (Table 5 and the figure cases).
     path = f"{scenario.name}-cases.png"
-    plots.plot_paths(flights[default_name], scenario, folder / path,
-                 title=f"{scenario.name}: {default_name} from the paper's case starts (heading toward the target)",
-                 labels=[c.label for c in cases])
-    figures.append({"caption": f"All case starts of {scenario.name} (Figs 10-17 and Table 5), planner {default_name}",
-                    "path": path})
+    plots.plot_paths(
+        flights[default_name],
+        scenario,
+        folder / path,
+        title=f"{scenario.name}: {default_name} from the paper's case starts (heading toward the target)",
+        labels=[c.label for c in cases],
+    )
+    figures.append(
+        {
+            "caption": f"All case starts of {scenario.name} (Figs 10-17 and Table 5), planner {default_name}",
+            "path": path,
+        }
+    )
     # Failure case (Figs 23-24).
     failure = None
     if fail.index >= 0:
         ff = paper_cases.flights_from_rollout(_take(r, slice(fail.index, fail.index + 1)), default_name)[0]
         path = f"{scenario.name}-failure.png"
-        plots.plot_case(ff, scenario, folder / path, title=f"{scenario.name}, failure case: {fail.label}",
-                    labels=[default_name])
-        figures.append({"caption": f"Failure case of {default_name} among the {tests} tests: {fail.label}"
-                                   + ("" if labels is not None else " (avoidability not labelled: "
-                                      "parafoil_rl.evaluation.feasibility unavailable)"), "path": path})
-        failure = {"label": fail.label, "kind": fail.kind, "index": fail.index, "start": list(fail.start),
-                   "heading_deg": fail.heading_deg, "outcome": fail.outcome, "landing_error_m": fail.landing_error}
+        plots.plot_case(
+            ff, scenario, folder / path, title=f"{scenario.name}, failure case: {fail.label}", labels=[default_name]
+        )
+        figures.append(
+            {
+                "caption": f"Failure case of {default_name} among the {tests} tests: {fail.label}"
+                + (
+                    ""
+                    if labels is not None
+                    else " (avoidability not labelled: parafoil_rl.evaluation.feasibility unavailable)"
+                ),
+                "path": path,
+            }
+        )
+        failure = {
+            "label": fail.label,
+            "kind": fail.kind,
+            "index": fail.index,
+            "start": list(fail.start),
+            "heading_deg": fail.heading_deg,
+            "outcome": fail.outcome,
+            "landing_error_m": fail.landing_error,
+        }
     # Starts (Fig. 8): the test starts, drawn from the training distribution.
     path = f"{scenario.name}-starts.png"
-    plots.plot_training_starts(tstarts[:, :2], scenario, folder / path,
-                           title=f"{scenario.name}: {tests} random starts (the training start distribution)")
-    figures.append({"caption": f"{tests} random starts of {scenario.name} drawn from the training start "
-                               "distribution (Fig. 8 style; the tests above)", "path": path})
+    plots.plot_training_starts(
+        tstarts[:, :2],
+        scenario,
+        folder / path,
+        title=f"{scenario.name}: {tests} random starts (the training start distribution)",
+    )
+    figures.append(
+        {
+            "caption": f"{tests} random starts of {scenario.name} drawn from the training start "
+            "distribution (Fig. 8 style; the tests above)",
+            "path": path,
+        }
+    )
     # Reward curves (Fig. 9), when the planners ship their training log.
     logs = {}
     for name, pl in named:
@@ -279,35 +355,66 @@ def run_scenario(scenario: Scenario, named: list[tuple[str, trained.TrainedPlann
             logs.setdefault(_algo_of(name, pl.manifest), []).append(csv_path)
     if logs:
         path = f"{scenario.name}-reward.png"
-        plots.plot_reward_curves(logs, folder / path, window=50,
-                             title=f"{scenario.name}: training return of the shipped planners (50-episode mean)")
-        figures.append({"caption": f"Training return of the shipped planners on {scenario.name} (Fig. 9 style; "
-                                   "one seed each, so no band)", "path": path})
+        plots.plot_reward_curves(
+            logs,
+            folder / path,
+            window=50,
+            title=f"{scenario.name}: training return of the shipped planners (50-episode mean)",
+        )
+        figures.append(
+            {
+                "caption": f"Training return of the shipped planners on {scenario.name} (Fig. 9 style; "
+                "one seed each, so no band)",
+                "path": path,
+            }
+        )
 
     return {
-        "name": scenario.name, "description": getattr(scenario, "description", "") or "",
-        "wind": list(scenario.wind), "tests": tests, "seed": seed, "table": table,
+        "name": scenario.name,
+        "description": getattr(scenario, "description", "") or "",
+        "wind": list(scenario.wind),
+        "tests": tests,
+        "seed": seed,
+        "table": table,
         "evaluation": [{"label": n, **m} for n, m in rows],
-        "evaluation_method": how, "paper": report.PAPER.get(scenario.name), "cases": case_rows,
-        "failure": failure, "figures": figures,
+        "evaluation_method": how,
+        "paper": report.PAPER.get(scenario.name),
+        "cases": case_rows,
+        "failure": failure,
+        "figures": figures,
     }
 
 
 def _take(r: rollout.Rollout, i: slice) -> rollout.Rollout:
     """The flights `i` (a slice) of a numpy rollout."""
     states = env.EnvState(*[np.asarray(v)[:, i] for v in r.states])
-    return rollout.Rollout(states=states, actions=r.actions[:, i], rewards=r.rewards[:, i], alive=r.alive[:, i],
-                     outcome=r.outcome[i], landing_point=r.landing_point[i], landing_error=r.landing_error[i],
-                     returns=r.returns[i])
+    return rollout.Rollout(
+        states=states,
+        actions=r.actions[:, i],
+        rewards=r.rewards[:, i],
+        alive=r.alive[:, i],
+        outcome=r.outcome[i],
+        landing_point=r.landing_point[i],
+        landing_error=r.landing_error[i],
+        returns=r.returns[i],
+    )
 
 
 # ---------------------------------------------------------------------------------------------
 # The command
 
 
-def run_demo(out: str | Path = "parafoil-report", tests: int = 1000, seed: int = 123,
-             planners_dir: str | Path | None = None, scenarios: list[str] | None = None, ocp: bool = False,
-             quiet: bool = False, command: str = "parafoil-rl demo", compile_cache: str | None = None) -> Path:
+def run_demo(
+    out: str | Path = "parafoil-report",
+    tests: int = 1000,
+    seed: int = 123,
+    planners_dir: str | Path | None = None,
+    scenarios: list[str] | None = None,
+    ocp: bool = False,
+    quiet: bool = False,
+    command: str = "parafoil-rl demo",
+    compile_cache: str | None = None,
+) -> Path:
     if tests < 1:
         raise ValueError(f"--tests must be >= 1, got {tests}")
     log = Progress(quiet)
@@ -316,33 +423,42 @@ def run_demo(out: str | Path = "parafoil-report", tests: int = 1000, seed: int =
     where = str(planners_dir) if planners_dir else f"the package's {trained.SHIPPED_DIR}/ folder"
     check_required(available, scens, where)
     per = {s.name: planners_for(s, available) for s in scens}
-    log(f"loaded {sum(len(v) for v in per.values())} planner(s): "
-        + ", ".join(n for v in per.values() for n, _ in v))
+    log(f"loaded {sum(len(v) for v in per.values())} planner(s): " + ", ".join(n for v in per.values() for n, _ in v))
 
     out = Path(out)
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / "report.json").exists())):
-        raise ValueError(f"--out {out}: exists and is not an earlier demo report (no report.json); "
-                         "choose a new folder")
+        raise ValueError(f"--out {out}: exists and is not an earlier demo report (no report.json); choose a new folder")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
     try:
         sections = [run_scenario(s, per[s.name], tmp, tests, seed, log, ocp) for s in scens]
         rep = {
             "title": "parafoil-rl demo: the shipped planners on the paper's cases and random tests",
-            "command": command, "created": _dt.datetime.now().isoformat(timespec="seconds"),
-            "version": __version__, "wall_s": 0.0, "heading_rule": paper_cases.HEADING_RULE,
+            "command": command,
+            "created": _dt.datetime.now().isoformat(timespec="seconds"),
+            "version": __version__,
+            "wall_s": 0.0,
+            "heading_rule": paper_cases.HEADING_RULE,
             "notes": [
                 "Landing rates LR10/LR20/LR50: share of all tests that land within 10/20/50 m; crashes count "
                 "against them.",
-                "Case starts are the paper's (Table 5, Figs 10-17); their headings are ours: " + paper_cases.HEADING_RULE + ".",
+                "Case starts are the paper's (Table 5, Figs 10-17); their headings are ours: "
+                + paper_cases.HEADING_RULE
+                + ".",
                 f"Evaluation: {sections[0]['evaluation_method']}." if sections else "",
                 "Plan any start yourself: parafoil-rl plan --scenario env1 --start 150 150 --heading 45.",
             ],
             "planners": [
-                {"name": n, "algo": _algo_of(n, p.manifest), "seed": p.manifest.get("seed"),
-                 "episode": p.manifest.get("episode"), "scenario": (p.manifest.get("scenario") or {}).get("name"),
-                 "source": p.source}
-                for v in per.values() for n, p in v
+                {
+                    "name": n,
+                    "algo": _algo_of(n, p.manifest),
+                    "seed": p.manifest.get("seed"),
+                    "episode": p.manifest.get("episode"),
+                    "scenario": (p.manifest.get("scenario") or {}).get("name"),
+                    "source": p.source,
+                }
+                for v in per.values()
+                for n, p in v
             ],
             "scenarios": sections,
         }
@@ -353,8 +469,10 @@ def run_demo(out: str | Path = "parafoil-report", tests: int = 1000, seed: int =
             for c in s["cases"]:
                 err = c["landing_error_m"]
                 err = f"{err:6.2f} m" if err is not None and math.isfinite(err) else "     -  "
-                print(f"  {c['source']:<8} ({c['x']:5.0f}, {c['y']:5.0f}) {c['heading_deg']:5.0f}°  "
-                      f"{c['planner']:<12} {c['outcome']:<12} error {err}")
+                print(
+                    f"  {c['source']:<8} ({c['x']:5.0f}, {c['y']:5.0f}) {c['heading_deg']:5.0f}°  "
+                    f"{c['planner']:<12} {c['outcome']:<12} error {err}"
+                )
             if s["failure"]:
                 print(f"  failure case: {s['failure']['label']}")
         rep["wall_s"] = log.elapsed
@@ -373,10 +491,18 @@ def run_demo(out: str | Path = "parafoil-report", tests: int = 1000, seed: int =
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
     age = process_age()
-    log(f"done in {log.elapsed:.1f} s" + (f" ({age:.1f} s since the process started, imports included; "
-                                          f"{time.process_time():.1f} s CPU)" if age else ""))
-    print(f"report: {out / 'report.md'} (also report.html, report.json and {sum(len(s['figures']) for s in sections)} "
-          f"PNG figures in {out}/)")
+    log(
+        f"done in {log.elapsed:.1f} s"
+        + (
+            f" ({age:.1f} s since the process started, imports included; {time.process_time():.1f} s CPU)"
+            if age
+            else ""
+        )
+    )
+    print(
+        f"report: {out / 'report.md'} (also report.html, report.json and {sum(len(s['figures']) for s in sections)} "
+        f"PNG figures in {out}/)"
+    )
     return out
 
 
@@ -384,8 +510,11 @@ def configure_cli(p) -> None:
     p.add_argument("--out", default="parafoil-report", help="report folder (default ./parafoil-report)")
     p.add_argument("--tests", type=int, default=1000, help="random tests per scenario and planner (default 1000)")
     p.add_argument("--seed", type=int, default=123, help="seed of the random tests (default 123)")
-    p.add_argument("--planners", metavar="DIR", help="use the planners in DIR/NAME/policy.{npz,json} "
-                   "instead of the shipped ones (names like itd3-env1)")
+    p.add_argument(
+        "--planners",
+        metavar="DIR",
+        help="use the planners in DIR/NAME/policy.{npz,json} instead of the shipped ones (names like itd3-env1)",
+    )
     p.add_argument("--scenario", nargs="+", choices=SCENARIOS, help="only these scenarios (default: both)")
     p.add_argument("--ocp", action="store_true", help="also plan each case start with the OCP (slower)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")

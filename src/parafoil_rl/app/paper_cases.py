@@ -18,13 +18,14 @@ row's state (NaN on the landing row), and the heading is in radians here (degree
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
-from parafoil_rl.sim import env
 from parafoil_rl.evaluation import rollout
+from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import Scenario
 
 HEADING_RULE = "start heading toward the target, rounded to a whole degree (the paper gives none)"
@@ -36,19 +37,33 @@ TABLE5 = {
     "env2": [(432.0, 325.0), (165.0, 99.0)],
 }
 FIGURES = {
-    "env1": [("Fig. 10", (150.0, 150.0)), ("Fig. 11", (100.0, 400.0)), ("Fig. 12", (250.0, 250.0)),
-             ("Fig. 13", (400.0, 130.0))],
-    "env2": [("Fig. 14", (198.0, 432.0)), ("Fig. 15", (115.0, 234.0)), ("Fig. 16", (232.0, 56.0)),
-             ("Fig. 17", (338.0, 456.0))],
+    "env1": [
+        ("Fig. 10", (150.0, 150.0)),
+        ("Fig. 11", (100.0, 400.0)),
+        ("Fig. 12", (250.0, 250.0)),
+        ("Fig. 13", (400.0, 130.0)),
+    ],
+    "env2": [
+        ("Fig. 14", (198.0, 432.0)),
+        ("Fig. 15", (115.0, 234.0)),
+        ("Fig. 16", (232.0, 56.0)),
+        ("Fig. 17", (338.0, 456.0)),
+    ],
 }
 
 
 # Tables 3 and 4 (one training run, 100 tests): LR10, LR20, LR50, crash rate, mean landing error (m).
 PAPER_TABLES = {
-    "env1": {"ddpg": (0.01, 0.19, 0.63, 0.20, 33.8), "td3": (0.17, 0.74, 0.92, 0.13, 16.6),
-             "itd3": (0.89, 0.92, 0.93, 0.05, 5.7)},
-    "env2": {"ddpg": (0.05, 0.41, 0.60, 0.33, 37.7), "td3": (0.08, 0.48, 0.82, 0.15, 21.8),
-             "itd3": (0.76, 0.91, 0.94, 0.04, 6.4)},
+    "env1": {
+        "ddpg": (0.01, 0.19, 0.63, 0.20, 33.8),
+        "td3": (0.17, 0.74, 0.92, 0.13, 16.6),
+        "itd3": (0.89, 0.92, 0.93, 0.05, 5.7),
+    },
+    "env2": {
+        "ddpg": (0.05, 0.41, 0.60, 0.33, 37.7),
+        "td3": (0.08, 0.48, 0.82, 0.15, 21.8),
+        "itd3": (0.76, 0.91, 0.94, 0.04, 6.4),
+    },
 }
 
 # Figs 23-24, env1: "all three algorithms fail" from (20, 180); "only improved TD3 succeeds" from (120, 440).
@@ -136,17 +151,37 @@ class Flight:
     def rows(self) -> list[list[float]]:
         """[t, x, y, z, heading_deg, action] per row (heading in degrees, as in the files)."""
         deg = np.degrees(self.heading) % 360.0
-        return [[float(self.t[i]), float(self.x[i]), float(self.y[i]), float(self.z[i]), float(deg[i]),
-                 float(self.action[i])] for i in range(len(self.t))]
+        return [
+            [
+                float(self.t[i]),
+                float(self.x[i]),
+                float(self.y[i]),
+                float(self.z[i]),
+                float(deg[i]),
+                float(self.action[i]),
+            ]
+            for i in range(len(self.t))
+        ]
 
     @classmethod
-    def from_rows(cls, rows, outcome: str, landing_point, landing_error, label: str = "",
-                  heading_unit: str = "rad", **extra) -> "Flight":
+    def from_rows(
+        cls, rows, outcome: str, landing_point, landing_error, label: str = "", heading_unit: str = "rad", **extra
+    ) -> Flight:
         a = np.asarray(rows, dtype=float).reshape(-1, 6)
         heading = np.radians(a[:, 4]) if heading_unit == "deg" else a[:, 4]
-        return cls(a[:, 0], a[:, 1], a[:, 2], a[:, 3], np.mod(heading, 2 * np.pi), a[:, 5], outcome,
-                   (float(landing_point[0]), float(landing_point[1])),
-                   float("nan") if landing_error is None else float(landing_error), label, dict(extra))
+        return cls(
+            a[:, 0],
+            a[:, 1],
+            a[:, 2],
+            a[:, 3],
+            np.mod(heading, 2 * np.pi),
+            a[:, 5],
+            outcome,
+            (float(landing_point[0]), float(landing_point[1])),
+            float("nan") if landing_error is None else float(landing_error),
+            label,
+            dict(extra),
+        )
 
 
 def flights_from_rollout(r: rollout.Rollout, label: str = "") -> list[Flight]:
@@ -159,12 +194,20 @@ def flights_from_rollout(r: rollout.Rollout, label: str = "") -> list[Flight]:
         action = np.full(n + 1, np.nan)
         action[:n] = r.actions[:n, i]
         code = int(r.outcome[i])
-        out.append(Flight(
-            t=s.time[: n + 1, i].astype(float), x=s.x[: n + 1, i].astype(float), y=s.y[: n + 1, i].astype(float),
-            z=s.z[: n + 1, i].astype(float), heading=s.heading[: n + 1, i].astype(float), action=action,
-            outcome=env.OUTCOMES[code], landing_point=(float(r.landing_point[i, 0]), float(r.landing_point[i, 1])),
-            landing_error=float(r.landing_error[i]), label=label,
-        ))
+        out.append(
+            Flight(
+                t=s.time[: n + 1, i].astype(float),
+                x=s.x[: n + 1, i].astype(float),
+                y=s.y[: n + 1, i].astype(float),
+                z=s.z[: n + 1, i].astype(float),
+                heading=s.heading[: n + 1, i].astype(float),
+                action=action,
+                outcome=env.OUTCOMES[code],
+                landing_point=(float(r.landing_point[i, 0]), float(r.landing_point[i, 1])),
+                landing_error=float(r.landing_error[i]),
+                label=label,
+            )
+        )
     return out
 
 
@@ -200,8 +243,10 @@ class FailureCase:
     @property
     def label(self) -> str:
         err = "" if math.isnan(self.landing_error) else f", error {self.landing_error:.1f} m"
-        return (f"{self.kind}: start ({self.start[0]:.0f}, {self.start[1]:.0f}), heading "
-                f"{self.heading_deg:.0f}°, {self.outcome}{err}")
+        return (
+            f"{self.kind}: start ({self.start[0]:.0f}, {self.start[1]:.0f}), heading "
+            f"{self.heading_deg:.0f}°, {self.outcome}{err}"
+        )
 
 
 def find_failure(outcome, landing_error, starts, unavoidable=None) -> FailureCase:

@@ -38,15 +38,21 @@ from typing import Any
 import jax
 import numpy as np
 
-from parafoil_rl.sim import env
-from parafoil_rl.evaluation import rollout
 from parafoil_rl.app.paper_cases import Flight, flights_from_rollout, heading_toward
+from parafoil_rl.evaluation import rollout
 from parafoil_rl.planners.trained import default_planner_name, load_planner
+from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import Scenario, load_scenario
 
 COLUMNS = ("t", "x", "y", "z", "heading", "action")
-UNITS = {"t": "s", "x": "m", "y": "m", "z": "m", "heading": "deg, counter-clockwise from +x, [0, 360)",
-         "action": "normalised turn command in [-1, 1], flown from this row's state (null on the landing row)"}
+UNITS = {
+    "t": "s",
+    "x": "m",
+    "y": "m",
+    "z": "m",
+    "heading": "deg, counter-clockwise from +x, [0, 360)",
+    "action": "normalised turn command in [-1, 1], flown from this row's state (null on the landing row)",
+}
 
 
 def check_start(scenario: Scenario, x: float, y: float, heading_deg: float) -> None:
@@ -70,8 +76,10 @@ def load_for(model: str, scenario: Scenario, any_scenario: bool = False):
         planner = load_planner(model, scenario)
     trained = _trained_on(planner.manifest)
     if trained and trained != scenario.name and not any_scenario:
-        raise ValueError(f"model {model} was trained on scenario '{trained}', not '{scenario.name}' "
-                         f"(pass --any-scenario to fly it anyway)")
+        raise ValueError(
+            f"model {model} was trained on scenario '{trained}', not '{scenario.name}' "
+            f"(pass --any-scenario to fly it anyway)"
+        )
     return planner
 
 
@@ -92,7 +100,7 @@ def plan_policy(planner, scenario: Scenario, start) -> tuple[Flight, dict[str, A
         "cpu_time_s": cpu_s,
         "compile_time_s": compile_s,
         "timed": f"one full-trajectory rollout of the policy ({n} decisions until the end of the flight, "
-                 "batch of 1, jitted), after a JIT warm-up call; compile time reported separately",
+        "batch of 1, jitted), after a JIT warm-up call; compile time reported separately",
     }
     return flight, timing
 
@@ -112,8 +120,9 @@ def plan_ocp(scenario: Scenario, start, guess: str = "geometric", planner=None) 
         f, _ = plan_policy(planner, scenario, start)
         policy_actions = f.action[:-1]
     res = ocp.plan_cli_result(scenario, tuple(float(s) for s in start), guess=guess, policy_actions=policy_actions)
-    flight = Flight.from_rows(res["trajectory"], res["outcome"], res["landing_point"], res["landing_error_m"],
-                              label="ocp", heading_unit="rad")
+    flight = Flight.from_rows(
+        res["trajectory"], res["outcome"], res["landing_point"], res["landing_error_m"], label="ocp", heading_unit="rad"
+    )
     timing = {
         "plan_time_s": float(res["plan_time_s"]),
         "cpu_time_s": res.get("cpu_time_s"),
@@ -124,7 +133,7 @@ def plan_ocp(scenario: Scenario, start, guess: str = "geometric", planner=None) 
         "guess": res.get("guess"),
         "predicted_landing_error_m": res.get("predicted_landing_error_m"),
         "timed": "OCP initial guess + IPOPT solve (symbolic build included on the first plan of a scenario: "
-                 "build_time_s); the plan is then flown in the simulator (not timed)",
+        "build_time_s); the plan is then flown in the simulator (not timed)",
     }
     return flight, timing
 
@@ -133,8 +142,15 @@ def _num(v: float) -> float | None:
     return None if v is None or not math.isfinite(v) else float(v)
 
 
-def result_dict(flight: Flight, scenario: Scenario, model: str, planner_kind: str, heading_deg: float,
-                timing: dict[str, Any], source: str = "") -> dict[str, Any]:
+def result_dict(
+    flight: Flight,
+    scenario: Scenario,
+    model: str,
+    planner_kind: str,
+    heading_deg: float,
+    timing: dict[str, Any],
+    source: str = "",
+) -> dict[str, Any]:
     rows = flight.rows()
     return {
         "scenario": scenario.name,
@@ -191,14 +207,29 @@ def _short(model: str) -> str:
 def configure_cli(p) -> None:
     p.add_argument("--scenario", default="env1", help="scenario name or TOML path (default env1)")
     p.add_argument("--start", nargs=2, type=float, required=True, metavar=("X", "Y"), help="start position (m)")
-    p.add_argument("--heading", type=float, default=None,
-                   help="start heading in degrees, counter-clockwise from the +x axis (default: toward the target)")
-    p.add_argument("--model", help="policy: a shipped name (itd3-env1), a run folder or a policy.npz/json "
-                   "(default: the shipped itd3-SCENARIO)")
-    p.add_argument("--planner", choices=("policy", "ocp"), default="policy",
-                   help="policy: the trained policy (default); ocp: optimal control (CasADi/IPOPT)")
-    p.add_argument("--ocp-guess", choices=("geometric", "policy"), default="geometric",
-                   help="initial guess of the OCP (policy: the --model policy's rollout)")
+    p.add_argument(
+        "--heading",
+        type=float,
+        default=None,
+        help="start heading in degrees, counter-clockwise from the +x axis (default: toward the target)",
+    )
+    p.add_argument(
+        "--model",
+        help="policy: a shipped name (itd3-env1), a run folder or a policy.npz/json "
+        "(default: the shipped itd3-SCENARIO)",
+    )
+    p.add_argument(
+        "--planner",
+        choices=("policy", "ocp"),
+        default="policy",
+        help="policy: the trained policy (default); ocp: optimal control (CasADi/IPOPT)",
+    )
+    p.add_argument(
+        "--ocp-guess",
+        choices=("geometric", "policy"),
+        default="geometric",
+        help="initial guess of the OCP (policy: the --model policy's rollout)",
+    )
     p.add_argument("--any-scenario", action="store_true", help="fly a policy trained on another scenario")
     p.add_argument("--out", default="plan-out", help="output folder (default ./plan-out)")
 
@@ -221,8 +252,9 @@ def run_cli(args) -> int:
     else:
         flight, timing = plan_ocp(scenario, start, args.ocp_guess, planner)
         label, source = "ocp", f"parafoil_rl.planners.ocp (guess: {timing.get('guess')})"
-    result = result_dict(flight, scenario, model if args.planner == "policy" else "ocp", args.planner, heading,
-                         timing, source)
+    result = result_dict(
+        flight, scenario, model if args.planner == "policy" else "ocp", args.planner, heading, timing, source
+    )
     how = "" if args.heading is not None else " (toward the target)"
     title = f"{scenario.name}: start ({x:g}, {y:g}), heading {heading:g}°{how}, planner {label}"
     paths = write_outputs(args.out, flight, result, scenario, title)
@@ -232,7 +264,14 @@ def run_cli(args) -> int:
     print(title)
     print(f"  outcome        {flight.outcome}")
     print(f"  landing point  ({lx:.2f}, {ly:.2f}) m   target ({scenario.target[0]:g}, {scenario.target[1]:g})")
-    print(f"  landing error  {err}" + ("" if flight.landed else f" (did not land; {math.hypot(lx - scenario.target[0], ly - scenario.target[1]):.1f} m from the target where it ended)"))
+    print(
+        f"  landing error  {err}"
+        + (
+            ""
+            if flight.landed
+            else f" (did not land; {math.hypot(lx - scenario.target[0], ly - scenario.target[1]):.1f} m from the target where it ended)"
+        )
+    )
     print(f"  flight time    {flight.t[-1]:.1f} s, {len(flight.t) - 1} decisions")
     pt = timing["plan_time_s"]
     extra = ""

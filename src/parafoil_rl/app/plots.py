@@ -17,8 +17,8 @@ from __future__ import annotations
 import csv
 import math
 import os
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Iterable, Mapping, Sequence
 
 import matplotlib
 
@@ -33,8 +33,12 @@ from parafoil_rl.sim.scenario import Scenario
 
 COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf")
 ALGO_COLORS = {"itd3": "#d62728", "td3": "#1f77b4", "ddpg": "#2ca02c", "ocp": "#9467bd", "guidance": "#7f7f7f"}
-OUTCOME_TEXT = {"landed": "landed", "no_fly_zone": "entered a no-fly zone", "out_of_area": "left the area",
-                "flying": "still flying"}
+OUTCOME_TEXT = {
+    "landed": "landed",
+    "no_fly_zone": "entered a no-fly zone",
+    "out_of_area": "left the area",
+    "flying": "still flying",
+}
 
 
 def _save(fig: Figure, out: str | Path, dpi: int = 110) -> Path:
@@ -60,8 +64,17 @@ def draw_scenario(ax, scenario: Scenario, *, wind_arrow: bool = True) -> None:
     x0, x1, y0, y1 = scenario.area
     ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="k", lw=1.2))
     for i, z in enumerate(scenario.zones):
-        ax.add_patch(Circle((z.x, z.y), z.radius, fc="#f4b6b6", ec="#b22222", lw=1.0, alpha=0.8,
-                            label="no-fly zone" if i == 0 else None))
+        ax.add_patch(
+            Circle(
+                (z.x, z.y),
+                z.radius,
+                fc="#f4b6b6",
+                ec="#b22222",
+                lw=1.0,
+                alpha=0.8,
+                label="no-fly zone" if i == 0 else None,
+            )
+        )
     tx, ty = scenario.target
     ax.plot([tx], [ty], marker="*", ms=14, color="gold", mec="k", ls="none", zorder=5, label="target")
     ax.add_patch(Circle((tx, ty), 10.0, fill=False, ec="goldenrod", ls=":", lw=0.8))
@@ -70,8 +83,15 @@ def draw_scenario(ax, scenario: Scenario, *, wind_arrow: bool = True) -> None:
         ang = math.atan2(wy, wx)
         arrow = np.array([(-1, -0.12), (0.3, -0.12), (0.3, -0.4), (1, 0), (0.3, 0.4), (0.3, 0.12), (-1, 0.12)])
         rot = np.array([[math.cos(ang), -math.sin(ang)], [math.sin(ang), math.cos(ang)]])
-        ax.plot([], [], marker=[tuple(p) for p in arrow @ rot.T], ms=12, color="steelblue", ls="none",
-                label=f"wind ({wx:g}, {wy:g}) m/s")
+        ax.plot(
+            [],
+            [],
+            marker=[tuple(p) for p in arrow @ rot.T],
+            ms=12,
+            color="steelblue",
+            ls="none",
+            label=f"wind ({wx:g}, {wy:g}) m/s",
+        )
     pad = 0.04 * max(x1 - x0, y1 - y0)
     ax.set_xlim(x0 - pad, x1 + pad)
     ax.set_ylim(y0 - pad, y1 + pad)
@@ -92,14 +112,26 @@ def _draw_horizontal(ax, flights: Sequence[Flight], scenario: Scenario, labels: 
         c = _color(i, lab)
         ax.plot(f.x, f.y, color=c, lw=1.4, label=lab)
         lx, ly = f.landing_point
-        ax.plot([lx], [ly], marker="x" if f.landed else "X", ms=9 if f.landed else 11, mew=2,
-                color=c if f.landed else "k", ls="none", zorder=6)
+        ax.plot(
+            [lx],
+            [ly],
+            marker="x" if f.landed else "X",
+            ms=9 if f.landed else 11,
+            mew=2,
+            color=c if f.landed else "k",
+            ls="none",
+            zorder=6,
+        )
     f0 = flights[0]
     ax.plot([f0.x[0]], [f0.y[0]], marker="o", ms=7, color="k", ls="none", zorder=6, label="start")
     # An arrow for the start heading, 30 m long.
     h = f0.heading[0]
-    ax.annotate("", xy=(f0.x[0] + 30 * math.cos(h), f0.y[0] + 30 * math.sin(h)), xytext=(f0.x[0], f0.y[0]),
-                arrowprops=dict(arrowstyle="->", color="k", lw=1.2))
+    ax.annotate(
+        "",
+        xy=(f0.x[0] + 30 * math.cos(h), f0.y[0] + 30 * math.sin(h)),
+        xytext=(f0.x[0], f0.y[0]),
+        arrowprops=dict(arrowstyle="->", color="k", lw=1.2),
+    )
     ax.plot([], [], marker="x", color="gray", ls="none", mew=2, label="landing point")
     if any(not f.landed for f in flights):
         ax.plot([], [], marker="X", color="k", ls="none", ms=9, label="crash point")
@@ -113,8 +145,14 @@ def _yaw_deg(f: Flight) -> tuple[np.ndarray, np.ndarray]:
     return np.insert(out, jumps + 1, np.nan), np.insert(np.asarray(f.t, float), jumps + 1, np.nan)
 
 
-def plot_case(flights: Flight | Sequence[Flight], scenario: Scenario, out: str | Path, *, title: str = "",
-              labels: Sequence[str] | None = None) -> Path:
+def plot_case(
+    flights: Flight | Sequence[Flight],
+    scenario: Scenario,
+    out: str | Path,
+    *,
+    title: str = "",
+    labels: Sequence[str] | None = None,
+) -> Path:
     """The four-panel case figure (Figs 10-17), or with several flights the comparison (Figs 18-22)."""
     flights = [flights] if isinstance(flights, Flight) else list(flights)
     if not flights:
@@ -131,16 +169,22 @@ def plot_case(flights: Flight | Sequence[Flight], scenario: Scenario, out: str |
     theta = np.linspace(0, 2 * np.pi, 60)
     for z in scenario.zones:  # the zones as cylinders' outlines, top and bottom
         for hz in (0.0, scenario.altitude):
-            ax3.plot(z.x + z.radius * np.cos(theta), z.y + z.radius * np.sin(theta), hz, color="#b22222", lw=0.6,
-                     alpha=0.6)
+            ax3.plot(
+                z.x + z.radius * np.cos(theta), z.y + z.radius * np.sin(theta), hz, color="#b22222", lw=0.6, alpha=0.6
+            )
     for i, (f, lab) in enumerate(zip(flights, labels)):
         ax3.plot(f.x, f.y, f.z, color=_color(i, lab), lw=1.3)
         ax3.plot(f.x, f.y, 0 * f.z, color=_color(i, lab), lw=0.5, alpha=0.3)
-        ax3.scatter([f.landing_point[0]], [f.landing_point[1]], [f.z[-1]], color=_color(i, lab) if f.landed else "k",
-                    marker="x" if f.landed else "X", s=30 if f.landed else 50)
+        ax3.scatter(
+            [f.landing_point[0]],
+            [f.landing_point[1]],
+            [f.z[-1]],
+            color=_color(i, lab) if f.landed else "k",
+            marker="x" if f.landed else "X",
+            s=30 if f.landed else 50,
+        )
     ax3.scatter([flights[0].x[0]], [flights[0].y[0]], [flights[0].z[0]], color="k", s=20)
-    ax3.scatter([scenario.target[0]], [scenario.target[1]], [0.0], marker="*", s=120, color="gold",
-                edgecolors="k")
+    ax3.scatter([scenario.target[0]], [scenario.target[1]], [0.0], marker="*", s=120, color="gold", edgecolors="k")
     ax3.set_xlim(x0, x1)
     ax3.set_ylim(y0, y1)
     ax3.set_zlim(0, scenario.altitude)
@@ -154,8 +198,14 @@ def plot_case(flights: Flight | Sequence[Flight], scenario: Scenario, out: str |
     for i, (f, lab) in enumerate(zip(flights, labels)):
         n = len(f.t) - 1  # the action of row k is held over [t_k, t_{k+1}]
         if n > 0:
-            axu.step(f.t[: n + 1], np.append(f.action[:n], f.action[n - 1]), where="post", color=_color(i, lab),
-                     lw=1.1, label=lab)
+            axu.step(
+                f.t[: n + 1],
+                np.append(f.action[:n], f.action[n - 1]),
+                where="post",
+                color=_color(i, lab),
+                lw=1.1,
+                label=lab,
+            )
     axu.axhline(0.0, color="gray", lw=0.6)
     axu.set_ylim(-1.1, 1.1)
     axu.set_xlabel("time (s)")
@@ -179,8 +229,14 @@ def plot_case(flights: Flight | Sequence[Flight], scenario: Scenario, out: str |
     return _save(fig, out)
 
 
-def plot_paths(flights: Sequence[Flight], scenario: Scenario, out: str | Path, *, title: str = "",
-               labels: Sequence[str] | None = None) -> Path:
+def plot_paths(
+    flights: Sequence[Flight],
+    scenario: Scenario,
+    out: str | Path,
+    *,
+    title: str = "",
+    labels: Sequence[str] | None = None,
+) -> Path:
     """Several flights (different starts) on one horizontal map, each with its start and landing point."""
     labels = list(labels) if labels is not None else [f.label for f in flights]
     fig = Figure(figsize=(6.5, 6.5))
@@ -190,8 +246,15 @@ def plot_paths(flights: Sequence[Flight], scenario: Scenario, out: str | Path, *
         c = COLORS[i % len(COLORS)]
         ax.plot(f.x, f.y, color=c, lw=1.2, label=f"{lab} ({_outcome_text(f)})")
         ax.plot([f.x[0]], [f.y[0]], marker="o", ms=5, color=c, ls="none")
-        ax.plot([f.landing_point[0]], [f.landing_point[1]], marker="x" if f.landed else "X", ms=8, mew=2,
-                color=c if f.landed else "k", ls="none")
+        ax.plot(
+            [f.landing_point[0]],
+            [f.landing_point[1]],
+            marker="x" if f.landed else "X",
+            ms=8,
+            mew=2,
+            color=c if f.landed else "k",
+            ls="none",
+        )
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), framealpha=0.9)
     ax.set_title(title, fontsize=10)
     return _save(fig, out)
@@ -213,9 +276,38 @@ def plot_training_starts(starts_xy, scenario: Scenario, out: str | Path, *, titl
 # Fig. 9: reward curves over seeds
 
 # Two-sided 95% Student t quantiles for 1..30 degrees of freedom (then 1.96).
-_T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
-        2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048,
-        2.045, 2.042)
+_T95 = (
+    12.706,
+    4.303,
+    3.182,
+    2.776,
+    2.571,
+    2.447,
+    2.365,
+    2.306,
+    2.262,
+    2.228,
+    2.201,
+    2.179,
+    2.160,
+    2.145,
+    2.131,
+    2.120,
+    2.110,
+    2.101,
+    2.093,
+    2.086,
+    2.080,
+    2.074,
+    2.069,
+    2.064,
+    2.060,
+    2.056,
+    2.052,
+    2.048,
+    2.045,
+    2.042,
+)
 
 
 def t95(dof: int) -> float:
@@ -268,8 +360,9 @@ def reward_bands(curves: Sequence[np.ndarray], window: int = 50, band: str = "ci
     return np.arange(1, n + 1), mean, lo, hi
 
 
-def plot_reward_curves(runs: Mapping[str, Iterable[str | Path]], out: str | Path, *, window: int = 50,
-                       band: str = "ci95", title: str = "") -> Path:
+def plot_reward_curves(
+    runs: Mapping[str, Iterable[str | Path]], out: str | Path, *, window: int = 50, band: str = "ci95", title: str = ""
+) -> Path:
     """Fig. 9: for each algorithm (key) its run folders (one per seed) -> mean smoothed return
     with a band: the 95% CI of the mean over seeds (Student t) or the min-max over seeds."""
     fig = Figure(figsize=(7.5, 4.5))

@@ -27,10 +27,10 @@ from typing import Any
 
 import numpy as np
 
+from parafoil_rl.app.paper_cases import PAPER_TABLES
+from parafoil_rl.evaluation import metrics
 from parafoil_rl.learn import agents
 from parafoil_rl.sim import env
-from parafoil_rl.evaluation import metrics
-from parafoil_rl.app.paper_cases import PAPER_TABLES
 from parafoil_rl.sim.scenario import load_scenario
 
 VALIDATION_SEED, VALIDATION_TESTS = 7, 500
@@ -51,16 +51,34 @@ def plan_groups(quick: bool) -> list[Group]:
     n5, n3 = ((0, 1), (0,)) if quick else ((0, 1, 2, 3, 4), (0, 1, 2))
     groups = []
     for sc in ("env1", "env2"):
-        groups += [Group(f"itd3-{sc}", "itd3", sc, n5, label="ITD3"),
-                   Group(f"td3-{sc}", "td3", sc, n5, label="TD3"),
-                   Group(f"ddpg-{sc}", "ddpg", sc, n3, label="DDPG")]
+        groups += [
+            Group(f"itd3-{sc}", "itd3", sc, n5, label="ITD3"),
+            Group(f"td3-{sc}", "td3", sc, n5, label="TD3"),
+            Group(f"ddpg-{sc}", "ddpg", sc, n3, label="DDPG"),
+        ]
     abl_seeds = (0,) if quick else (0, 1, 2)
-    for std in ((0.4, 2.0) if quick else (0.4, 1.0, 2.0)):
-        groups.append(Group(f"td3-std{std:g}-env1", "td3", "env1", abl_seeds, {"exploration_std": std},
-                            label=f"TD3, fixed std {std:g}"))
+    for std in (0.4, 2.0) if quick else (0.4, 1.0, 2.0):
+        groups.append(
+            Group(
+                f"td3-std{std:g}-env1",
+                "td3",
+                "env1",
+                abl_seeds,
+                {"exploration_std": std},
+                label=f"TD3, fixed std {std:g}",
+            )
+        )
     if not quick:  # separates the eq. 12 rule from the decay that ITD3 adds on top of it
-        groups.append(Group("itd3-nodecay-env1", "itd3", "env1", abl_seeds, {"noise_final_scale": 1.0},
-                            label="ITD3, eq. 12 without decay"))
+        groups.append(
+            Group(
+                "itd3-nodecay-env1",
+                "itd3",
+                "env1",
+                abl_seeds,
+                {"noise_final_scale": 1.0},
+                label="ITD3, eq. 12 without decay",
+            )
+        )
     return groups
 
 
@@ -76,12 +94,14 @@ def _check_same_config(run_dir: Path, wanted: agents.AgentConfig) -> None:
     diff = {k: (saved.get(k), v) for k, v in wanted.to_dict().items() if saved.get(k) != v}
     if diff:
         shown = ", ".join(f"{k}: ran {a!r}, wanted {b!r}" for k, (a, b) in list(diff.items())[:4])
-        raise ValueError(f"{run_dir} was trained with another configuration ({shown}); "
-                         f"use another --runs folder or remove it")
+        raise ValueError(
+            f"{run_dir} was trained with another configuration ({shown}); use another --runs folder or remove it"
+        )
 
 
-def train_all(groups: list[Group], runs: Path, episodes: int | None, workers: int, extra: dict[str, Any],
-              progress: bool = True) -> None:
+def train_all(
+    groups: list[Group], runs: Path, episodes: int | None, workers: int, extra: dict[str, Any], progress: bool = True
+) -> None:
     """Every unfinished seed of every group in one pool, so no core idles between groups.
     Finished seeds are skipped; interrupted ones resume from their last checkpoint."""
     from parafoil_rl.app.train import run_jobs, seed_job
@@ -113,15 +133,22 @@ def _evaluate_group(g: Group, runs: Path, tests: int) -> dict[str, Any]:
     val = evaluate(models, scenario, min(VALIDATION_TESTS, tests), VALIDATION_SEED)
     # Best seed on the validation starts: LR10 minus twice the avoidable crash rate (an avoidable
     # crash counts as two misses), then the lower mean error. Never chosen on the test starts.
-    score = [(m["lr10"] - 2.0 * m["avoidable_crash_rate"], -np.nan_to_num(m["mean_landing_error_m"], nan=1e9))
-             for m in val["per_model"]]
+    score = [
+        (m["lr10"] - 2.0 * m["avoidable_crash_rate"], -np.nan_to_num(m["mean_landing_error_m"], nan=1e9))
+        for m in val["per_model"]
+    ]
     best = max(range(len(models)), key=lambda i: score[i])
     result["run_dirs"] = models
     result["best_seed"] = g.seeds[best]
     result["best_model"] = models[best]
     result["validation"] = {"seed": VALIDATION_SEED, "tests": val["tests"], "per_model": val["per_model"]}
-    result["group"] = {"name": g.name, "algo": g.algo, "seeds": list(g.seeds), "overrides": g.overrides,
-                       "label": g.label}
+    result["group"] = {
+        "name": g.name,
+        "algo": g.algo,
+        "seeds": list(g.seeds),
+        "overrides": g.overrides,
+        "label": g.label,
+    }
     return result
 
 
@@ -156,8 +183,9 @@ def _cell(agg: dict, key: str, percent: bool) -> str:
     return metrics._fmt(agg[key], percent)
 
 
-def write_results(out: Path, results: dict[str, dict], groups: list[Group], runs: Path, quick: bool,
-                  command: str, commit: str) -> Path:
+def write_results(
+    out: Path, results: dict[str, dict], groups: list[Group], runs: Path, quick: bool, command: str, commit: str
+) -> Path:
     lines = [
         "# Results" + (" (quick pipeline check: NOT the paper budget)" if quick else ""),
         "",
@@ -171,9 +199,12 @@ def write_results(out: Path, results: dict[str, dict], groups: list[Group], runs
     for sc, table in (("env1", "Table 3"), ("env2", "Table 4")):
         if not any(f"{a}-{sc}" in results for a in ("ddpg", "td3", "itd3")):
             continue
-        lines += [f"## {table}: {sc}", "",
-                  "| algorithm | seeds | LR10 | LR20 | LR50 | crash (avoidable / unavoidable) | mean error | paper LR10 / LR20 / LR50 / crash / error |",
-                  "|---|---|---|---|---|---|---|---|"]
+        lines += [
+            f"## {table}: {sc}",
+            "",
+            "| algorithm | seeds | LR10 | LR20 | LR50 | crash (avoidable / unavoidable) | mean error | paper LR10 / LR20 / LR50 / crash / error |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
         for algo in ("ddpg", "td3", "itd3"):
             r = results.get(f"{algo}-{sc}")
             if r is None:
@@ -184,7 +215,8 @@ def write_results(out: Path, results: dict[str, dict], groups: list[Group], runs
             lines.append(
                 f"| {algo.upper()} | {len(r['models'])} | {_cell(agg, 'lr10', True)} | {_cell(agg, 'lr20', True)} | "
                 f"{_cell(agg, 'lr50', True)} | {crash} | {_cell(agg, 'mean_landing_error_m', False)} | "
-                f"{p[0]:.0%} / {p[1]:.0%} / {p[2]:.0%} / {p[3]:.0%} / {p[4]} m |")
+                f"{p[0]:.0%} / {p[1]:.0%} / {p[2]:.0%} / {p[3]:.0%} / {p[4]} m |"
+            )
         lines.append("")
         lines.append("Per seed (LR10, mean error, avoidable crash):")
         lines.append("")
@@ -192,31 +224,47 @@ def write_results(out: Path, results: dict[str, dict], groups: list[Group], runs
             r = results.get(f"{algo}-{sc}")
             if r is None:
                 continue
-            per = "; ".join(f"seed {s}: {m['lr10']:.1%}, {metrics._fmt(m['mean_landing_error_m'], False)}, "
-                            f"{m['avoidable_crash_rate']:.1%}"
-                            for s, m in zip(r["group"]["seeds"], r["per_model"]))
+            per = "; ".join(
+                f"seed {s}: {m['lr10']:.1%}, {metrics._fmt(m['mean_landing_error_m'], False)}, "
+                f"{m['avoidable_crash_rate']:.1%}"
+                for s, m in zip(r["group"]["seeds"], r["per_model"])
+            )
             lines.append(f"- {algo.upper()}: {per}")
         lines.append("")
     abl = [g for g in groups if g.name.startswith("td3-std") or g.name == "itd3-nodecay-env1"]
     if abl:
-        lines += ["## Ablation: fixed exploration std against ITD3's reward-set std (env1)", "",
-                  "| exploration | seeds | LR10 | LR20 | LR50 | crash (avoidable / unavoidable) | mean error |",
-                  "|---|---|---|---|---|---|---|"]
-        rows = [("TD3, fixed std 0.1", "td3-env1")] + [(g.label, g.name) for g in abl] + [("ITD3 (eq. 12 + decay)", "itd3-env1")]
+        lines += [
+            "## Ablation: fixed exploration std against ITD3's reward-set std (env1)",
+            "",
+            "| exploration | seeds | LR10 | LR20 | LR50 | crash (avoidable / unavoidable) | mean error |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        rows = (
+            [("TD3, fixed std 0.1", "td3-env1")]
+            + [(g.label, g.name) for g in abl]
+            + [("ITD3 (eq. 12 + decay)", "itd3-env1")]
+        )
         for label, name in rows:
             r = results.get(name)
             if r is None:
                 continue
             agg = r["aggregate"]
             crash = f"{_cell(agg, 'crash_rate', True)} ({_cell(agg, 'avoidable_crash_rate', True)} / {_cell(agg, 'unavoidable_crash_rate', True)})"
-            lines.append(f"| {label} | {len(r['models'])} | {_cell(agg, 'lr10', True)} | {_cell(agg, 'lr20', True)} | "
-                         f"{_cell(agg, 'lr50', True)} | {crash} | {_cell(agg, 'mean_landing_error_m', False)} |")
+            lines.append(
+                f"| {label} | {len(r['models'])} | {_cell(agg, 'lr10', True)} | {_cell(agg, 'lr20', True)} | "
+                f"{_cell(agg, 'lr50', True)} | {crash} | {_cell(agg, 'mean_landing_error_m', False)} |"
+            )
         lines.append("")
     lines += table5_lines(results)
     figs = sorted((out / "figures").glob("*.png")) if (out / "figures").is_dir() else []
     if figs:
-        lines += ["## Figures", "", "Generated by this command into `figures/` (case starts: heading toward the target,",
-                  "rounded to a whole degree; the paper gives no headings).", ""]
+        lines += [
+            "## Figures",
+            "",
+            "Generated by this command into `figures/` (case starts: heading toward the target,",
+            "rounded to a whole degree; the paper gives no headings).",
+            "",
+        ]
         lines += [f"- [{f.stem}](figures/{f.name})" for f in figs]
         lines.append("")
     path = out / "results.md"
@@ -229,15 +277,23 @@ def table5_lines(results: dict[str, dict]) -> list[str]:
     from parafoil_rl.app import paper_cases
     from parafoil_rl.planners.trained import load_planner
 
-    lines = ["## Table 5: the paper's case starts (best seed of each algorithm)", "",
-             f"Heading rule: {paper_cases.HEADING_RULE}. Landing error in m; 'crash' where the flight crashed.", "",
-             "| scenario | start | heading | DDPG | TD3 | ITD3 |", "|---|---|---|---|---|---|"]
+    lines = [
+        "## Table 5: the paper's case starts (best seed of each algorithm)",
+        "",
+        f"Heading rule: {paper_cases.HEADING_RULE}. Landing error in m; 'crash' where the flight crashed.",
+        "",
+        "| scenario | start | heading | DDPG | TD3 | ITD3 |",
+        "|---|---|---|---|---|---|",
+    ]
     any_row = False
     for sc in ("env1", "env2"):
         scenario = load_scenario(sc)
         params = env.make_params(scenario)
-        planners = {a: load_planner(results[f"{a}-{sc}"]["best_model"], scenario)
-                    for a in ("ddpg", "td3", "itd3") if f"{a}-{sc}" in results}
+        planners = {
+            a: load_planner(results[f"{a}-{sc}"]["best_model"], scenario)
+            for a in ("ddpg", "td3", "itd3")
+            if f"{a}-{sc}" in results
+        }
         if not planners:
             continue
         for case in paper_cases.paper_cases(scenario, "table5"):
@@ -256,8 +312,7 @@ def table5_lines(results: dict[str, dict]) -> list[str]:
 
 def make_figures(out: Path, results: dict[str, dict], runs: Path) -> list[Path]:
     """Figs 8-24 from the runs and the best seed of each group."""
-    from parafoil_rl.app import paper_cases
-    from parafoil_rl.app import plots
+    from parafoil_rl.app import paper_cases, plots
     from parafoil_rl.planners.trained import load_planner
 
     fig_dir = out / "figures"
@@ -270,34 +325,67 @@ def make_figures(out: Path, results: dict[str, dict], runs: Path) -> list[Path]:
         if f"itd3-{sc}" in results:
             best = Path(results[f"itd3-{sc}"]["best_model"])
             rows = np.genfromtxt(best / "episodes.csv", delimiter=",", names=True)
-            made.append(plots.plot_training_starts(np.stack([rows["start_x"], rows["start_y"]], -1), scenario,
-                                               fig_dir / f"fig08-training-starts-{sc}.png",
-                                               title=f"{sc}: starts of {len(rows)} training episodes (ITD3 seed {results[f'itd3-{sc}']['best_seed']})"))
+            made.append(
+                plots.plot_training_starts(
+                    np.stack([rows["start_x"], rows["start_y"]], -1),
+                    scenario,
+                    fig_dir / f"fig08-training-starts-{sc}.png",
+                    title=f"{sc}: starts of {len(rows)} training episodes (ITD3 seed {results[f'itd3-{sc}']['best_seed']})",
+                )
+            )
         # Fig. 9: reward curves over seeds.
-        curves = {r["group"]["label"]: r["run_dirs"] for k, r in results.items()
-                  if k in (f"ddpg-{sc}", f"td3-{sc}", f"itd3-{sc}")}
+        curves = {
+            r["group"]["label"]: r["run_dirs"]
+            for k, r in results.items()
+            if k in (f"ddpg-{sc}", f"td3-{sc}", f"itd3-{sc}")
+        }
         if curves:
-            made.append(plots.plot_reward_curves(curves, fig_dir / f"fig09-reward-{sc}.png",
-                                             title=f"{sc}: mean episode return over seeds (band: 95% CI)"))
-        planners = {algo: load_planner(results[f"{algo}-{sc}"]["best_model"], scenario)
-                    for algo in ("ddpg", "td3", "itd3") if f"{algo}-{sc}" in results}
+            made.append(
+                plots.plot_reward_curves(
+                    curves,
+                    fig_dir / f"fig09-reward-{sc}.png",
+                    title=f"{sc}: mean episode return over seeds (band: 95% CI)",
+                )
+            )
+        planners = {
+            algo: load_planner(results[f"{algo}-{sc}"]["best_model"], scenario)
+            for algo in ("ddpg", "td3", "itd3")
+            if f"{algo}-{sc}" in results
+        }
         if "itd3" in planners:
             for case in paper_cases.paper_cases(scenario, "figures"):
                 flight = paper_cases.fly_cases(planners["itd3"], params, [case], label="ITD3")[0]
                 tag = case.source.replace(". ", "").lower()
-                made.append(plots.plot_case(flight, scenario, fig_dir / f"{tag}-itd3-{sc}.png",
-                                        title=f"ITD3, {sc}, {case.label}"))
+                made.append(
+                    plots.plot_case(
+                        flight, scenario, fig_dir / f"{tag}-itd3-{sc}.png", title=f"ITD3, {sc}, {case.label}"
+                    )
+                )
         if not planners:
             continue
         for i, case in enumerate(paper_cases.paper_cases(scenario, "table5")):
             flights = [paper_cases.fly_cases(p, params, [case], label=a.upper())[0] for a, p in planners.items()]
-            made.append(plots.plot_case(flights, scenario, fig_dir / f"table5-case{i + 1}-{sc}.png",
-                                    title=f"{sc}, {case.label}", labels=[a.upper() for a in planners]))
+            made.append(
+                plots.plot_case(
+                    flights,
+                    scenario,
+                    fig_dir / f"table5-case{i + 1}-{sc}.png",
+                    title=f"{sc}, {case.label}",
+                    labels=[a.upper() for a in planners],
+                )
+            )
         for case in paper_cases.paper_cases(scenario, "failures"):  # Figs 23-24: the paper's own failure starts
             flights = [paper_cases.fly_cases(p, params, [case], label=a.upper())[0] for a, p in planners.items()]
             tag = case.source.replace(". ", "").lower()
-            made.append(plots.plot_case(flights, scenario, fig_dir / f"{tag}-{sc}.png",
-                                    title=f"{sc}, {case.label}", labels=[a.upper() for a in planners]))
+            made.append(
+                plots.plot_case(
+                    flights,
+                    scenario,
+                    fig_dir / f"{tag}-{sc}.png",
+                    title=f"{sc}, {case.label}",
+                    labels=[a.upper() for a in planners],
+                )
+            )
         if "itd3" in planners:  # and a failure of ITD3 among the test starts
             from parafoil_rl.evaluation import rollout
             from parafoil_rl.evaluation.evaluate import test_starts
@@ -306,12 +394,21 @@ def make_figures(out: Path, results: dict[str, dict], runs: Path) -> list[Path]:
             best = planners["itd3"]
             starts = test_starts(params, 1000, TEST_SEED)
             r = rollout.fly(best.apply, best.params, params, starts)
-            fail = paper_cases.find_failure(np.asarray(r.outcome), np.asarray(r.landing_error), starts,
-                                  unavoidable(starts, params))
+            fail = paper_cases.find_failure(
+                np.asarray(r.outcome), np.asarray(r.landing_error), starts, unavoidable(starts, params)
+            )
             if fail.index >= 0:
-                flight = paper_cases.fly_starts(best.apply, best.params, params, np.asarray([fail.start]), label="ITD3")[0]
-                made.append(plots.plot_case(flight, scenario, fig_dir / f"failure-itd3-{sc}.png",
-                                        title=f"ITD3 failure case, {sc}: {fail.label}"))
+                flight = paper_cases.fly_starts(
+                    best.apply, best.params, params, np.asarray([fail.start]), label="ITD3"
+                )[0]
+                made.append(
+                    plots.plot_case(
+                        flight,
+                        scenario,
+                        fig_dir / f"failure-itd3-{sc}.png",
+                        title=f"ITD3 failure case, {sc}: {fail.label}",
+                    )
+                )
     return made
 
 
@@ -329,14 +426,19 @@ def ship(results: dict[str, dict], dest_root: Path, command: str, commit: str) -
         dest.mkdir(parents=True, exist_ok=True)
         planner = load_planner(src)
         manifest = {k: v for k, v in planner.manifest.items() if k not in ("arrays", "sha256")}
-        manifest.update({
-            "shipped_name": name, "command": command, "commit": commit,
-            "trained_by": f"parafoil-rl train --algo {r['group']['algo']} --scenario {name.split('-')[-1]} "
-                          f"--seed {r['best_seed']}" + "".join(f" --set {k}={v}" for k, v in r["group"]["overrides"].items()),
-            "selected_on": f"validation starts seed {VALIDATION_SEED}, {r['validation']['tests']} tests",
-            "metrics": {k: r["per_model"][r["group"]["seeds"].index(r["best_seed"])][k] for k in metrics.METRICS},
-            "metrics_tests": r["tests"], "metrics_seed": TEST_SEED,
-        })
+        manifest.update(
+            {
+                "shipped_name": name,
+                "command": command,
+                "commit": commit,
+                "trained_by": f"parafoil-rl train --algo {r['group']['algo']} --scenario {name.split('-')[-1]} "
+                f"--seed {r['best_seed']}" + "".join(f" --set {k}={v}" for k, v in r["group"]["overrides"].items()),
+                "selected_on": f"validation starts seed {VALIDATION_SEED}, {r['validation']['tests']} tests",
+                "metrics": {k: r["per_model"][r["group"]["seeds"].index(r["best_seed"])][k] for k in metrics.METRICS},
+                "metrics_tests": r["tests"],
+                "metrics_seed": TEST_SEED,
+            }
+        )
         manifest["check_case"] = _check_case(src, name.split("-")[-1])
         ckpt.save(dest / "policy", planner.params, manifest)
         shipped.append(name)
@@ -356,8 +458,13 @@ def _check_case(policy_stem: Path, scenario_name: str) -> dict[str, Any]:
     if not landed:
         return {}
     err, case = min(landed, key=lambda t: t[0])
-    return {"source": case.source, "start": [case.x, case.y], "heading_deg": case.heading_deg,
-            "outcome": "landed", "landing_error_m": float(err)}
+    return {
+        "source": case.source,
+        "start": [case.x, case.y],
+        "heading_deg": case.heading_deg,
+        "outcome": "landed",
+        "landing_error_m": float(err),
+    }
 
 
 def configure_cli(p) -> None:
@@ -368,8 +475,14 @@ def configure_cli(p) -> None:
     p.add_argument("--episodes", type=int, default=None, help="override the training budget of every group")
     p.add_argument("--workers", type=int, default=None, help="parallel training processes (default: cores)")
     p.add_argument("--only", nargs="+", metavar="GROUP", help="only these groups (e.g. itd3-env1 td3-std0.4-env1)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="config override applied to every group (recorded in the results)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="config override applied to every group (recorded in the results)",
+    )
     p.add_argument("--skip-train", action="store_true", help="evaluate and plot existing runs only")
     p.add_argument("--ship", metavar="DIR", help="also copy the best seed of each group into DIR/NAME/policy.*")
 

@@ -17,9 +17,10 @@ from parafoil_rl.planners.guidance import guidance_policy
 from parafoil_rl.sim import env
 
 
-
 def configure_cli(parser) -> None:
-    parser.add_argument("--scenario", default="env1", help="env1, env2 or a path to a scenario TOML file (default env1)")
+    parser.add_argument(
+        "--scenario", default="env1", help="env1, env2 or a path to a scenario TOML file (default env1)"
+    )
     parser.add_argument("--starts", type=int, default=4, help="number of random starts (default 4)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random starts (default 0)")
     parser.add_argument("--out", default="out/simulate", help="folder for the plot (default out/simulate)")
@@ -55,7 +56,7 @@ def plot(scenario, starts, roll, path: Path, title: str = "") -> Path:
     n_alive = roll.alive.sum(axis=0)
     for i in range(starts.shape[0]):
         k = int(n_alive[i]) + 1
-        line, = ax.plot(xs[:k, i], ys[:k, i], lw=1.2)
+        (line,) = ax.plot(xs[:k, i], ys[:k, i], lw=1.2)
         ax.plot(starts[i, 0], starts[i, 1], "o", color=line.get_color(), ms=4)
         marker = "x" if roll.outcome[i] != env.LANDED else "s"
         ax.plot(xs[k - 1, i], ys[k - 1, i], marker, color=line.get_color(), ms=6)
@@ -81,9 +82,11 @@ def run_cli(args) -> int:
     print(f"{'#':>3} {'x0':>7} {'y0':>7} {'heading':>8}  {'outcome':<12} {'error (m)':>9}  start")
     for i in range(starts.shape[0]):
         err = roll.landing_error[i]
-        print(f"{i:>3} {starts[i, 0]:7.1f} {starts[i, 1]:7.1f} {math.degrees(starts[i, 2]):7.1f}°  "
-              f"{env.OUTCOMES[int(roll.outcome[i])]:<12} {f'{err:.1f}' if np.isfinite(err) else '-':>9}  "
-              f"{'unavoidable' if labels[i] else 'avoidable'}")
+        print(
+            f"{i:>3} {starts[i, 0]:7.1f} {starts[i, 1]:7.1f} {math.degrees(starts[i, 2]):7.1f}°  "
+            f"{env.OUTCOMES[int(roll.outcome[i])]:<12} {f'{err:.1f}' if np.isfinite(err) else '-':>9}  "
+            f"{'unavoidable' if labels[i] else 'avoidable'}"
+        )
     path = plot(scenario, starts, roll, out / f"simulate_{scenario.name}_seed{args.seed}.png")
     print(f"plot: {path}")
     return 0

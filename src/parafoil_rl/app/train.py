@@ -24,18 +24,26 @@ from parafoil_rl.sim.scenario import Scenario, load_scenario
 
 ONE_THREAD_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false"  # XLA CPU: run each op on one thread
 
+
 def configure_cli(p) -> None:
     p.add_argument("--algo", choices=agents.ALGOS, default="itd3", help="learner configuration (default itd3)")
     p.add_argument("--scenario", default="env1", help="scenario name (env1, env2) or TOML path (default env1)")
     p.add_argument("--episodes", type=int, help="training episodes (default: the config's, 3000 = paper)")
     p.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
-    p.add_argument("--seeds", type=int, nargs="+", help="train several seeds, in parallel processes; "
-                   "each goes to OUT/seed_N")
+    p.add_argument(
+        "--seeds", type=int, nargs="+", help="train several seeds, in parallel processes; each goes to OUT/seed_N"
+    )
     p.add_argument("--workers", type=int, default=None, help="parallel processes for --seeds (default: cores)")
     p.add_argument("--config", help="a training config TOML to start from instead of configs/ALGO.toml")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config value, e.g. --set noise_final_scale=0.05 --set hidden=[128,128] "
-                        "(repeatable; values are TOML)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config value, e.g. --set noise_final_scale=0.05 --set hidden=[128,128] "
+        "(repeatable; values are TOML)",
+    )
     p.add_argument("--out", help="run folder (default runs/ALGO-SCENARIO-seedN)")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its last checkpoint")
     p.add_argument("--checkpoint-every", type=int, default=500, help="episodes between checkpoints (default 500)")
@@ -75,8 +83,15 @@ def run_cli(args) -> int:
         except (json.JSONDecodeError, KeyError, TypeError) as exc:
             raise ValueError(f"--resume {run_dir}: {cfg_file} is not a run config ({exc!r})") from None
         scenario = load_scenario(source) if Path(source).is_file() else load_scenario(name)
-        summary = train(config, scenario, run_dir, resume=True, checkpoint_every=args.checkpoint_every,
-                        progress=not args.no_progress, command=command)
+        summary = train(
+            config,
+            scenario,
+            run_dir,
+            resume=True,
+            checkpoint_every=args.checkpoint_every,
+            progress=not args.no_progress,
+            command=command,
+        )
         print(json.dumps(summary))
         return 0
 
@@ -95,10 +110,13 @@ def run_cli(args) -> int:
     out = Path(args.out or f"runs/{config.algo}-{scenario.name}-seed{config.seed}")
     if (out / "checkpoint" / "state.json").exists():
         raise ValueError(f"{out} already holds a run; use --resume {out} or another --out")
-    summary = train(config, scenario, out, checkpoint_every=args.checkpoint_every,
-                    progress=not args.no_progress, command=command)
-    print(f"trained {config.algo} on {scenario.name}, seed {config.seed}: {summary['episodes']} episodes, "
-          f"{summary['steps']} steps in {summary['wall_s']:.0f} s ({summary['steps_per_s']:,.0f} steps/s) -> {out}")
+    summary = train(
+        config, scenario, out, checkpoint_every=args.checkpoint_every, progress=not args.no_progress, command=command
+    )
+    print(
+        f"trained {config.algo} on {scenario.name}, seed {config.seed}: {summary['episodes']} episodes, "
+        f"{summary['steps']} steps in {summary['wall_s']:.0f} s ({summary['steps_per_s']:,.0f} steps/s) -> {out}"
+    )
     return 0
 
 
@@ -111,15 +129,40 @@ class Job(NamedTuple):
     episodes: int
 
 
-def seed_job(algo: str, scenario: Scenario, seed: int, run_dir: Path, episodes: int, overrides: list[str],
-             config: str | None = None, checkpoint_every: int = 500) -> Job:
+def seed_job(
+    algo: str,
+    scenario: Scenario,
+    seed: int,
+    run_dir: Path,
+    episodes: int,
+    overrides: list[str],
+    config: str | None = None,
+    checkpoint_every: int = 500,
+) -> Job:
     """The job that trains (or, if `run_dir` holds a checkpoint, resumes) one seed."""
-    base = [sys.executable, "-m", "parafoil_rl.app.cli", "train", "--no-progress",
-            "--checkpoint-every", str(checkpoint_every)]
+    base = [
+        sys.executable,
+        "-m",
+        "parafoil_rl.app.cli",
+        "train",
+        "--no-progress",
+        "--checkpoint-every",
+        str(checkpoint_every),
+    ]
     if (run_dir / "checkpoint" / "state.json").exists():
         return Job(f"{run_dir} (resume)", base + ["--resume", str(run_dir)], run_dir, episodes)
-    cmd = base + ["--algo", algo, "--scenario", scenario.source if Path(scenario.source).is_file() else scenario.name,
-                  "--seed", str(seed), "--out", str(run_dir), "--episodes", str(episodes)]
+    cmd = base + [
+        "--algo",
+        algo,
+        "--scenario",
+        scenario.source if Path(scenario.source).is_file() else scenario.name,
+        "--seed",
+        str(seed),
+        "--out",
+        str(run_dir),
+        "--episodes",
+        str(episodes),
+    ]
     if config:
         cmd += ["--config", config]
     for item in overrides:
@@ -155,8 +198,14 @@ def run_jobs(jobs: list[Job], workers: int, progress: bool = True, desc: str = "
                 del running[key]
                 if proc.returncode != 0:
                     failed.append(job)
-                bar.write(f"  {job.label}: " + ("done" if proc.returncode == 0 else
-                                                 f"FAILED (exit {proc.returncode}, see {job.run_dir}/train.log)"))
+                bar.write(
+                    f"  {job.label}: "
+                    + (
+                        "done"
+                        if proc.returncode == 0
+                        else f"FAILED (exit {proc.returncode}, see {job.run_dir}/train.log)"
+                    )
+                )
         bar.update(sum(episodes_logged(j) for j in jobs) - bar.n)
         bar.set_postfix(running=len(running), left=len(pending))
     bar.close()
@@ -167,8 +216,20 @@ def train_seeds(args, base: agents.AgentConfig, scenario: Scenario, out: Path) -
     """`train --seeds`: one process per seed, `--workers` at a time (default: the cores)."""
     workers = args.workers or os.cpu_count() or 1
     print(f"training {base.algo} on {scenario.name}, seeds {list(args.seeds)}, {workers} at a time -> {out}/seed_N")
-    jobs = [seed_job(base.algo, scenario, seed, out / f"seed_{seed}", base.episodes, args.overrides, args.config,
-                     args.checkpoint_every) for seed in args.seeds]
-    failed = run_jobs(jobs, workers, progress=not args.no_progress,
-                      desc=f"{base.algo} {scenario.name} {len(jobs)} seeds")
+    jobs = [
+        seed_job(
+            base.algo,
+            scenario,
+            seed,
+            out / f"seed_{seed}",
+            base.episodes,
+            args.overrides,
+            args.config,
+            args.checkpoint_every,
+        )
+        for seed in args.seeds
+    ]
+    failed = run_jobs(
+        jobs, workers, progress=not args.no_progress, desc=f"{base.algo} {scenario.name} {len(jobs)} seeds"
+    )
     return 1 if failed else 0

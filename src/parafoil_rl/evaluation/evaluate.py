@@ -19,13 +19,11 @@ from typing import Any
 import jax
 import numpy as np
 
-from parafoil_rl.sim import env
-from parafoil_rl.evaluation import metrics
-from parafoil_rl.evaluation import rollout
+from parafoil_rl.evaluation import metrics, rollout
 from parafoil_rl.evaluation.feasibility import unavoidable
 from parafoil_rl.planners.trained import TrainedPlanner, default_planner_name, load_planner
+from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import Scenario, load_scenario
-
 
 _random_starts = jax.jit(rollout.random_starts, static_argnums=1)  # one compile, not one per op
 
@@ -35,7 +33,9 @@ def test_starts(params: env.EnvParams, tests: int, seed: int) -> np.ndarray:
     return np.asarray(_random_starts(jax.random.PRNGKey(seed), tests, params))
 
 
-def run_tests(planner: TrainedPlanner, params: env.EnvParams, starts: np.ndarray, labels: np.ndarray) -> dict[str, np.ndarray]:
+def run_tests(
+    planner: TrainedPlanner, params: env.EnvParams, starts: np.ndarray, labels: np.ndarray
+) -> dict[str, np.ndarray]:
     """Fly `planner` from every start; per-test arrays for metrics.summarize / aggregate."""
     result = rollout.fly(planner.apply, planner.params, params, starts)
     return {
@@ -76,8 +76,9 @@ def evaluate(models: list[str], scenario: Scenario, tests: int = 1000, seed: int
     # Flat keys are the point estimates: the single model's value, or the mean over models.
     result.update({k: agg[k]["mean"] for k in metrics.METRICS if k != "tests"})
     result["ci95"] = {k: [agg[k]["lo"], agg[k]["hi"]] for k in metrics.METRICS if k != "tests"}
-    result["aggregate"] = {k: {"mean": agg[k]["mean"], "lo": agg[k]["lo"], "hi": agg[k]["hi"]}
-                           for k in metrics.METRICS if k != "tests"}
+    result["aggregate"] = {
+        k: {"mean": agg[k]["mean"], "lo": agg[k]["lo"], "hi": agg[k]["hi"]} for k in metrics.METRICS if k != "tests"
+    }
     return result
 
 
@@ -94,8 +95,12 @@ def _clean(obj):
 
 
 def configure_cli(p) -> None:
-    p.add_argument("--model", nargs="+", help="policy: a shipped name (itd3-env1), a run folder (all its "
-                   "seed_N), or a policy.npz/json; several are aggregated (default: shipped itd3-SCENARIO)")
+    p.add_argument(
+        "--model",
+        nargs="+",
+        help="policy: a shipped name (itd3-env1), a run folder (all its "
+        "seed_N), or a policy.npz/json; several are aggregated (default: shipped itd3-SCENARIO)",
+    )
     p.add_argument("--scenario", default="env1", help="scenario name or TOML path (default env1)")
     p.add_argument("--tests", type=int, default=1000, help="random starts per model (default 1000)")
     p.add_argument("--seed", type=int, default=123, help="seed of the test starts (default 123)")

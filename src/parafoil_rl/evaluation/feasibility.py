@@ -30,8 +30,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from parafoil_rl.sim import env
 from parafoil_rl.evaluation import rollout
+from parafoil_rl.sim import env
 
 T2_CHOICES = tuple(range(0, 21, 2))
 
@@ -48,7 +48,7 @@ def manoeuvres(params: env.EnvParams, full: bool = True) -> np.ndarray:
     rows = []
     if full:
         for t1 in range(0, tc + 1):
-            for s1 in ((1.0,) if t1 == 0 else (-1.0, 1.0)):
+            for s1 in (1.0,) if t1 == 0 else (-1.0, 1.0):
                 for t2 in T2_CHOICES:
                     for s2 in (-1.0, 1.0):
                         rows.append((s1, t1, t2, s2))
@@ -116,11 +116,11 @@ def unavoidable(starts, params: env.EnvParams, final_circles: int = 1) -> np.nda
         n_steps = int(np.max(man[:, 1] + man[:, 2])) + tc
         man_j = jnp.asarray(man)
         for lo in range(0, idx.size, per):
-            part = idx[lo:lo + per]
+            part = idx[lo : lo + per]
             padded = np.repeat(starts[part[:1]], per, axis=0)
-            padded[:part.size] = starts[part]
+            padded[: part.size] = starts[part]
             surv = np.asarray(_survives(jnp.asarray(padded), man_j, params, n_steps, tc))
-            ok[lo:lo + part.size] = surv[:part.size].any(axis=1)
+            ok[lo : lo + part.size] = surv[: part.size].any(axis=1)
         return ok
 
     all_idx = np.arange(n)
@@ -133,8 +133,15 @@ def unavoidable(starts, params: env.EnvParams, final_circles: int = 1) -> np.nda
     return result
 
 
-def random_search_escapes(starts, params: env.EnvParams, key, n_seq: int = 4096, horizon: int = 60,
-                          hold_max: int = 4, levels=(-1.0, -0.5, 0.0, 0.5, 1.0)) -> np.ndarray:
+def random_search_escapes(
+    starts,
+    params: env.EnvParams,
+    key,
+    n_seq: int = 4096,
+    horizon: int = 60,
+    hold_max: int = 4,
+    levels=(-1.0, -0.5, 0.0, 0.5, 1.0),
+) -> np.ndarray:
     """(N,) bool: whether any of `n_seq` random piecewise-constant action sequences (levels
     held for 1..hold_max steps) survives `horizon` steps from each start. A denser, unstructured
     check of the manoeuvre family (used to validate `unavoidable`)."""
@@ -194,8 +201,17 @@ def measure(scenario: str, n: int = 20_000, seed: int = 0) -> dict:
     dt = time.perf_counter() - t0
     k = int(lab.sum())
     lo, hi = wilson(k, n)
-    return {"scenario": scenario, "starts": n, "unavoidable": k, "share": k / n, "lo": lo, "hi": hi,
-            "seconds": dt, "labels": lab, "start_array": starts}
+    return {
+        "scenario": scenario,
+        "starts": n,
+        "unavoidable": k,
+        "share": k / n,
+        "lo": lo,
+        "hi": hi,
+        "seconds": dt,
+        "labels": lab,
+        "start_array": starts,
+    }
 
 
 def main(argv=None) -> int:
@@ -205,25 +221,36 @@ def main(argv=None) -> int:
     ap.add_argument("--scenario", action="append", default=None)
     ap.add_argument("--starts", type=int, default=20_000)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--validate", type=int, default=0, help="random-search check of this many labelled starts per class")
+    ap.add_argument(
+        "--validate", type=int, default=0, help="random-search check of this many labelled starts per class"
+    )
     args = ap.parse_args(argv)
     for sc in args.scenario or ["env1", "env2"]:
         r = measure(sc, args.starts, args.seed)
-        print(f"{sc}: {r['unavoidable']}/{r['starts']} unavoidable = {100 * r['share']:.2f}% "
-              f"[95% CI {100 * r['lo']:.2f}, {100 * r['hi']:.2f}] in {r['seconds']:.2f} s", flush=True)
+        print(
+            f"{sc}: {r['unavoidable']}/{r['starts']} unavoidable = {100 * r['share']:.2f}% "
+            f"[95% CI {100 * r['lo']:.2f}, {100 * r['hi']:.2f}] in {r['seconds']:.2f} s",
+            flush=True,
+        )
         if args.validate:
             params = env.make_params(sc)
             rng = np.random.default_rng(args.seed)
             lab, st = r["labels"], r["start_array"]
             un = rng.permutation(np.nonzero(lab)[0])[: args.validate]
             esc = random_search_escapes(st[un], params, jax.random.PRNGKey(args.seed + 1))
-            print(f"  random search (4096 seqs x 60 s) escapes from {int(esc.sum())}/{un.size} starts labelled unavoidable", flush=True)
+            print(
+                f"  random search (4096 seqs x 60 s) escapes from {int(esc.sum())}/{un.size} starts labelled unavoidable",
+                flush=True,
+            )
             if esc.any():
                 print("  disagreements:", st[un][esc].round(2).tolist())
             long = unavoidable(st, params, final_circles=3)
             changed = int((long & ~lab).sum())
-            print(f"  horizon x3 final circles: {int(long.sum())} unavoidable ({changed} more than with one circle, "
-                  f"{int((~long & lab).sum())} fewer)", flush=True)
+            print(
+                f"  horizon x3 final circles: {int(long.sum())} unavoidable ({changed} more than with one circle, "
+                f"{int((~long & lab).sum())} fewer)",
+                flush=True,
+            )
     return 0
 
 

@@ -17,15 +17,24 @@ Without labels the avoidable/unavoidable entries are NaN.
 from __future__ import annotations
 
 import math
-from typing import Iterable, Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
 from parafoil_rl.sim.env import LANDED, NO_FLY_ZONE, OUT_OF_AREA
 
 METRICS = (
-    "tests", "lr10", "lr20", "lr50", "crash_rate", "avoidable_crash_rate", "unavoidable_crash_rate",
-    "unavoidable_share", "mean_landing_error_m", "median_landing_error_m", "p95_landing_error_m",
+    "tests",
+    "lr10",
+    "lr20",
+    "lr50",
+    "crash_rate",
+    "avoidable_crash_rate",
+    "unavoidable_crash_rate",
+    "unavoidable_share",
+    "mean_landing_error_m",
+    "median_landing_error_m",
+    "p95_landing_error_m",
 )
 RATES = ("lr10", "lr20", "lr50", "crash_rate", "avoidable_crash_rate", "unavoidable_crash_rate", "unavoidable_share")
 
@@ -38,7 +47,9 @@ def _arrays(outcome, landing_error, unavoidable):
     if unavoidable is not None:
         unavoidable = np.asarray(unavoidable, dtype=bool).reshape(-1)
         if unavoidable.shape != outcome.shape:
-            raise ValueError(f"unavoidable must have the same length as outcome, got {unavoidable.shape} and {outcome.shape}")
+            raise ValueError(
+                f"unavoidable must have the same length as outcome, got {unavoidable.shape} and {outcome.shape}"
+            )
     return outcome, err, unavoidable
 
 

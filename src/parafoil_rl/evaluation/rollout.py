@@ -5,8 +5,9 @@ Evaluation, plots, the demo, the planners' comparison and the feasibility check 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import partial
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp

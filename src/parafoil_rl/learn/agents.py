@@ -55,7 +55,7 @@ class AgentConfig:
     updates_per_step: int = 1  # gradient steps per environment step (1 = the paper's Algorithm 1)
     seed: int = 0
 
-    def validate(self) -> "AgentConfig":
+    def validate(self) -> AgentConfig:
         problems = []
         if self.algo not in ALGOS:
             problems.append(f"algo must be one of {', '.join(ALGOS)}, got {self.algo!r}")
@@ -128,7 +128,9 @@ def config_from_dict(data: dict[str, Any], source: str = "config") -> AgentConfi
             elif isinstance(default, str):
                 value = str(value)
         except (TypeError, ValueError):
-            raise ValueError(f"{source}: config key {key!r}: cannot use {value!r} as {type(default).__name__}") from None
+            raise ValueError(
+                f"{source}: config key {key!r}: cannot use {value!r} as {type(default).__name__}"
+            ) from None
         kwargs[key] = value
     return AgentConfig(**kwargs).validate()
 
@@ -174,8 +176,13 @@ def init_learner(key, config: AgentConfig, obs_size: int) -> LearnerState:
     critics = jax.vmap(lambda k: nets.init_critic(k, obs_size, config.hidden))(jax.random.split(kc, config.n_critics))
     actor_tx, critic_tx = optimizers(config)
     return LearnerState(
-        actor=actor, critics=critics, target_actor=actor, target_critics=critics,
-        actor_opt=actor_tx.init(actor), critic_opt=critic_tx.init(critics), updates=jnp.int32(0),
+        actor=actor,
+        critics=critics,
+        target_actor=actor,
+        target_critics=critics,
+        actor_opt=actor_tx.init(actor),
+        critic_opt=critic_tx.init(critics),
+        updates=jnp.int32(0),
     )
 
 
@@ -196,8 +203,11 @@ def update(key, state: LearnerState, batch: Batch, config: AgentConfig):
     actor_tx, critic_tx = optimizers(config)
 
     # Critic: y = r + gamma (1 - done) min_j Q'_j(s', mu'(s') + clip(N(0, s), -c, c))
-    noise = jnp.clip(config.target_noise * jax.random.normal(key, batch.action.shape),
-                     -config.target_noise_clip, config.target_noise_clip)
+    noise = jnp.clip(
+        config.target_noise * jax.random.normal(key, batch.action.shape),
+        -config.target_noise_clip,
+        config.target_noise_clip,
+    )
     next_action = jnp.clip(nets.actor(state.target_actor, batch.next_obs) + noise, -1.0, 1.0)
     next_q = jnp.min(_all_critics(state.target_critics, batch.next_obs, next_action), axis=0)
     target = jax.lax.stop_gradient(batch.reward + config.gamma * (1.0 - batch.done) * next_q)
@@ -220,7 +230,8 @@ def update(key, state: LearnerState, batch: Batch, config: AgentConfig):
         a_updates, actor_opt = actor_tx.update(grads, s.actor_opt, s.actor)
         actor = optax.apply_updates(s.actor, a_updates)
         return s._replace(
-            actor=actor, actor_opt=actor_opt,
+            actor=actor,
+            actor_opt=actor_opt,
             target_actor=optax.incremental_update(actor, s.target_actor, config.tau),
             target_critics=optax.incremental_update(s.critics, s.target_critics, config.tau),
         )

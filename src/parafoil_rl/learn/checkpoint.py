@@ -95,8 +95,10 @@ def load(path_stem: str | Path, template) -> tuple[Any, dict[str, Any]]:
     missing = [k for k in keys if k not in stored]
     extra = [k for k in stored if k not in keys]
     if missing or extra:
-        raise CheckpointError(f"checkpoint {stem}: arrays do not match the expected structure "
-                              f"(missing {missing[:3]}, unexpected {extra[:3]})")
+        raise CheckpointError(
+            f"checkpoint {stem}: arrays do not match the expected structure "
+            f"(missing {missing[:3]}, unexpected {extra[:3]})"
+        )
     out = []
     for k, ref in zip(keys, leaves):
         ref = np.asarray(ref)

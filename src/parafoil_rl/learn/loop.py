@@ -13,9 +13,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from parafoil_rl.learn import agents
+from parafoil_rl.learn import agents, replay
 from parafoil_rl.learn import networks as nets
-from parafoil_rl.learn import replay
 from parafoil_rl.sim import contract
 from parafoil_rl.sim import env as parafoil_env
 
@@ -71,8 +70,15 @@ def make_train(config: agents.AgentConfig, params, chunk_steps: int = CHUNK_STEP
         return TrainState(
             learner=agents.init_learner(k_learner, config, obs_size),
             buffer=replay.init_buffer(config.buffer_size, obs_size),
-            env_state=env_state, obs=obs, key=k_run, steps=jnp.int32(0), episodes=jnp.int32(0),
-            ep_return=f0, ep_length=jnp.int32(0), ep_sigma=f0, ep_start=_start_of(env_state),
+            env_state=env_state,
+            obs=obs,
+            key=k_run,
+            steps=jnp.int32(0),
+            episodes=jnp.int32(0),
+            ep_return=f0,
+            ep_length=jnp.int32(0),
+            ep_sigma=f0,
+            ep_start=_start_of(env_state),
         )
 
     def live_step(ts: TrainState):
@@ -86,6 +92,7 @@ def make_train(config: agents.AgentConfig, params, chunk_steps: int = CHUNK_STEP
         next_obs, env_state, reward, done, info = env.step(None, ts.env_state, action, params)
         buffer = replay.add(ts.buffer, ts.obs, action, reward, done, next_obs)
         done = done | info["truncated"]  # ends the episode, but was stored as non-terminal
+
         def learn(learner):
             def one_update(i, learner_i):
                 ks, ku = jax.random.split(jax.random.fold_in(k_update, i))
@@ -96,19 +103,28 @@ def make_train(config: agents.AgentConfig, params, chunk_steps: int = CHUNK_STEP
         learner = jax.lax.cond(warm, lambda unchanged: unchanged, learn, ts.learner)
 
         ep_return, ep_length, ep_sigma = ts.ep_return + reward, ts.ep_length + 1, ts.ep_sigma + sigma
-        log = StepLog(done=done, ret=ep_return, length=ep_length,
-                      outcome=info["outcome"].astype(jnp.int32),
-                      landing_error=info["landing_error"].astype(jnp.float32),
-                      sigma_mean=ep_sigma / ep_length, start=ts.ep_start)
+        log = StepLog(
+            done=done,
+            ret=ep_return,
+            length=ep_length,
+            outcome=info["outcome"].astype(jnp.int32),
+            landing_error=info["landing_error"].astype(jnp.float32),
+            sigma_mean=ep_sigma / ep_length,
+            start=ts.ep_start,
+        )
         reset_obs, reset_state = env.reset(k_reset, params)
         pick = lambda fresh, cur: jnp.where(done, fresh, cur)  # noqa: E731
         zero = jnp.zeros_like
         ts = TrainState(
-            learner=learner, buffer=buffer,
+            learner=learner,
+            buffer=buffer,
             env_state=jax.tree_util.tree_map(pick, reset_state, env_state),
-            obs=pick(reset_obs, next_obs), key=key, steps=ts.steps + 1,
+            obs=pick(reset_obs, next_obs),
+            key=key,
+            steps=ts.steps + 1,
             episodes=ts.episodes + done.astype(jnp.int32),
-            ep_return=pick(zero(ep_return), ep_return), ep_length=pick(zero(ep_length), ep_length),
+            ep_return=pick(zero(ep_return), ep_return),
+            ep_length=pick(zero(ep_length), ep_length),
             ep_sigma=pick(zero(ep_sigma), ep_sigma),
             ep_start=pick(_start_of(reset_state), ts.ep_start),
         )
@@ -116,8 +132,15 @@ def make_train(config: agents.AgentConfig, params, chunk_steps: int = CHUNK_STEP
 
     def idle_step(ts: TrainState):
         f = jnp.float32(jnp.nan)
-        return ts, StepLog(done=jnp.bool_(False), ret=f, length=jnp.int32(0), outcome=jnp.int32(0),
-                           landing_error=f, sigma_mean=f, start=jnp.full((3,), jnp.nan))
+        return ts, StepLog(
+            done=jnp.bool_(False),
+            ret=f,
+            length=jnp.int32(0),
+            outcome=jnp.int32(0),
+            landing_error=f,
+            sigma_mean=f,
+            start=jnp.full((3,), jnp.nan),
+        )
 
     def scan_body(ts, _):
         return jax.lax.cond(ts.episodes < config.episodes, live_step, idle_step, ts)

@@ -27,10 +27,12 @@ def init_mlp(key, sizes: tuple[int, ...], final_scale: float = 3e-3) -> Params:
         bound = 1.0 / jnp.sqrt(fan_in)
         if i == len(sizes) - 2:
             bound = final_scale
-        layers.append({
-            "w": jax.random.uniform(kw, (fan_in, fan_out), minval=-bound, maxval=bound),
-            "b": jax.random.uniform(kb, (fan_out,), minval=-bound, maxval=bound),
-        })
+        layers.append(
+            {
+                "w": jax.random.uniform(kw, (fan_in, fan_out), minval=-bound, maxval=bound),
+                "b": jax.random.uniform(kb, (fan_out,), minval=-bound, maxval=bound),
+            }
+        )
     return layers
 
 

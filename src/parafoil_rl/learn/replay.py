@@ -26,9 +26,13 @@ class ReplayBuffer(NamedTuple):
 def init_buffer(capacity: int, obs_size: int) -> ReplayBuffer:
     z = jnp.zeros
     return ReplayBuffer(
-        obs=z((capacity, obs_size), jnp.float32), action=z((capacity,), jnp.float32),
-        reward=z((capacity,), jnp.float32), done=z((capacity,), jnp.float32),
-        next_obs=z((capacity, obs_size), jnp.float32), size=jnp.int32(0), ptr=jnp.int32(0),
+        obs=z((capacity, obs_size), jnp.float32),
+        action=z((capacity,), jnp.float32),
+        reward=z((capacity,), jnp.float32),
+        done=z((capacity,), jnp.float32),
+        next_obs=z((capacity, obs_size), jnp.float32),
+        size=jnp.int32(0),
+        ptr=jnp.int32(0),
     )
 
 
@@ -36,15 +40,19 @@ def add(buf: ReplayBuffer, obs, action, reward, done, next_obs) -> ReplayBuffer:
     i = buf.ptr
     capacity = buf.action.shape[0]
     return buf._replace(
-        obs=buf.obs.at[i].set(obs), action=buf.action.at[i].set(action),
-        reward=buf.reward.at[i].set(reward), done=buf.done.at[i].set(done.astype(jnp.float32)),
+        obs=buf.obs.at[i].set(obs),
+        action=buf.action.at[i].set(action),
+        reward=buf.reward.at[i].set(reward),
+        done=buf.done.at[i].set(done.astype(jnp.float32)),
         next_obs=buf.next_obs.at[i].set(next_obs),
-        size=jnp.minimum(buf.size + 1, capacity), ptr=(i + 1) % capacity,
+        size=jnp.minimum(buf.size + 1, capacity),
+        ptr=(i + 1) % capacity,
     )
 
 
 def sample(key, buf: ReplayBuffer, batch_size: int) -> Batch:
     """Uniform sample with replacement from the valid part of the buffer."""
     idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(buf.size, 1))
-    return Batch(obs=buf.obs[idx], action=buf.action[idx], reward=buf.reward[idx],
-                 done=buf.done[idx], next_obs=buf.next_obs[idx])
+    return Batch(
+        obs=buf.obs[idx], action=buf.action[idx], reward=buf.reward[idx], done=buf.done[idx], next_obs=buf.next_obs[idx]
+    )

@@ -25,8 +25,19 @@ from parafoil_rl.learn.loop import CHUNK_STEPS, TrainState, make_train
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import Scenario
 
-LOG_FIELDS = ("episode", "step", "return", "length", "outcome", "landing_error", "sigma_mean", "start_x",
-              "start_y", "start_heading", "wall_s")
+LOG_FIELDS = (
+    "episode",
+    "step",
+    "return",
+    "length",
+    "outcome",
+    "landing_error",
+    "sigma_mean",
+    "start_x",
+    "start_y",
+    "start_heading",
+    "wall_s",
+)
 
 
 def policy_manifest(config: agents.AgentConfig, scenario: Scenario, episode: int, extra: dict | None = None) -> dict:
@@ -47,10 +58,20 @@ def policy_manifest(config: agents.AgentConfig, scenario: Scenario, episode: int
 
 def git_commit() -> str:
     try:
-        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                             cwd=Path(__file__).parent, timeout=5)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
-                               text=True, cwd=Path(__file__).parent, timeout=5).stdout.strip()
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            cwd=Path(__file__).parent,
+            timeout=5,
+        )
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            cwd=Path(__file__).parent,
+            timeout=5,
+        ).stdout.strip()
         return out.stdout.strip() + ("-dirty" if dirty else "") if out.returncode == 0 else "unknown"
     except (OSError, subprocess.TimeoutExpired):
         return "unknown"
@@ -73,9 +94,17 @@ def load_train_state(run_dir: Path, config: agents.AgentConfig, params: env.EnvP
     return jax.tree_util.tree_map(jnp.asarray, state), manifest
 
 
-def train(config: agents.AgentConfig, scenario: Scenario, out_dir: str | Path, *, resume: bool = False,
-          checkpoint_every: int = 500, progress: bool = True, command: str = "",
-          chunk_steps: int = CHUNK_STEPS) -> dict[str, Any]:
+def train(
+    config: agents.AgentConfig,
+    scenario: Scenario,
+    out_dir: str | Path,
+    *,
+    resume: bool = False,
+    checkpoint_every: int = 500,
+    progress: bool = True,
+    command: str = "",
+    chunk_steps: int = CHUNK_STEPS,
+) -> dict[str, Any]:
     """Train one seed; writes logs, checkpoints and the final policy into `out_dir`. Returns a summary."""
     from tqdm import tqdm
 
@@ -89,10 +118,19 @@ def train(config: agents.AgentConfig, scenario: Scenario, out_dir: str | Path, *
         wall_offset = float(manifest.get("wall_s", 0.0))
     else:
         state, wall_offset = init(jax.random.PRNGKey(config.seed)), 0.0
-        (out / "config.json").write_text(json.dumps({
-            "config": config.to_dict(), "scenario": scenario.to_dict(), "package_version": __version__,
-            "commit": git_commit(), "command": command, "chunk_steps": chunk_steps,
-        }, indent=2))
+        (out / "config.json").write_text(
+            json.dumps(
+                {
+                    "config": config.to_dict(),
+                    "scenario": scenario.to_dict(),
+                    "package_version": __version__,
+                    "commit": git_commit(),
+                    "command": command,
+                    "chunk_steps": chunk_steps,
+                },
+                indent=2,
+            )
+        )
     episodes_done = int(state.episodes)
 
     csv_path = out / "episodes.csv"
@@ -116,8 +154,14 @@ def train(config: agents.AgentConfig, scenario: Scenario, out_dir: str | Path, *
         tb = None
 
     recent: list[tuple[float, int, float]] = []  # (return, outcome, landing error) of the last 100
-    bar = tqdm(total=config.episodes, initial=episodes_done, disable=not progress, unit="ep",
-               desc=f"{config.algo} {scenario.name} seed {config.seed}", dynamic_ncols=True)
+    bar = tqdm(
+        total=config.episodes,
+        initial=episodes_done,
+        disable=not progress,
+        unit="ep",
+        desc=f"{config.algo} {scenario.name} seed {config.seed}",
+        dynamic_ncols=True,
+    )
     t0 = time.perf_counter()
     steps_before = int(state.steps)
     next_ckpt = (episodes_done // checkpoint_every + 1) * checkpoint_every
@@ -130,10 +174,15 @@ def train(config: agents.AgentConfig, scenario: Scenario, out_dir: str | Path, *
             for i in np.flatnonzero(log.done):
                 episodes_done += 1
                 row = {
-                    "episode": episodes_done, "step": step0 + i + 1, "return": float(log.ret[i]),
-                    "length": int(log.length[i]), "outcome": env.OUTCOMES[int(log.outcome[i])],
-                    "landing_error": float(log.landing_error[i]), "sigma_mean": float(log.sigma_mean[i]),
-                    "start_x": float(log.start[i, 0]), "start_y": float(log.start[i, 1]),
+                    "episode": episodes_done,
+                    "step": step0 + i + 1,
+                    "return": float(log.ret[i]),
+                    "length": int(log.length[i]),
+                    "outcome": env.OUTCOMES[int(log.outcome[i])],
+                    "landing_error": float(log.landing_error[i]),
+                    "sigma_mean": float(log.sigma_mean[i]),
+                    "start_x": float(log.start[i, 0]),
+                    "start_y": float(log.start[i, 1]),
                     "start_heading": float(log.start[i, 2]),
                     "wall_s": round(wall, 2),
                 }
@@ -150,10 +199,12 @@ def train(config: agents.AgentConfig, scenario: Scenario, out_dir: str | Path, *
             if recent:
                 errs = [e for _, o, e in recent if o == env.LANDED]
                 sps = (int(state.steps) - steps_before) / max(time.perf_counter() - t0, 1e-9)
-                bar.set_postfix(ret=f"{np.mean([r for r, _, _ in recent]):.1f}",
-                                err=f"{np.mean(errs):.1f}m" if errs else "-",
-                                crash=f"{np.mean([o != env.LANDED for _, o, _ in recent]):.0%}",
-                                sps=f"{sps:,.0f}")
+                bar.set_postfix(
+                    ret=f"{np.mean([r for r, _, _ in recent]):.1f}",
+                    err=f"{np.mean(errs):.1f}m" if errs else "-",
+                    crash=f"{np.mean([o != env.LANDED for _, o, _ in recent]):.0%}",
+                    sps=f"{sps:,.0f}",
+                )
             csv_file.flush()
             if episodes_done >= next_ckpt or episodes_done >= config.episodes:
                 save_checkpoints(out, state, config, scenario, episodes_done, wall)
@@ -164,8 +215,12 @@ def train(config: agents.AgentConfig, scenario: Scenario, out_dir: str | Path, *
         if tb is not None:
             tb.close()
     elapsed = time.perf_counter() - t0
-    summary = {"episodes": episodes_done, "steps": int(state.steps), "wall_s": wall_offset + elapsed,
-               "steps_per_s": (int(state.steps) - steps_before) / max(elapsed, 1e-9)}
+    summary = {
+        "episodes": episodes_done,
+        "steps": int(state.steps),
+        "wall_s": wall_offset + elapsed,
+        "steps_per_s": (int(state.steps) - steps_before) / max(elapsed, 1e-9),
+    }
     (out / "train_summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 
@@ -173,6 +228,7 @@ def train(config: agents.AgentConfig, scenario: Scenario, out_dir: str | Path, *
 def save_checkpoints(out: Path, state: TrainState, config, scenario, episode: int, wall: float) -> None:
     """Full training state (for --resume) and the actor alone (for evaluate / plan)."""
     manifest = policy_manifest(config, scenario, episode, {"commit": git_commit()})
-    ckpt.save(out / "checkpoint" / "state", state, dict(manifest, kind="train_state", wall_s=wall,
-                                                         steps=int(state.steps)))
+    ckpt.save(
+        out / "checkpoint" / "state", state, dict(manifest, kind="train_state", wall_s=wall, steps=int(state.steps))
+    )
     ckpt.save(out / "policy", state.learner.actor, manifest)

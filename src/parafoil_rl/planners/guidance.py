@@ -18,6 +18,7 @@ turn radius when choosing the loiter point and ignores the wind except through t
 from __future__ import annotations
 
 import math
+
 import jax.numpy as jnp
 
 from parafoil_rl.sim import env
@@ -51,7 +52,12 @@ def guidance_policy(params_unused, obs):
     a = jnp.where(zone_ahead, jnp.where(zl > 0, -1.0, 1.0), a)
 
     # area edges: west, east, south, north, with outward normals pi, 0, -pi/2, pi/2
-    for name, normal in (("edge_west", math.pi), ("edge_east", 0.0), ("edge_south", -math.pi / 2), ("edge_north", math.pi / 2)):
+    for name, normal in (
+        ("edge_west", math.pi),
+        ("edge_east", 0.0),
+        ("edge_south", -math.pi / 2),
+        ("edge_north", math.pi / 2),
+    ):
         d = obs[_I[name]] * L
         off = jnp.sin(heading - normal)
         toward = jnp.cos(heading - normal) > -0.2

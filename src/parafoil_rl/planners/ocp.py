@@ -59,9 +59,10 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -69,8 +70,16 @@ from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import Scenario, load_scenario
 
 __all__ = [
-    "OCPError", "OCPResult", "CheckResult", "plan", "check", "fly_actions",
-    "geometric_guess", "plan_cli_result", "problem_for", "shifted",
+    "OCPError",
+    "OCPResult",
+    "CheckResult",
+    "plan",
+    "check",
+    "fly_actions",
+    "geometric_guess",
+    "plan_cli_result",
+    "problem_for",
+    "shifted",
 ]
 
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -119,16 +128,24 @@ class Problem:
 
 
 def problem_for(scenario: Scenario | env.EnvParams | str | Path) -> tuple[Problem, env.EnvParams]:
-    params = scenario if isinstance(scenario, env.EnvParams) else env.make_params(
-        scenario if isinstance(scenario, Scenario) else load_scenario(scenario))
+    params = (
+        scenario
+        if isinstance(scenario, env.EnvParams)
+        else env.make_params(scenario if isinstance(scenario, Scenario) else load_scenario(scenario))
+    )
     v = params.vehicle
     zones = tuple((float(z[0]), float(z[1]), float(z[2])) for z in np.asarray(params.zones) if z[2] > 0)
     prob = Problem(
-        airspeed=float(v.airspeed), sink_rate=float(v.sink_rate), max_turn_rate=float(v.max_turn_rate),
-        yaw_rate_bias=float(v.yaw_rate_bias), actuator_lag=float(v.actuator_lag), dt=float(v.dt),
+        airspeed=float(v.airspeed),
+        sink_rate=float(v.sink_rate),
+        max_turn_rate=float(v.max_turn_rate),
+        yaw_rate_bias=float(v.yaw_rate_bias),
+        actuator_lag=float(v.actuator_lag),
+        dt=float(v.dt),
         area=tuple(float(a) for a in np.asarray(params.area)),
         target=tuple(float(t) for t in np.asarray(params.target)),
-        wind=tuple(float(w) for w in np.asarray(params.wind)), zones=zones,
+        wind=tuple(float(w) for w in np.asarray(params.wind)),
+        zones=zones,
         altitude=float(params.altitude),
     )
     if (prob.max_turn_rate + abs(prob.yaw_rate_bias)) * prob.dt > 2 * math.pi:
@@ -139,12 +156,16 @@ def problem_for(scenario: Scenario | env.EnvParams | str | Path) -> tuple[Proble
 def _check_start(prob: Problem, x: float, y: float) -> None:
     a = prob.area
     if not (a[0] <= x <= a[1] and a[2] <= y <= a[3]):
-        raise OCPError(f"infeasible start: ({x:.1f}, {y:.1f}) lies outside the area "
-                       f"x in [{a[0]:g}, {a[1]:g}], y in [{a[2]:g}, {a[3]:g}]")
+        raise OCPError(
+            f"infeasible start: ({x:.1f}, {y:.1f}) lies outside the area "
+            f"x in [{a[0]:g}, {a[1]:g}], y in [{a[2]:g}, {a[3]:g}]"
+        )
     for i, (zx, zy, zr) in enumerate(prob.zones):
         if math.hypot(x - zx, y - zy) < zr:
-            raise OCPError(f"infeasible start: ({x:.1f}, {y:.1f}) lies inside no-fly zone {i} "
-                           f"(centre ({zx:g}, {zy:g}), radius {zr:g} m)")
+            raise OCPError(
+                f"infeasible start: ({x:.1f}, {y:.1f}) lies inside no-fly zone {i} "
+                f"(centre ({zx:g}, {zy:g}), radius {zr:g} m)"
+            )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -194,8 +215,17 @@ def _clearance(prob: Problem, px, py) -> float:
     return c
 
 
-def geometric_guess(prob: Problem, x: float, y: float, phi: float, z: float, direction: float = 1.0,
-                    rate0: float = 0.0, lookahead: int = 6, clearance: float = 12.0) -> np.ndarray:
+def geometric_guess(
+    prob: Problem,
+    x: float,
+    y: float,
+    phi: float,
+    z: float,
+    direction: float = 1.0,
+    rate0: float = 0.0,
+    lookahead: int = 6,
+    clearance: float = 12.0,
+) -> np.ndarray:
     """Guidance-law guess: home on the target, burn spare altitude in full-rate circles
     (`direction` +1 left / -1 right) once within ~3 turn radii, and turn away from a zone or
     the area edge seen within `lookahead` steps. Ends near the target, typically with less
@@ -250,8 +280,17 @@ def _guess_score(prob: Problem, nodes: np.ndarray) -> float:
 _SOLVERS: dict[Any, dict[str, Any]] = {}
 
 
-def _build(prob: Problem, n: int, n_sub: int, extra_margin: float, effort_weight: float,
-           objective: str, max_iter: int, tol: float, warm_start: bool = False) -> dict[str, Any]:
+def _build(
+    prob: Problem,
+    n: int,
+    n_sub: int,
+    extra_margin: float,
+    effort_weight: float,
+    objective: str,
+    max_iter: int,
+    tol: float,
+    warm_start: bool = False,
+) -> dict[str, Any]:
     import casadi as ca
 
     key = (prob, n, n_sub, extra_margin, effort_weight, objective, max_iter, tol, warm_start)
@@ -307,20 +346,40 @@ def _build(prob: Problem, n: int, n_sub: int, extra_margin: float, effort_weight
     nlp = {"x": w, "p": P, "f": J, "g": ca.vertcat(*g)}
     opts = {
         "print_time": False,
-        "ipopt": {"print_level": 0, "max_iter": max_iter, "tol": tol, "acceptable_tol": 1e-4,
-                  "acceptable_iter": 10, "sb": "yes", "mu_strategy": "adaptive"},
+        "ipopt": {
+            "print_level": 0,
+            "max_iter": max_iter,
+            "tol": tol,
+            "acceptable_tol": 1e-4,
+            "acceptable_iter": 10,
+            "sb": "yes",
+            "mu_strategy": "adaptive",
+        },
     }
     if warm_start:  # primal-dual warm start from a shifted earlier solution (replanning)
-        opts["ipopt"].update({"warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
-                              "warm_start_slack_bound_push": 1e-6, "warm_start_mult_bound_push": 1e-6,
-                              "mu_init": 1e-4})
+        opts["ipopt"].update(
+            {
+                "warm_start_init_point": "yes",
+                "warm_start_bound_push": 1e-6,
+                "warm_start_slack_bound_push": 1e-6,
+                "warm_start_mult_bound_push": 1e-6,
+                "mu_init": 1e-4,
+            }
+        )
     solver = ca.nlpsol("ocp", "ipopt", nlp, opts)
     lbw = np.concatenate([-np.ones(n), np.full(nx * n, -np.inf)])
     ubw = np.concatenate([np.ones(n), np.full(nx * n, np.inf)])
-    entry = {"solver": solver, "lbg": np.array(lbg, float), "ubg": np.array(ubg, float),
-             "lbw": lbw, "ubw": ubw, "nx": nx, "build_time_s": time.perf_counter() - t0,
-             "landing": ca.Function("landing", [w, P], [ca.sqrt(landing)]),
-             "block": (nx + n_sub * (len(prob.zones) + 2))}  # constraints per step
+    entry = {
+        "solver": solver,
+        "lbg": np.array(lbg, float),
+        "ubg": np.array(ubg, float),
+        "lbw": lbw,
+        "ubw": ubw,
+        "nx": nx,
+        "build_time_s": time.perf_counter() - t0,
+        "landing": ca.Function("landing", [w, P], [ca.sqrt(landing)]),
+        "block": (nx + n_sub * (len(prob.zones) + 2)),
+    }  # constraints per step
     _SOLVERS[key] = entry
     return entry
 
@@ -351,8 +410,9 @@ def _resolve_guess(prob, guess, policy_actions, x, y, phi, z, rate0, n) -> tuple
     h = prob.durations(z)
     if isinstance(guess, str):
         if guess == "geometric":
-            cands = {f"geometric{'+' if d > 0 else '-'}": geometric_guess(prob, x, y, phi, z, d, rate0)
-                     for d in (1.0, -1.0)}
+            cands = {
+                f"geometric{'+' if d > 0 else '-'}": geometric_guess(prob, x, y, phi, z, d, rate0) for d in (1.0, -1.0)
+            }
             name = min(cands, key=lambda c: _guess_score(prob, _predict(prob, x, y, phi, rate0, cands[c], h)))
             return name, cands[name]
         if guess in ("geometric+", "geometric-"):
@@ -364,7 +424,9 @@ def _resolve_guess(prob, guess, policy_actions, x, y, phi, z, rate0, n) -> tuple
         elif guess == "straight":
             return "straight", np.zeros(n)
         else:
-            raise OCPError(f"unknown guess '{guess}' (geometric, geometric+, geometric-, policy, straight, or an array)")
+            raise OCPError(
+                f"unknown guess '{guess}' (geometric, geometric+, geometric-, policy, straight, or an array)"
+            )
     else:
         name = "array"
     arr = np.clip(np.asarray(guess, float).reshape(-1), -1, 1)
@@ -374,11 +436,24 @@ def _resolve_guess(prob, guess, policy_actions, x, y, phi, z, rate0, n) -> tuple
     return name, arr[:n]
 
 
-def plan(scenario, start: Sequence[float], *, guess: str | np.ndarray = "geometric",
-         policy_actions=None, altitude: float | None = None, prev_action: float = 0.0,
-         turn_rate: float = 0.0, max_iter: int = 300, effort_weight: float = 0.1,
-         n_sub: int = 2, extra_margin: float = 0.05, objective: str = "landing", tol: float = 1e-6,
-         warm: dict | None = None, raise_on_failure: bool = True) -> OCPResult:
+def plan(
+    scenario,
+    start: Sequence[float],
+    *,
+    guess: str | np.ndarray = "geometric",
+    policy_actions=None,
+    altitude: float | None = None,
+    prev_action: float = 0.0,
+    turn_rate: float = 0.0,
+    max_iter: int = 300,
+    effort_weight: float = 0.1,
+    n_sub: int = 2,
+    extra_margin: float = 0.05,
+    objective: str = "landing",
+    tol: float = 1e-6,
+    warm: dict | None = None,
+    raise_on_failure: bool = True,
+) -> OCPResult:
     """Plan a flight from `start` = (x, y, heading_rad) at `altitude` (default: the scenario's).
 
     `guess`: "geometric" (the better of the left/right loiter guidance guesses), "geometric+",
@@ -433,17 +508,26 @@ def plan(scenario, start: Sequence[float], *, guess: str | np.ndarray = "geometr
     pred = _predict(prob, x, y, phi, turn_rate, actions, h)
     zs = np.concatenate([[z], np.maximum(z - prob.sink_rate * np.cumsum(h), 0.0)])
     result = OCPResult(
-        actions=actions, path=np.column_stack([pred[:, :2], zs, pred[:, 2]]), success=success,
-        status=status, iterations=int(st.get("iter_count", -1)), solve_time_s=solve_time + guess_time,
+        actions=actions,
+        path=np.column_stack([pred[:, :2], zs, pred[:, 2]]),
+        success=success,
+        status=status,
+        iterations=int(st.get("iter_count", -1)),
+        solve_time_s=solve_time + guess_time,
         cpu_time_s=solve_cpu + guess_cpu,
-        build_time_s=build_time, objective=float(sol["f"]),
+        build_time_s=build_time,
+        objective=float(sol["f"]),
         predicted_landing_error=float(math.hypot(pred[-1, 0] - prob.target[0], pred[-1, 1] - prob.target[1])),
-        guess=name, start=(x, y, phi), durations=h,
+        guess=name,
+        start=(x, y, phi),
+        durations=h,
         multipliers={"lam_g": np.asarray(sol["lam_g"]).reshape(-1), "lam_x": np.asarray(sol["lam_x"]).reshape(-1)},
     )
     if raise_on_failure and not success:
-        raise OCPError(f"IPOPT did not converge: {status} (after {result.iterations} iterations, "
-                       f"guess '{name}', start ({x:.1f}, {y:.1f}, {phi:.3f} rad))")
+        raise OCPError(
+            f"IPOPT did not converge: {status} (after {result.iterations} iterations, "
+            f"guess '{name}', start ({x:.1f}, {y:.1f}, {phi:.3f} rad))"
+        )
     return result
 
 
@@ -456,8 +540,8 @@ def shifted(result: OCPResult, steps: int = 1) -> tuple[np.ndarray, dict | None]
     m = result.multipliers
     nx = (len(m["lam_x"]) - n) // n
     block = len(m["lam_g"]) // n
-    lam_x = np.concatenate([m["lam_x"][steps:n], m["lam_x"][n + nx * steps:]])
-    return result.actions[steps:], {"lam_g": m["lam_g"][block * steps:], "lam_x": lam_x}
+    lam_x = np.concatenate([m["lam_x"][steps:n], m["lam_x"][n + nx * steps :]])
+    return result.actions[steps:], {"lam_g": m["lam_g"][block * steps :], "lam_x": lam_x}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -483,8 +567,16 @@ def _fly_scan():
 _FLY = None
 
 
-def fly_actions(params: env.EnvParams, start, actions, *, altitude: float | None = None,
-                prev_action: float = 0.0, turn_rate: float = 0.0, time0: float = 0.0) -> dict:
+def fly_actions(
+    params: env.EnvParams,
+    start,
+    actions,
+    *,
+    altitude: float | None = None,
+    prev_action: float = 0.0,
+    turn_rate: float = 0.0,
+    time0: float = 0.0,
+) -> dict:
     """Fly an action sequence in the simulator (`env.step`, float32) from `start` = (x, y, heading).
 
     Returns numpy arrays t, x, y, z, heading, action (per state; the action flown from it, NaN
@@ -512,10 +604,16 @@ def fly_actions(params: env.EnvParams, start, actions, *, altitude: float | None
     flown[:end] = np.clip(acts[:end], -1, 1)
     code = int(traj["outcome"][end])
     return {
-        "t": traj["time"][: end + 1], "x": traj["x"][: end + 1], "y": traj["y"][: end + 1],
-        "z": traj["z"][: end + 1], "heading": traj["heading"][: end + 1], "action": flown[: end + 1],
-        "outcome": env.OUTCOMES[code], "landing_point": (float(traj["x"][end]), float(traj["y"][end])),
-        "landing_error": float(traj["landing_error"][end]), "n_flown": end,
+        "t": traj["time"][: end + 1],
+        "x": traj["x"][: end + 1],
+        "y": traj["y"][: end + 1],
+        "z": traj["z"][: end + 1],
+        "heading": traj["heading"][: end + 1],
+        "action": flown[: end + 1],
+        "outcome": env.OUTCOMES[code],
+        "landing_point": (float(traj["x"][end]), float(traj["y"][end])),
+        "landing_error": float(traj["landing_error"][end]),
+        "n_flown": end,
     }
 
 
@@ -543,8 +641,16 @@ def check(result: OCPResult, params, start=None, **kwargs) -> CheckResult:
 # For `parafoil-rl plan --planner ocp`
 
 
-def plan_cli_result(scenario, start: Sequence[float], *, guess="geometric", policy_actions=None,
-                    max_iter: int = 300, fallback: bool = True, **plan_kwargs) -> dict:
+def plan_cli_result(
+    scenario,
+    start: Sequence[float],
+    *,
+    guess="geometric",
+    policy_actions=None,
+    max_iter: int = 300,
+    fallback: bool = True,
+    **plan_kwargs,
+) -> dict:
     """Plan with the OCP, fly the plan in the simulator, and return the CLI's result dict
     (see the module docstring). Raises OCPError for an infeasible start or a failed solve."""
     prob, params = problem_for(scenario)
@@ -566,14 +672,39 @@ def plan_cli_result(scenario, start: Sequence[float], *, guess="geometric", poli
     plan_time = time.perf_counter() - t0
     chk = check(res, params, start)
     fl = chk.flight
-    rows = [[float(fl["t"][i]), float(fl["x"][i]), float(fl["y"][i]), float(fl["z"][i]),
-             float(fl["heading"][i]), float(fl["action"][i])] for i in range(len(fl["t"]))]
-    name = scenario.name if isinstance(scenario, Scenario) else str(scenario) if not isinstance(scenario, env.EnvParams) else "params"
+    rows = [
+        [
+            float(fl["t"][i]),
+            float(fl["x"][i]),
+            float(fl["y"][i]),
+            float(fl["z"][i]),
+            float(fl["heading"][i]),
+            float(fl["action"][i]),
+        ]
+        for i in range(len(fl["t"]))
+    ]
+    name = (
+        scenario.name
+        if isinstance(scenario, Scenario)
+        else str(scenario)
+        if not isinstance(scenario, env.EnvParams)
+        else "params"
+    )
     return {
-        "planner": "ocp", "scenario": name, "start": [float(s) for s in start],
-        "landing_point": list(chk.landing_point), "landing_error_m": chk.landing_error,
-        "outcome": chk.outcome, "plan_time_s": plan_time, "solve_time_s": res.solve_time_s, "cpu_time_s": res.cpu_time_s,
-        "build_time_s": res.build_time_s, "solver_status": res.status, "iterations": res.iterations,
-        "guess": res.guess, "predicted_landing_error_m": res.predicted_landing_error,
-        "trajectory_columns": ["t", "x", "y", "z", "heading", "action"], "trajectory": rows,
+        "planner": "ocp",
+        "scenario": name,
+        "start": [float(s) for s in start],
+        "landing_point": list(chk.landing_point),
+        "landing_error_m": chk.landing_error,
+        "outcome": chk.outcome,
+        "plan_time_s": plan_time,
+        "solve_time_s": res.solve_time_s,
+        "cpu_time_s": res.cpu_time_s,
+        "build_time_s": res.build_time_s,
+        "solver_status": res.status,
+        "iterations": res.iterations,
+        "guess": res.guess,
+        "predicted_landing_error_m": res.predicted_landing_error,
+        "trajectory_columns": ["t", "x", "y", "z", "heading", "action"],
+        "trajectory": rows,
     }

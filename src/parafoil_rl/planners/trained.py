@@ -16,8 +16,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from parafoil_rl.learn import checkpoint as ckpt
-from parafoil_rl.sim import env
 from parafoil_rl.learn import networks as nets
+from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import Scenario
 
 SHIPPED_DIR = "zoo"
@@ -72,7 +72,9 @@ def resolve(name_or_path: str | Path) -> Path:
     if path.with_suffix(".json").is_file():
         return path
     shipped = ", ".join(shipped_names()) or "none installed"
-    raise ckpt.CheckpointError(f"model {text}: not found (a run folder, a policy.npz/.json, or a shipped name: {shipped})")
+    raise ckpt.CheckpointError(
+        f"model {text}: not found (a run folder, a policy.npz/.json, or a shipped name: {shipped})"
+    )
 
 
 def load_planner(name_or_path: str | Path, scenario: Scenario | None = None) -> TrainedPlanner:
@@ -80,7 +82,9 @@ def load_planner(name_or_path: str | Path, scenario: Scenario | None = None) -> 
     stem = resolve(name_or_path)
     manifest = ckpt.read_manifest(stem)
     if manifest.get("kind") != "policy":
-        raise ckpt.CheckpointError(f"model {name_or_path}: {stem}.json is a '{manifest.get('kind')}' checkpoint, not a policy")
+        raise ckpt.CheckpointError(
+            f"model {name_or_path}: {stem}.json is a '{manifest.get('kind')}' checkpoint, not a policy"
+        )
     obs_size = manifest.get("obs_size")
     if obs_size != env.OBS_SIZE:
         raise ckpt.CheckpointError(
@@ -103,5 +107,6 @@ def check_scenario(manifest: dict, scenario: Scenario, label: str) -> None:
     if trained and trained != scenario.name:
         import warnings
 
-        warnings.warn(f"model {label} was trained on scenario '{trained}', flying it on '{scenario.name}'",
-                      stacklevel=3)
+        warnings.warn(
+            f"model {label} was trained on scenario '{trained}', flying it on '{scenario.name}'", stacklevel=3
+        )

@@ -61,8 +61,11 @@ def obs_size(env: FunctionalEnv, params) -> int:
 def check_env(env: Any) -> FunctionalEnv:
     """Return `env` if it provides every member of the contract; otherwise raise `TypeError`
     naming what is missing."""
-    missing = [m for m in ("reset", "step", "preview_reward", "observation_space", "action_space",
-                           "default_params") if not hasattr(env, m)]
+    missing = [
+        m
+        for m in ("reset", "step", "preview_reward", "observation_space", "action_space", "default_params")
+        if not hasattr(env, m)
+    ]
     if missing:
         name = getattr(env, "__name__", type(env).__name__)
         raise TypeError(f"{name} is not a functional env: missing {', '.join(missing)} (see parafoil_rl.sim.contract)")

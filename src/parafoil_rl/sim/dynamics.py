@@ -156,7 +156,15 @@ def path_crash_check(x, y, phi, control_rate, duration, wind, vehicle: VehiclePa
     one = jnp.ones_like(ca)
     x = x * one
     y = y * one
-    carry = (jnp.cos(phi) * one, jnp.sin(phi) * one, 0.0 * one, one, x, y,
-             jnp.zeros(jnp.shape(ca), bool), outside(x, y))
+    carry = (
+        jnp.cos(phi) * one,
+        jnp.sin(phi) * one,
+        0.0 * one,
+        one,
+        x,
+        y,
+        jnp.zeros(jnp.shape(ca), bool),
+        outside(x, y),
+    )
     carry = jax.lax.fori_loop(0, n_sub, body, carry)
     return carry[6], carry[7]

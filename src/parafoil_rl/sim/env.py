@@ -40,10 +40,26 @@ OBS_SCALE = 500.0  # m; fixed, so a metre means the same to a policy in every sc
 FINE_SCALE = 25.0  # m; tanh(./25) features resolve the last metres of the approach
 OBS_SIZE = 18 + 3 * N_ZONE_OBS + 4
 OBS_NAMES = (
-    ["target_dx", "target_dy", "target_forward", "target_left", "target_distance",
-     "target_forward_fine", "target_left_fine", "target_bearing_cos", "target_bearing_sin", "glide_distance", "glide_mismatch",
-     "glide_mismatch_fine", "heading_cos", "heading_sin", "previous_action",
-     "turn_rate", "wind_x", "wind_y"]
+    [
+        "target_dx",
+        "target_dy",
+        "target_forward",
+        "target_left",
+        "target_distance",
+        "target_forward_fine",
+        "target_left_fine",
+        "target_bearing_cos",
+        "target_bearing_sin",
+        "glide_distance",
+        "glide_mismatch",
+        "glide_mismatch_fine",
+        "heading_cos",
+        "heading_sin",
+        "previous_action",
+        "turn_rate",
+        "wind_x",
+        "wind_y",
+    ]
     + [f"zone{i}_{k}" for i in range(N_ZONE_OBS) for k in ("forward", "left", "clearance")]
     + ["edge_west", "edge_east", "edge_south", "edge_north"]
 )
@@ -140,9 +156,16 @@ def state_at(x, y, heading, params: EnvParams) -> EnvState:
     """The state at the start of a flight from (x, y) with `heading` (rad), at the scenario altitude."""
     f = jnp.float32
     return EnvState(
-        x=f(x), y=f(y), z=params.altitude, heading=jnp.mod(f(heading), 2 * jnp.pi),
-        prev_action=f(0.0), turn_rate=f(0.0), time=f(0.0), done=jnp.bool_(False),
-        outcome=jnp.int32(FLYING), landing_error=f(jnp.nan),
+        x=f(x),
+        y=f(y),
+        z=params.altitude,
+        heading=jnp.mod(f(heading), 2 * jnp.pi),
+        prev_action=f(0.0),
+        turn_rate=f(0.0),
+        time=f(0.0),
+        done=jnp.bool_(False),
+        outcome=jnp.int32(FLYING),
+        landing_error=f(jnp.nan),
     )
 
 
@@ -157,8 +180,7 @@ def sample_start(key, params: EnvParams):
 
     def draw(k):
         kx, ky = jax.random.split(k)
-        return (jax.random.uniform(kx, minval=a[0], maxval=a[1]),
-                jax.random.uniform(ky, minval=a[2], maxval=a[3]))
+        return (jax.random.uniform(kx, minval=a[0], maxval=a[1]), jax.random.uniform(ky, minval=a[2], maxval=a[3]))
 
     def cond(carry):
         _, x, y = carry
@@ -186,8 +208,9 @@ def reset(key, params: EnvParams):
 
 
 def _mismatch(x, y, z, params: EnvParams):
-    return glide_mismatch(x, y, z, params.target, params.wind, params.vehicle.airspeed,
-                          params.vehicle.sink_rate, params.wind_aware)
+    return glide_mismatch(
+        x, y, z, params.target, params.wind, params.vehicle.airspeed, params.vehicle.sink_rate, params.wind_aware
+    )
 
 
 def step(key, state: EnvState, action, params: EnvParams):
@@ -208,8 +231,9 @@ def step(key, state: EnvState, action, params: EnvParams):
     z1 = jnp.where(landed, 0.0, z1)
     # Same test as segments_hit_circles / points_leave_area on path_points(..., N_SUBSTEPS),
     # unrolled for speed (see model.path_crash_check).
-    hit_zone, left_area = path_crash_check(state.x, state.y, state.heading, rate, h, params.wind, vehicle,
-                                           params.zones, params.area, N_SUBSTEPS)
+    hit_zone, left_area = path_crash_check(
+        state.x, state.y, state.heading, rate, h, params.wind, vehicle, params.zones, params.area, N_SUBSTEPS
+    )
     crashed = hit_zone | left_area
 
     d_now = jnp.abs(_mismatch(state.x, state.y, state.z, params))
@@ -221,8 +245,15 @@ def step(key, state: EnvState, action, params: EnvParams):
     outcome = jnp.where(hit_zone, NO_FLY_ZONE, jnp.where(left_area, OUT_OF_AREA, jnp.where(landed, LANDED, FLYING)))
     done = crashed | landed
     moved = EnvState(
-        x=x1, y=y1, z=z1, heading=jnp.mod(phi1, 2 * jnp.pi), prev_action=a, turn_rate=rate,
-        time=state.time + h, done=done, outcome=outcome.astype(jnp.int32),
+        x=x1,
+        y=y1,
+        z=z1,
+        heading=jnp.mod(phi1, 2 * jnp.pi),
+        prev_action=a,
+        turn_rate=rate,
+        time=state.time + h,
+        done=done,
+        outcome=outcome.astype(jnp.int32),
         landing_error=jnp.where(outcome == LANDED, error, jnp.nan),
     )
     next_state = jax.tree_util.tree_map(lambda old, new: jnp.where(state.done, old, new), state, moved)
@@ -272,8 +303,11 @@ def _nearest_zones(x, y, c, s, zones_xyr, passthrough=()):
         c, s, slots, extra = carry
         zx, zy, zr = zones_xyr[i, 0] - x, zones_xyr[i, 1] - y, zones_xyr[i, 2]
         active = zr > 0
-        item = (jnp.where(active, jnp.sqrt(zx**2 + zy**2) - zr, 2.0 * L),
-                jnp.where(active, zx * c + zy * s, 0.0), jnp.where(active, -zx * s + zy * c, 0.0))
+        item = (
+            jnp.where(active, jnp.sqrt(zx**2 + zy**2) - zr, 2.0 * L),
+            jnp.where(active, zx * c + zy * s, 0.0),
+            jnp.where(active, -zx * s + zy * c, 0.0),
+        )
         new = []
         for slot in slots:  # one bubble pass: stable insertion (an equal clearance goes after)
             swap = item[0] < slot[0]
@@ -283,8 +317,11 @@ def _nearest_zones(x, y, c, s, zones_xyr, passthrough=()):
 
     one = zero + 1.0
     c, s, slots, extra = jax.lax.fori_loop(
-        0, zones_xyr.shape[0], body,
-        (c * one, s * one, tuple((inf, zero, zero) for _ in range(N_ZONE_OBS)), tuple(v * one for v in passthrough)))
+        0,
+        zones_xyr.shape[0],
+        body,
+        (c * one, s * one, tuple((inf, zero, zero) for _ in range(N_ZONE_OBS)), tuple(v * one for v in passthrough)),
+    )
     feats = [v / L for clearance, fwd, left in slots for v in (fwd, left, clearance)]
     return feats, c, s, extra
 
@@ -304,11 +341,23 @@ def observation(state: EnvState, params: EnvParams):
     a = params.area
     edges = [(state.x - a[0]) / L, (a[1] - state.x) / L, (state.y - a[2]) / L, (a[3] - state.y) / L]
     head = [
-        dx / L, dy / L, fwd / L, left / L, dist / L,
-        jnp.tanh(fwd / FINE_SCALE), jnp.tanh(left / FINE_SCALE),
-        fwd / jnp.maximum(dist, 1e-3), left / jnp.maximum(dist, 1e-3),
-        glide / L, mismatch / L, jnp.tanh(mismatch / FINE_SCALE),
-        c, s, state.prev_action, state.turn_rate / v.max_turn_rate,
-        params.wind[0] / v.airspeed, params.wind[1] / v.airspeed,
+        dx / L,
+        dy / L,
+        fwd / L,
+        left / L,
+        dist / L,
+        jnp.tanh(fwd / FINE_SCALE),
+        jnp.tanh(left / FINE_SCALE),
+        fwd / jnp.maximum(dist, 1e-3),
+        left / jnp.maximum(dist, 1e-3),
+        glide / L,
+        mismatch / L,
+        jnp.tanh(mismatch / FINE_SCALE),
+        c,
+        s,
+        state.prev_action,
+        state.turn_rate / v.max_turn_rate,
+        params.wind[0] / v.airspeed,
+        params.wind[1] / v.airspeed,
     ]
     return jnp.stack([jnp.asarray(f, jnp.float32) * jnp.ones_like(state.x) for f in head + zones + edges])

@@ -56,7 +56,9 @@ class _Compiled:
         @jax.jit
         def step(packed, action):
             _, nxt, reward, _, _ = env.step(None, _unpack(packed), action, params)
-            return jnp.concatenate([_pack(nxt), env.observation(nxt, params), jnp.reshape(reward, (1,)).astype(jnp.float32)])
+            return jnp.concatenate(
+                [_pack(nxt), env.observation(nxt, params), jnp.reshape(reward, (1,)).astype(jnp.float32)]
+            )
 
         @jax.jit
         def start(x, y, heading):
@@ -149,7 +151,9 @@ class ParafoilEnv(gym.Env):
             raise ValueError(f"action must be a single number (shape (1,) or ()), got shape {a.shape}")
         value = float(a.reshape(()))
         if not math.isfinite(value):
-            raise ValueError(f"action must be finite, got {value} (NaN/inf actions are rejected; out-of-range finite actions are clipped to [-1, 1])")
+            raise ValueError(
+                f"action must be finite, got {value} (NaN/inf actions are rejected; out-of-range finite actions are clipped to [-1, 1])"
+            )
         return np.float32(min(1.0, max(-1.0, value)))
 
     def _info(self, s: np.ndarray) -> dict:
@@ -183,7 +187,9 @@ class ParafoilEnv(gym.Env):
         options = options or {}
         unknown = set(options) - {"start"}
         if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; the only option is 'start': (x, y, heading_rad)")
+            raise ValueError(
+                f"unknown reset option(s) {sorted(unknown)}; the only option is 'start': (x, y, heading_rad)"
+            )
         if options.get("start") is not None:
             x, y, heading = self._check_start(options["start"])
         else:
@@ -227,8 +233,8 @@ class ParafoilEnv(gym.Env):
         import matplotlib
 
         matplotlib.use("Agg", force=False)
-        from matplotlib.figure import Figure
         from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
 
         fig = Figure(figsize=(4, 4), dpi=80)
         canvas = FigureCanvasAgg(fig)

@@ -75,16 +75,20 @@ class Scenario:
             return f"start ({x}, {y}) must be finite numbers"
         x0, x1, y0, y1 = self.area
         if not (x0 <= x <= x1 and y0 <= y <= y1):
-            return (f"start ({x:g}, {y:g}) lies outside the area x in [{x0:g}, {x1:g}], y in [{y0:g}, {y1:g}] "
-                    f"of scenario '{self.name}'")
+            return (
+                f"start ({x:g}, {y:g}) lies outside the area x in [{x0:g}, {x1:g}], y in [{y0:g}, {y1:g}] "
+                f"of scenario '{self.name}'"
+            )
         for i, z in enumerate(self.zones):
             d = math.hypot(x - z.x, y - z.y)
             if d < z.radius:
-                return (f"start ({x:g}, {y:g}) lies inside no-fly zone {i} (centre ({z.x:g}, {z.y:g}), radius "
-                        f"{z.radius:g} m; {z.radius - d:.1f} m inside) of scenario '{self.name}'")
+                return (
+                    f"start ({x:g}, {y:g}) lies inside no-fly zone {i} (centre ({z.x:g}, {z.y:g}), radius "
+                    f"{z.radius:g} m; {z.radius - d:.1f} m inside) of scenario '{self.name}'"
+                )
         return None
 
-    def replace(self, **changes: Any) -> "Scenario":
+    def replace(self, **changes: Any) -> Scenario:
         """A copy with some top-level fields changed (`vehicle=`, `reward=`, ...), re-validated."""
         data = asdict(self)
         data.update({k: (asdict(v) if hasattr(v, "__dataclass_fields__") else v) for k, v in changes.items()})
@@ -108,9 +112,7 @@ def scenario_path(name_or_path: str | Path) -> Path:
         return Path(str(resources.files("parafoil_rl.sim") / "scenarios" / f"{text}.toml"))
     path = Path(text)
     if not path.is_file():
-        raise ScenarioError(
-            f"scenario '{text}': no such file (shipped scenarios: {', '.join(SHIPPED)})"
-        )
+        raise ScenarioError(f"scenario '{text}': no such file (shipped scenarios: {', '.join(SHIPPED)})")
     return path
 
 
@@ -155,7 +157,9 @@ def _number(source: str, name: str, value: Any) -> float:
 def _from_file_layout(data: dict, path: Path) -> dict:
     src = str(path)
     _check_keys(src, "", data, _TOP_KEYS, _REQUIRED)
-    area = _check_keys(src, "area", data["area"], {"x_min", "x_max", "y_min", "y_max"}, {"x_min", "x_max", "y_min", "y_max"})
+    area = _check_keys(
+        src, "area", data["area"], {"x_min", "x_max", "y_min", "y_max"}, {"x_min", "x_max", "y_min", "y_max"}
+    )
     target = _check_keys(src, "target", data["target"], {"x", "y"}, {"x", "y"})
     start = _check_keys(src, "start", data["start"], {"altitude"}, {"altitude"})
     wind = _check_keys(src, "wind", data.get("wind", {}), {"x", "y", "z"}, set())
