@@ -110,11 +110,13 @@ def test_three_algorithms_are_configurations_of_one_learner():
         "batch_size",
         "hidden",
         "warmup_steps",
+        "start_altitude_min",
     )
     for name in shared:  # paper: the three share every hyperparameter
         assert getattr(d, name) == getattr(t, name) == getattr(i, name), name
+    # Table 2 of the paper, except the budget: 6000 exploring-start episodes (about 340k steps)
     assert (i.episodes, i.gamma, i.tau, i.critic_lr, i.actor_lr, i.buffer_size, i.batch_size) == (
-        3000,
+        6000,
         0.99,
         0.01,
         5e-4,

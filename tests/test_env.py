@@ -185,3 +185,16 @@ def test_batch_rollout_matches_single_steps():
         s = step(s)
         assert float(s.x) == pytest.approx(float(roll.states.x[t + 1, 1]), abs=1e-4)
     assert roll.outcome.shape == (2,)
+
+
+def test_exploring_starts_draw_the_altitude_and_keep_the_position():
+    params = env.make_params("env1")
+    low = env.with_exploring_starts(params, 0.05)
+    keys = jax.random.split(jax.random.PRNGKey(3), 2000)
+    _, full = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+    _, explore = jax.vmap(env.reset, in_axes=(0, None))(keys, low)
+    assert np.all(np.asarray(full.z) == 500.0)
+    z = np.asarray(explore.z)
+    assert z.min() >= 25.0 and z.max() <= 500.0 and abs(z.mean() - 262.5) < 10  # U(25, 500)
+    for name in ("x", "y", "heading"):  # the position draw is the same with and without
+        np.testing.assert_array_equal(np.asarray(getattr(full, name)), np.asarray(getattr(explore, name)))

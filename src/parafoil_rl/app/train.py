@@ -10,6 +10,7 @@ to one thread per process.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -20,7 +21,7 @@ from typing import Any, NamedTuple
 
 from parafoil_rl.learn import agents
 from parafoil_rl.learn.trainer import train
-from parafoil_rl.sim.scenario import Scenario, load_scenario
+from parafoil_rl.sim.scenario import REWARD_KINDS, Scenario, load_scenario
 
 ONE_THREAD_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false"  # XLA CPU: run each op on one thread
 
@@ -28,7 +29,13 @@ ONE_THREAD_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false"  # XLA CPU: run each
 def configure_cli(p) -> None:
     p.add_argument("--algo", choices=agents.ALGOS, default="itd3", help="learner configuration (default itd3)")
     p.add_argument("--scenario", default="env1", help="scenario name (env1, env2) or TOML path (default env1)")
-    p.add_argument("--episodes", type=int, help="training episodes (default: the config's, 3000 = paper)")
+    p.add_argument(
+        "--reward",
+        choices=REWARD_KINDS,
+        help="reward to train on: precision (ours) or paper (eq. 21's tiers); default: the scenario's "
+        "[reward] kind, which is precision unless the file says otherwise",
+    )
+    p.add_argument("--episodes", type=int, help="training episodes (default: the config's)")
     p.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
     p.add_argument(
         "--seeds", type=int, nargs="+", help="train several seeds, in parallel processes; each goes to OUT/seed_N"
@@ -80,9 +87,11 @@ def run_cli(args) -> int:
             saved = json.loads(cfg_file.read_text())
             config = agents.config_from_dict(saved["config"], str(cfg_file))
             source, name = saved["scenario"]["source"], saved["scenario"]["name"]
-        except (json.JSONDecodeError, KeyError, TypeError) as exc:
+            reward_kind = saved["scenario"].get("reward", {}).get("kind", "paper")  # runs before it existed: paper
+        except (json.JSONDecodeError, KeyError, TypeError, AttributeError) as exc:
             raise ValueError(f"--resume {run_dir}: {cfg_file} is not a run config ({exc!r})") from None
         scenario = load_scenario(source) if Path(source).is_file() else load_scenario(name)
+        scenario = with_reward_kind(scenario, reward_kind)
         summary = train(
             config,
             scenario,
@@ -98,7 +107,7 @@ def run_cli(args) -> int:
     overrides = parse_overrides(args.overrides)
     if args.episodes is not None:
         overrides["episodes"] = args.episodes
-    scenario = load_scenario(args.scenario)
+    scenario = with_reward_kind(load_scenario(args.scenario), args.reward)
     base = agents.load_config(args.algo, overrides, path=args.config)
     if args.config is None and base.algo != args.algo:
         raise ValueError(f"--algo {args.algo} conflicts with --set algo={base.algo}")
@@ -120,6 +129,13 @@ def run_cli(args) -> int:
     return 0
 
 
+def with_reward_kind(scenario: Scenario, kind: str | None) -> Scenario:
+    """`scenario` with its [reward] kind set to `kind` (None: unchanged)."""
+    if kind is None or kind == scenario.reward.kind:
+        return scenario
+    return scenario.replace(reward={**dataclasses.asdict(scenario.reward), "kind": kind})
+
+
 class Job(NamedTuple):
     """One training process: a label for the progress line, its command, its run folder."""
 
@@ -138,6 +154,7 @@ def seed_job(
     overrides: list[str],
     config: str | None = None,
     checkpoint_every: int = 500,
+    reward: str | None = None,
 ) -> Job:
     """The job that trains (or, if `run_dir` holds a checkpoint, resumes) one seed."""
     base = [
@@ -165,6 +182,8 @@ def seed_job(
     ]
     if config:
         cmd += ["--config", config]
+    if reward:
+        cmd += ["--reward", reward]
     for item in overrides:
         cmd += ["--set", item]
     return Job(str(run_dir), cmd, run_dir, episodes)
@@ -226,6 +245,7 @@ def train_seeds(args, base: agents.AgentConfig, scenario: Scenario, out: Path) -
             args.overrides,
             args.config,
             args.checkpoint_every,
+            args.reward,
         )
         for seed in args.seeds
     ]

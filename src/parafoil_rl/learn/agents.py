@@ -30,7 +30,7 @@ class AgentConfig:
 
     algo: str = "itd3"
     # Paper Table 2
-    episodes: int = 3000
+    episodes: int = 6000
     gamma: float = 0.99
     tau: float = 0.01
     critic_lr: float = 5e-4
@@ -52,6 +52,9 @@ class AgentConfig:
     # Our choices (docs/design.md)
     hidden: tuple[int, ...] = (64, 64)
     warmup_steps: int = 10_000  # uniform random actions, no updates, until the buffer holds this many
+    # Exploring starts (docs/design.md): training flights start at an altitude drawn uniformly
+    # in [start_altitude_min, 1] x the scenario's; 1.0 is the paper's (always the full height).
+    start_altitude_min: float = 0.05
     updates_per_step: int = 1  # gradient steps per environment step (1 = the paper's Algorithm 1)
     seed: int = 0
 
@@ -66,7 +69,7 @@ class AgentConfig:
         for name in ("episodes", "buffer_size", "batch_size", "policy_delay", "updates_per_step"):
             if getattr(self, name) < 1:
                 problems.append(f"{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("gamma", "tau", "noise_final_scale", "noise_decay_fraction"):
+        for name in ("gamma", "tau", "noise_final_scale", "noise_decay_fraction", "start_altitude_min"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 problems.append(f"{name} must lie in [0, 1], got {getattr(self, name)}")
         for name in ("critic_lr", "actor_lr"):

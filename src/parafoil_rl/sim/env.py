@@ -27,7 +27,14 @@ from parafoil_rl.sim.dynamics import (
     propagate,
     step_duration,
 )
-from parafoil_rl.sim.reward import distance_to_target, glide_mismatch, shaping_reward, terminal_reward
+from parafoil_rl.sim.reward import (
+    clearance_potential,
+    distance_to_target,
+    glide_mismatch,
+    precision_terminal_reward,
+    shaping_reward,
+    terminal_reward,
+)
 from parafoil_rl.sim.scenario import Scenario, load_scenario
 
 # Outcome codes carried in the state.
@@ -78,6 +85,21 @@ class EnvParams(NamedTuple):
     K: jax.Array
     M: jax.Array
     wind_aware: jax.Array  # bool
+    reward: RewardParams
+    # `reset` draws the start altitude from U(start_altitude_low, altitude): the training loop's
+    # exploring starts (learn/agents.py, start_altitude_min). Equal to `altitude` everywhere else.
+    start_altitude_low: jax.Array
+
+
+class RewardParams(NamedTuple):
+    """The reward's kind and constants beyond K, M and wind_aware (scenario [reward] table)."""
+
+    precision: jax.Array  # bool: the precision reward (True) or the paper's (False)
+    precision_scale: jax.Array
+    precision_weight: jax.Array
+    clearance_weight: jax.Array
+    clearance_margin: jax.Array
+    shaping_gamma: jax.Array
 
 
 class EnvState(NamedTuple):
@@ -119,7 +141,24 @@ def make_params(scenario: Scenario | str) -> EnvParams:
         K=jnp.float32(scenario.reward.K),
         M=jnp.float32(scenario.reward.M),
         wind_aware=jnp.asarray(scenario.reward.wind_aware),
+        reward=RewardParams(
+            precision=jnp.asarray(scenario.reward.kind == "precision"),
+            precision_scale=jnp.float32(scenario.reward.precision_scale),
+            precision_weight=jnp.float32(scenario.reward.precision_weight),
+            clearance_weight=jnp.float32(scenario.reward.clearance_weight),
+            clearance_margin=jnp.float32(scenario.reward.clearance_margin),
+            shaping_gamma=jnp.float32(scenario.reward.shaping_gamma),
+        ),
+        start_altitude_low=jnp.float32(scenario.altitude),
     )
+
+
+def with_exploring_starts(params: EnvParams, low_fraction) -> EnvParams:
+    """`params` whose `reset` draws the start altitude uniformly in [low_fraction, 1] x altitude.
+
+    Training with low starts fills the replay buffer with many more final approaches and
+    landings per step than full-height flights do (docs/design.md, "Exploring starts")."""
+    return params._replace(start_altitude_low=params.altitude * jnp.float32(low_fraction))
 
 
 def max_steps(params: EnvParams) -> int:
@@ -200,6 +239,9 @@ def sample_start(key, params: EnvParams):
 def reset(key, params: EnvParams):
     """Start a flight from a random start (SPEC section 2). Returns (obs, state)."""
     state = state_at(*sample_start(key, params), params)
+    # exploring starts; the altitude key is folded in, so the (x, y, heading) draw is unchanged
+    z0 = jax.random.uniform(jax.random.fold_in(key, 7), minval=params.start_altitude_low, maxval=params.altitude)
+    state = state._replace(z=jnp.where(params.start_altitude_low < params.altitude, z0, params.altitude))
     return observation(state, params), state
 
 
@@ -240,7 +282,18 @@ def step(key, state: EnvState, action, params: EnvParams):
     d_next = jnp.abs(_mismatch(x1, y1, z1, params))
     error = distance_to_target(x1, y1, params.target)
     r = shaping_reward(d_now, d_next, a, state.prev_action)
-    reward = jnp.where(crashed, params.M, jnp.where(landed, r + terminal_reward(error, params.K, params.M), r))
+    rp = params.reward
+    final = jnp.where(
+        rp.precision,
+        precision_terminal_reward(error, params.K, params.M, rp.precision_scale, rp.precision_weight),
+        terminal_reward(error, params.K, params.M),
+    )
+    # potential-based clearance shaping gamma Phi(s') - Phi(s), with Phi = 0 at a terminal state
+    phi_now = clearance_potential(clearances(state.x, state.y, params), rp.clearance_margin, rp.clearance_weight)
+    phi_next = clearance_potential(clearances(x1, y1, params), rp.clearance_margin, rp.clearance_weight)
+    phi_next = jnp.where(crashed | landed, 0.0, phi_next)
+    r = r + jnp.where(rp.precision, rp.shaping_gamma * phi_next - phi_now, 0.0)
+    reward = jnp.where(crashed, params.M, jnp.where(landed, r + final, r))
 
     outcome = jnp.where(hit_zone, NO_FLY_ZONE, jnp.where(left_area, OUT_OF_AREA, jnp.where(landed, LANDED, FLYING)))
     done = crashed | landed
@@ -259,6 +312,14 @@ def step(key, state: EnvState, action, params: EnvParams):
     next_state = jax.tree_util.tree_map(lambda old, new: jnp.where(state.done, old, new), state, moved)
     reward = jnp.where(state.done, 0.0, reward)
     return observation(next_state, params), next_state, reward, next_state.done, info(next_state)
+
+
+def clearances(x, y, params: EnvParams):
+    """Clearance (m) from (x, y) to every zone (padding zones: 1e6) and to the four edges."""
+    zone = jnp.sqrt((params.zones[:, 0] - x) ** 2 + (params.zones[:, 1] - y) ** 2) - params.zones[:, 2]
+    zone = jnp.where(params.zones[:, 2] > 0, zone, 1e6)
+    a = params.area
+    return jnp.concatenate([zone, jnp.stack([x - a[0], a[1] - x, y - a[2], a[3] - y])])
 
 
 def preview_reward(state: EnvState, action, params: EnvParams):

@@ -1,4 +1,6 @@
-"""The reward of paper Section 4.2 (eqs. 15-23), as read in SPEC section 3.
+"""The rewards: the paper's (Section 4.2, eqs. 15-23) and our precision reward.
+
+The paper's reward (`reward.kind = "paper"`), as we read it:
 
 Step reward    r_t = r_d + 0.5 r_u
   r_u = 1 - |a_t| - |a_t - a_{t-1}|
@@ -7,6 +9,14 @@ Step reward    r_t = r_d + 0.5 r_u
   d_t = | z_t / v_z * speed - D_t |   (remaining glide distance minus distance to go)
 Terminal       r_f = (K - D_f)/2, /4, /6 for D_f <= 5, 20, 50 m; M beyond 50 m
 Crash          M (no-fly zone entered or area left anywhere along the step's path)
+
+The precision reward (`reward.kind = "precision"`, the default) keeps the step reward and the
+crash penalty, and changes two things (docs/design.md, "The precision reward", has the evidence):
+  r_f = max(K/2 - K/100 D_f, M) + W exp(-D_f / s)      no tiers: falls strictly down to 0 m,
+                                                        by W/s + K/100 per metre at the target
+  + F = gamma Phi(s') - Phi(s) per step, Phi = -w_c sum_i relu(1 - c_i / m)^2 over the clearances
+        c_i to every zone and edge, Phi = 0 at a terminal state: potential-based (Ng et al. 1999),
+        so it changes no optimal policy, only how soon the learner sees a zone coming.
 """
 
 from __future__ import annotations
@@ -57,3 +67,16 @@ def terminal_reward(landing_error, K, M):
             jnp.where(landing_error <= 50.0, (K - landing_error) / 6.0, M),
         ),
     )
+
+
+def precision_terminal_reward(landing_error, K, M, scale, weight):
+    """The precision reward's landing term: a line from K/2 at 0 m falling by K/100 per metre,
+    floored at M, plus a peak `weight * exp(-D / scale)`. Continuous, strictly falling to 0 m."""
+    line = jnp.maximum(K / 2.0 - K / 100.0 * landing_error, M)
+    return line + weight * jnp.exp(-landing_error / scale)
+
+
+def clearance_potential(clearances, margin, weight):
+    """Phi = -weight * sum relu(1 - c / margin)^2 over the clearances c (m; last axis)."""
+    short = jnp.maximum(1.0 - clearances / margin, 0.0)
+    return -weight * jnp.sum(short**2, axis=-1)

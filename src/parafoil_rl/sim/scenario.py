@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 SHIPPED = ("env1", "env2")
+REWARD_KINDS = ("precision", "paper")
 
 
 class ScenarioError(ValueError):
@@ -36,6 +37,13 @@ class RewardConfig:
     K: float = 100.0  # terminal reward scale, K > 50
     M: float = -100.0  # crash / miss penalty, M < 0
     wind_aware: bool = False  # mismatch d with ground speed toward the target instead of v_xy
+    # "precision" (ours, the default) or "paper" (eq. 21's tiers); docs/design.md, "The precision reward"
+    kind: str = "precision"
+    precision_scale: float = 5.0  # m; e-folding length of the precision peak
+    precision_weight: float = 100.0  # height of the precision peak at 0 m
+    clearance_weight: float = 0.0  # weight of the potential-based clearance shaping (0: off)
+    clearance_margin: float = 30.0  # m; clearance to a zone or edge below which the potential falls
+    shaping_gamma: float = 0.99  # discount of the clearance shaping; set it to the learner's gamma
 
 
 @dataclass(frozen=True)
@@ -242,7 +250,11 @@ def _build(data: dict, source: str, default_name: str = "scenario") -> Scenario:
     _check_keys(src, "reward", reward_data, set(RewardConfig.__dataclass_fields__), set())
     reward_kwargs: dict[str, Any] = {}
     for k, v in reward_data.items():
-        if k == "wind_aware":
+        if k == "kind":
+            if v not in REWARD_KINDS:
+                _fail(src, "reward.kind", f"must be one of {', '.join(map(repr, REWARD_KINDS))}, got {v!r}")
+            reward_kwargs[k] = v
+        elif k == "wind_aware":
             if not isinstance(v, bool):
                 _fail(src, "reward.wind_aware", f"must be true or false, got {v!r}")
             reward_kwargs[k] = v
@@ -253,6 +265,14 @@ def _build(data: dict, source: str, default_name: str = "scenario") -> Scenario:
         _fail(src, "reward.K", f"must be > 50 (paper eq. 21), got {reward.K}")
     if reward.M >= 0:
         _fail(src, "reward.M", f"must be < 0 (paper eq. 21), got {reward.M}")
+    for key in ("precision_scale", "clearance_margin"):
+        if getattr(reward, key) <= 0:
+            _fail(src, f"reward.{key}", f"must be > 0, got {getattr(reward, key)}")
+    for key in ("precision_weight", "clearance_weight"):
+        if getattr(reward, key) < 0:
+            _fail(src, f"reward.{key}", f"must be >= 0, got {getattr(reward, key)}")
+    if not 0 < reward.shaping_gamma <= 1:
+        _fail(src, "reward.shaping_gamma", f"must lie in (0, 1], got {reward.shaping_gamma}")
 
     return Scenario(
         name=name,
