@@ -45,40 +45,72 @@ class Group:
     seeds: tuple[int, ...]
     overrides: dict[str, Any] = field(default_factory=dict)
     label: str = ""
+    reward: str = "precision"  # the scenario's [reward] kind to train on
+
+
+# The paper's recipe: its reward, every flight from the full height, 3000 episodes (Tables 3-4).
+PAPER_RECIPE = {"start_altitude_min": 1.0, "episodes": 3000}
+# TD3 with ITD3's linear decay to 10%: the start std, chosen by a small sweep (docs/results.md)
+TD3_DECAY_START_STD = 0.4
 
 
 def plan_groups(quick: bool) -> list[Group]:
+    """Our recipe (precision reward, exploring starts) for the three algorithms; the paper's
+    recipe for the same three (Tables 3-4 as the paper defines them); the exploration ablation
+    under the paper's recipe; and the control that separates ITD3's two changes over TD3 (its
+    eq. 12 rule and its decay): TD3 with the same linear decay, under both recipes."""
     n5, n3 = ((0, 1), (0,)) if quick else ((0, 1, 2, 3, 4), (0, 1, 2))
     groups = []
     for sc in ("env1", "env2"):
         groups += [
             Group(f"itd3-{sc}", "itd3", sc, n5, label="ITD3"),
             Group(f"td3-{sc}", "td3", sc, n5, label="TD3"),
-            Group(f"ddpg-{sc}", "ddpg", sc, n3, label="DDPG"),
+            Group(f"ddpg-{sc}", "ddpg", sc, n5, label="DDPG"),
+        ]
+    for sc in ("env1", "env2"):
+        groups += [
+            Group(f"itd3-paper-{sc}", "itd3", sc, n5, dict(PAPER_RECIPE), "ITD3", "paper"),
+            Group(f"td3-paper-{sc}", "td3", sc, n5, dict(PAPER_RECIPE), "TD3", "paper"),
+            Group(f"ddpg-paper-{sc}", "ddpg", sc, n3, dict(PAPER_RECIPE), "DDPG", "paper"),
         ]
     abl_seeds = (0,) if quick else (0, 1, 2)
     for std in (0.4, 2.0) if quick else (0.4, 1.0, 2.0):
         groups.append(
             Group(
-                f"td3-std{std:g}-env1",
+                f"td3-std{std:g}-paper-env1",
                 "td3",
                 "env1",
                 abl_seeds,
-                {"exploration_std": std},
+                {**PAPER_RECIPE, "exploration_std": std},
                 label=f"TD3, fixed std {std:g}",
+                reward="paper",
             )
         )
     if not quick:  # separates the eq. 12 rule from the decay that ITD3 adds on top of it
         groups.append(
             Group(
-                "itd3-nodecay-env1",
+                "itd3-nodecay-paper-env1",
                 "itd3",
                 "env1",
                 abl_seeds,
-                {"noise_final_scale": 1.0},
+                {**PAPER_RECIPE, "noise_final_scale": 1.0},
                 label="ITD3, eq. 12 without decay",
+                reward="paper",
             )
         )
+    decay = {"exploration_std": TD3_DECAY_START_STD, "noise_final_scale": 0.1}
+    groups += [
+        Group("td3-decay-env1", "td3", "env1", n5, dict(decay), label="TD3 with ITD3's decay"),
+        Group(
+            "td3-decay-paper-env1",
+            "td3",
+            "env1",
+            n5,
+            {**PAPER_RECIPE, **decay},
+            label="TD3 with ITD3's decay",
+            reward="paper",
+        ),
+    ]
     return groups
 
 
@@ -117,7 +149,7 @@ def train_all(
             _check_same_config(run_dir, agents.load_config(g.algo, {**overrides, "episodes": n_episodes, "seed": s}))
             if (run_dir / "train_summary.json").exists():
                 continue
-            jobs.append(seed_job(g.algo, scenario, s, run_dir, n_episodes, sets))
+            jobs.append(seed_job(g.algo, scenario, s, run_dir, n_episodes, sets, reward=g.reward))
     print(f"[train] {len(jobs)} runs to do, {workers} at a time", flush=True)
     failed = run_jobs(jobs, workers, progress=progress, desc="reproduce")
     if failed:
@@ -148,6 +180,7 @@ def _evaluate_group(g: Group, runs: Path, tests: int) -> dict[str, Any]:
         "seeds": list(g.seeds),
         "overrides": g.overrides,
         "label": g.label,
+        "reward": g.reward,
     }
     return result
 
@@ -183,30 +216,20 @@ def _cell(agg: dict, key: str, percent: bool) -> str:
     return metrics._fmt(agg[key], percent)
 
 
-def write_results(
-    out: Path, results: dict[str, dict], groups: list[Group], runs: Path, quick: bool, command: str, commit: str
-) -> Path:
-    lines = [
-        "# Results" + (" (quick pipeline check: NOT the paper budget)" if quick else ""),
-        "",
-        f"Produced by `{command}` at commit `{commit}`. Each cell: mean over training seeds with a 95%",
-        f"hierarchical bootstrap CI (seeds, then tests), from {next(iter(results.values()))['tests']} test starts",
-        f"per model (seed {TEST_SEED}); every model flies the same starts. Crash rates are split into",
-        "avoidable / unavoidable starts (docs/design.md, 'Unavoidable starts'). The paper's numbers are",
-        "one training run scored on 100 tests.",
-        "",
-    ]
+def _algorithm_tables(results: dict[str, dict], suffix: str, recipe: str) -> list[str]:
+    """Tables 3 and 4 (one per scenario) for the groups ALGO{suffix}-SCENARIO."""
+    lines = []
     for sc, table in (("env1", "Table 3"), ("env2", "Table 4")):
-        if not any(f"{a}-{sc}" in results for a in ("ddpg", "td3", "itd3")):
+        if not any(f"{a}{suffix}-{sc}" in results for a in ("ddpg", "td3", "itd3")):
             continue
         lines += [
-            f"## {table}: {sc}",
+            f"## {table}: {sc}, {recipe}",
             "",
             "| algorithm | seeds | LR10 | LR20 | LR50 | crash (avoidable / unavoidable) | mean error | paper LR10 / LR20 / LR50 / crash / error |",
             "|---|---|---|---|---|---|---|---|",
         ]
         for algo in ("ddpg", "td3", "itd3"):
-            r = results.get(f"{algo}-{sc}")
+            r = results.get(f"{algo}{suffix}-{sc}")
             if r is None:
                 continue
             agg = r["aggregate"]
@@ -221,7 +244,7 @@ def write_results(
         lines.append("Per seed (LR10, mean error, avoidable crash):")
         lines.append("")
         for algo in ("ddpg", "td3", "itd3"):
-            r = results.get(f"{algo}-{sc}")
+            r = results.get(f"{algo}{suffix}-{sc}")
             if r is None:
                 continue
             per = "; ".join(
@@ -231,30 +254,71 @@ def write_results(
             )
             lines.append(f"- {algo.upper()}: {per}")
         lines.append("")
-    abl = [g for g in groups if g.name.startswith("td3-std") or g.name == "itd3-nodecay-env1"]
+    return lines
+
+
+def _ablation_rows(results: dict[str, dict], rows: list[tuple[str, str]]) -> list[str]:
+    """One table row per (label, group) present in `results`, then a blank line."""
+    lines = []
+    for label, name in rows:
+        r = results.get(name)
+        if r is None:
+            continue
+        agg = r["aggregate"]
+        crash = f"{_cell(agg, 'crash_rate', True)} ({_cell(agg, 'avoidable_crash_rate', True)} / {_cell(agg, 'unavoidable_crash_rate', True)})"
+        lines.append(
+            f"| {label} | {len(r['models'])} | {_cell(agg, 'lr10', True)} | {_cell(agg, 'lr20', True)} | "
+            f"{_cell(agg, 'lr50', True)} | {crash} | {_cell(agg, 'mean_landing_error_m', False)} |"
+        )
+    return lines + [""]
+
+
+def write_results(
+    out: Path, results: dict[str, dict], groups: list[Group], runs: Path, quick: bool, command: str, commit: str
+) -> Path:
+    lines = [
+        "# Results" + (" (quick pipeline check: NOT the paper budget)" if quick else ""),
+        "",
+        f"Produced by `{command}` at commit `{commit}`. Each cell: mean over training seeds with a 95%",
+        f"hierarchical bootstrap CI (seeds, then tests), from {next(iter(results.values()))['tests']} test starts",
+        f"per model (seed {TEST_SEED}); every model flies the same starts. Crash rates are split into",
+        "avoidable / unavoidable starts (docs/design.md, 'Unavoidable starts'). The paper's numbers are",
+        "one training run scored on 100 tests.",
+        "",
+    ]
+    recipes = (
+        ("", "our recipe (precision reward, exploring starts)"),
+        ("-paper", "the paper's recipe (its reward, full-height starts, 3000 episodes)"),
+    )
+    for suffix, recipe in recipes:
+        lines += _algorithm_tables(results, suffix, recipe)
+    abl = [g for g in groups if g.name.startswith("td3-std") or g.name == "itd3-nodecay-paper-env1"]
     if abl:
         lines += [
-            "## Ablation: fixed exploration std against ITD3's reward-set std (env1)",
+            "## Ablation: fixed exploration std against ITD3's reward-set std (env1, the paper's recipe)",
             "",
             "| exploration | seeds | LR10 | LR20 | LR50 | crash (avoidable / unavoidable) | mean error |",
             "|---|---|---|---|---|---|---|",
         ]
         rows = (
-            [("TD3, fixed std 0.1", "td3-env1")]
+            [("TD3, fixed std 0.1", "td3-paper-env1")]
             + [(g.label, g.name) for g in abl]
-            + [("ITD3 (eq. 12 + decay)", "itd3-env1")]
+            + [("TD3, std 0.4 with ITD3's decay", "td3-decay-paper-env1"), ("ITD3 (eq. 12 + decay)", "itd3-paper-env1")]
         )
-        for label, name in rows:
-            r = results.get(name)
-            if r is None:
-                continue
-            agg = r["aggregate"]
-            crash = f"{_cell(agg, 'crash_rate', True)} ({_cell(agg, 'avoidable_crash_rate', True)} / {_cell(agg, 'unavoidable_crash_rate', True)})"
-            lines.append(
-                f"| {label} | {len(r['models'])} | {_cell(agg, 'lr10', True)} | {_cell(agg, 'lr20', True)} | "
-                f"{_cell(agg, 'lr50', True)} | {crash} | {_cell(agg, 'mean_landing_error_m', False)} |"
-            )
-        lines.append("")
+        lines += _ablation_rows(results, rows)
+    decay_rows = [
+        ("TD3, fixed std 0.1", "td3-env1"),
+        (f"TD3, std {TD3_DECAY_START_STD:g} with ITD3's decay", "td3-decay-env1"),
+        ("ITD3 (eq. 12 + decay)", "itd3-env1"),
+    ]
+    if any(name in results for _, name in decay_rows):
+        lines += [
+            "## Which part of ITD3 earns its advantage (env1, our recipe)",
+            "",
+            "| exploration | seeds | LR10 | LR20 | LR50 | crash (avoidable / unavoidable) | mean error |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        lines += _ablation_rows(results, decay_rows)
     lines += table5_lines(results)
     figs = sorted((out / "figures").glob("*.png")) if (out / "figures").is_dir() else []
     if figs:
@@ -419,8 +483,8 @@ def ship(results: dict[str, dict], dest_root: Path, command: str, commit: str) -
 
     shipped = []
     for name, r in results.items():
-        if name.startswith("td3-std") or name == "itd3-nodecay-env1":
-            continue
+        if name.startswith(("td3-std", "td3-decay", "itd3-nodecay")):
+            continue  # ablation arms are measured, not shipped
         src = Path(r["best_model"]) / "policy"
         dest = dest_root / name
         dest.mkdir(parents=True, exist_ok=True)
@@ -432,7 +496,9 @@ def ship(results: dict[str, dict], dest_root: Path, command: str, commit: str) -
                 "command": command,
                 "commit": commit,
                 "trained_by": f"parafoil-rl train --algo {r['group']['algo']} --scenario {name.split('-')[-1]} "
-                f"--seed {r['best_seed']}" + "".join(f" --set {k}={v}" for k, v in r["group"]["overrides"].items()),
+                f"--reward {r['group'].get('reward', 'precision')} --seed {r['best_seed']}"
+                + "".join(f" --set {k}={v}" for k, v in r["group"]["overrides"].items()),
+                "reward_kind": r["group"].get("reward", "precision"),
                 "selected_on": f"validation starts seed {VALIDATION_SEED}, {r['validation']['tests']} tests",
                 "metrics": {k: r["per_model"][r["group"]["seeds"].index(r["best_seed"])][k] for k in metrics.METRICS},
                 "metrics_tests": r["tests"],
