@@ -111,6 +111,7 @@ def test_three_algorithms_are_configurations_of_one_learner():
         "hidden",
         "warmup_steps",
         "start_altitude_min",
+        "start_reachable",
     )
     for name in shared:  # paper: the three share every hyperparameter
         assert getattr(d, name) == getattr(t, name) == getattr(i, name), name

@@ -105,7 +105,13 @@ def _reference_observation(state, params):
     dx, dy = tx - x, ty - y
     fwd, left = dx * c + dy * s, -dx * s + dy * c
     dist = math.hypot(dx, dy)
-    glide = z / float(params.vehicle.sink_rate) * float(params.vehicle.airspeed)
+    speed = float(params.vehicle.airspeed)
+    if bool(params.wind_aware):  # ground speed when tracking the target: sqrt(v^2 - w_perp^2) + w_par
+        wx, wy = np.asarray(params.wind, np.float64)
+        ux, uy = dx / max(dist, 1e-6), dy / max(dist, 1e-6)
+        w_par = wx * ux + wy * uy
+        speed = max(math.sqrt(max(speed**2 - (wx**2 + wy**2 - w_par**2), 0.0)) + w_par, 0.0)
+    glide = z / float(params.vehicle.sink_rate) * speed
     mis = glide - dist
     zones = np.asarray(params.zones, np.float64)
     clear = np.where(zones[:, 2] > 0, np.hypot(zones[:, 0] - x, zones[:, 1] - y) - zones[:, 2], 2 * L)
@@ -189,7 +195,7 @@ def test_batch_rollout_matches_single_steps():
 
 def test_exploring_starts_draw_the_altitude_and_keep_the_position():
     params = env.make_params("env1")
-    low = env.with_exploring_starts(params, 0.05)
+    low = env.with_exploring_starts(params, 0.05, reachable=False)
     keys = jax.random.split(jax.random.PRNGKey(3), 2000)
     _, full = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
     _, explore = jax.vmap(env.reset, in_axes=(0, None))(keys, low)
@@ -198,3 +204,15 @@ def test_exploring_starts_draw_the_altitude_and_keep_the_position():
     assert z.min() >= 25.0 and z.max() <= 500.0 and abs(z.mean() - 262.5) < 10  # U(25, 500)
     for name in ("x", "y", "heading"):  # the position draw is the same with and without
         np.testing.assert_array_equal(np.asarray(getattr(full, name)), np.asarray(getattr(explore, name)))
+
+
+def test_reachable_exploring_starts_can_glide_to_the_target():
+    params = env.make_params("env1")
+    keys = jax.random.split(jax.random.PRNGKey(4), 2000)
+    _, plain = jax.vmap(env.reset, in_axes=(0, None))(keys, env.with_exploring_starts(params, 0.05, reachable=False))
+    _, reach = jax.vmap(env.reset, in_axes=(0, None))(keys, env.with_exploring_starts(params, 0.05))
+    need = np.hypot(np.asarray(reach.x) - 400.0, np.asarray(reach.y) - 400.0) * 3.7 / 7.5
+    z, z_plain = np.asarray(reach.z), np.asarray(plain.z)
+    assert np.all(z >= np.minimum(need, 500.0) - 1e-3) and np.all(z <= 500.0)
+    np.testing.assert_allclose(z, np.clip(np.maximum(z_plain, need), None, 500.0), rtol=1e-5)
+    assert np.mean(z_plain < np.minimum(need, 500.0)) > 0.2  # plain exploring starts often cannot reach

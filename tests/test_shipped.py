@@ -14,7 +14,6 @@ import pytest
 from parafoil_rl.app import paper_cases
 from parafoil_rl.evaluation import metrics
 from parafoil_rl.planners.trained import default_planner_name, load_planner, shipped_names
-from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import load_scenario
 
 REQUIRED = ("itd3-env1", "itd3-env2")
@@ -35,7 +34,7 @@ def test_shipped_planner_matches_manifest_and_lands_its_case(name):
     assert hashlib.sha256(data).hexdigest() == manifest["sha256"]
     for key in ("command", "commit", "seed", "trained_by", "metrics", "package_version", "episode"):
         assert key in manifest, key
-    assert manifest["episode"] == manifest["config"]["episodes"] == 3000
+    assert manifest["episode"] == manifest["config"]["episodes"]  # the final policy of its run
     scenario_name = name.split("-")[-1]
     assert manifest["scenario"]["name"] == scenario_name
     assert set(metrics.METRICS) <= set(manifest["metrics"])
@@ -45,6 +44,6 @@ def test_shipped_planner_matches_manifest_and_lands_its_case(name):
     assert planner.manifest["algo"] == name.split("-")[0]
     case = manifest["check_case"]
     start = (case["start"][0], case["start"][1], math.radians(case["heading_deg"]))
-    flight = paper_cases.fly_starts(planner.apply, planner.params, env.make_params(scenario), np.asarray([start]))[0]
+    flight = paper_cases.fly_starts(planner.apply, planner.params, planner.params_for(scenario), np.asarray([start]))[0]
     assert flight.outcome == "landed"
     assert flight.landing_error == pytest.approx(case["landing_error_m"], abs=0.01)

@@ -142,7 +142,7 @@ def evaluate_planners(
     batch = np.concatenate([starts, np.asarray(extra_starts, np.float32).reshape(-1, 3)]).astype(np.float32)
     flown, rows = {}, []
     for name, pl in named:
-        r = rollout.to_numpy(rollout.fly(pl.apply, pl.params, params, batch))
+        r = rollout.to_numpy(rollout.fly(pl.apply, pl.params, trained.flight_params(pl, scenario), batch))
         flown[name] = r
         per_test = {"outcome": r.outcome[:tests], "landing_error": r.landing_error[:tests], "unavoidable": labels}
         agg = metrics.aggregate([per_test])

@@ -40,8 +40,7 @@ import numpy as np
 
 from parafoil_rl.app.paper_cases import Flight, flights_from_rollout, heading_toward
 from parafoil_rl.evaluation import rollout
-from parafoil_rl.planners.trained import default_planner_name, load_planner
-from parafoil_rl.sim import env
+from parafoil_rl.planners.trained import default_planner_name, flight_params, load_planner
 from parafoil_rl.sim.scenario import Scenario, load_scenario
 
 COLUMNS = ("t", "x", "y", "z", "heading", "action")
@@ -85,7 +84,7 @@ def load_for(model: str, scenario: Scenario, any_scenario: bool = False):
 
 def plan_policy(planner, scenario: Scenario, start) -> tuple[Flight, dict[str, Any]]:
     """Fly `planner` from `start` = (x, y, heading_rad); returns the flight and its timings."""
-    params = env.make_params(scenario)
+    params = flight_params(planner, scenario)
     starts = np.asarray([start], np.float32)
     t0 = time.perf_counter()
     jax.block_until_ready(rollout.fly(planner.apply, planner.params, params, starts))  # compile (or cache hit)

@@ -49,7 +49,7 @@ class Group:
 
 
 # The paper's recipe: its reward, every flight from the full height, 3000 episodes (Tables 3-4).
-PAPER_RECIPE = {"start_altitude_min": 1.0, "episodes": 3000}
+PAPER_RECIPE = {"start_altitude_min": 1.0, "start_reachable": False, "episodes": 3000}
 # TD3 with ITD3's linear decay to 10%: the start std, chosen by a small sweep (docs/results.md)
 TD3_DECAY_START_STD = 0.4
 
@@ -352,7 +352,6 @@ def table5_lines(results: dict[str, dict]) -> list[str]:
     any_row = False
     for sc in ("env1", "env2"):
         scenario = load_scenario(sc)
-        params = env.make_params(scenario)
         planners = {
             a: load_planner(results[f"{a}-{sc}"]["best_model"], scenario)
             for a in ("ddpg", "td3", "itd3")
@@ -366,7 +365,7 @@ def table5_lines(results: dict[str, dict]) -> list[str]:
                 if a not in planners:
                     cells.append("-")
                     continue
-                f = paper_cases.fly_cases(planners[a], params, [case])[0]
+                f = paper_cases.fly_cases(planners[a], planners[a].params_for(scenario), [case])[0]
                 cells.append(f"{f.landing_error:.1f}" if f.landed else f.outcome.replace("_", " "))
             lines.append(f"| {sc} | ({case.x:g}, {case.y:g}) | {case.heading_deg:g}° | " + " | ".join(cells) + " |")
             any_row = True
@@ -418,7 +417,9 @@ def make_figures(out: Path, results: dict[str, dict], runs: Path) -> list[Path]:
         }
         if "itd3" in planners:
             for case in paper_cases.paper_cases(scenario, "figures"):
-                flight = paper_cases.fly_cases(planners["itd3"], params, [case], label="ITD3")[0]
+                flight = paper_cases.fly_cases(
+                    planners["itd3"], planners["itd3"].params_for(scenario), [case], label="ITD3"
+                )[0]
                 tag = case.source.replace(". ", "").lower()
                 made.append(
                     plots.plot_case(
@@ -428,7 +429,10 @@ def make_figures(out: Path, results: dict[str, dict], runs: Path) -> list[Path]:
         if not planners:
             continue
         for i, case in enumerate(paper_cases.paper_cases(scenario, "table5")):
-            flights = [paper_cases.fly_cases(p, params, [case], label=a.upper())[0] for a, p in planners.items()]
+            flights = [
+                paper_cases.fly_cases(p, p.params_for(scenario), [case], label=a.upper())[0]
+                for a, p in planners.items()
+            ]
             made.append(
                 plots.plot_case(
                     flights,
@@ -439,7 +443,10 @@ def make_figures(out: Path, results: dict[str, dict], runs: Path) -> list[Path]:
                 )
             )
         for case in paper_cases.paper_cases(scenario, "failures"):  # Figs 23-24: the paper's own failure starts
-            flights = [paper_cases.fly_cases(p, params, [case], label=a.upper())[0] for a, p in planners.items()]
+            flights = [
+                paper_cases.fly_cases(p, p.params_for(scenario), [case], label=a.upper())[0]
+                for a, p in planners.items()
+            ]
             tag = case.source.replace(". ", "").lower()
             made.append(
                 plots.plot_case(
@@ -457,13 +464,13 @@ def make_figures(out: Path, results: dict[str, dict], runs: Path) -> list[Path]:
 
             best = planners["itd3"]
             starts = test_starts(params, 1000, TEST_SEED)
-            r = rollout.fly(best.apply, best.params, params, starts)
+            r = rollout.fly(best.apply, best.params, best.params_for(scenario), starts)
             fail = paper_cases.find_failure(
                 np.asarray(r.outcome), np.asarray(r.landing_error), starts, unavoidable(starts, params)
             )
             if fail.index >= 0:
                 flight = paper_cases.fly_starts(
-                    best.apply, best.params, params, np.asarray([fail.start]), label="ITD3"
+                    best.apply, best.params, best.params_for(scenario), np.asarray([fail.start]), label="ITD3"
                 )[0]
                 made.append(
                     plots.plot_case(
@@ -519,7 +526,7 @@ def _check_case(policy_stem: Path, scenario_name: str) -> dict[str, Any]:
     scenario = load_scenario(scenario_name)
     planner = load_planner(policy_stem, scenario)
     cases = paper_cases.paper_cases(scenario, "all")
-    flights = paper_cases.fly_cases(planner, env.make_params(scenario), cases)
+    flights = paper_cases.fly_cases(planner, planner.params_for(scenario), cases)
     landed = [(f.landing_error, c) for f, c in zip(flights, cases) if f.landed]
     if not landed:
         return {}

@@ -130,10 +130,12 @@ def run_cli(args) -> int:
 
 
 def with_reward_kind(scenario: Scenario, kind: str | None) -> Scenario:
-    """`scenario` with its [reward] kind set to `kind` (None: unchanged)."""
+    """`scenario` with its [reward] kind set to `kind` (None: unchanged), and the kind's default
+    `wind_aware` (True for precision, False for paper)."""
     if kind is None or kind == scenario.reward.kind:
         return scenario
-    return scenario.replace(reward={**dataclasses.asdict(scenario.reward), "kind": kind})
+    table = {k: v for k, v in dataclasses.asdict(scenario.reward).items() if k != "wind_aware"}
+    return scenario.replace(reward={**table, "kind": kind})
 
 
 class Job(NamedTuple):

@@ -63,7 +63,7 @@ def evaluate(models: list[str], scenario: Scenario, tests: int = 1000, seed: int
     params = env.make_params(scenario)
     starts = test_starts(params, tests, seed)
     labels = unavoidable(starts, params)
-    per_model = [run_tests(p, params, starts, labels) for p in planners]
+    per_model = [run_tests(p, p.params_for(scenario), starts, labels) for p in planners]
     summaries = [metrics.summarize(**r) for r in per_model]
     result: dict[str, Any] = {
         "scenario": scenario.name,

@@ -55,6 +55,7 @@ class AgentConfig:
     # Exploring starts (docs/design.md): training flights start at an altitude drawn uniformly
     # in [start_altitude_min, 1] x the scenario's; 1.0 is the paper's (always the full height).
     start_altitude_min: float = 0.05
+    start_reachable: bool = True  # ... and at least the height a still-air glide to the target needs
     updates_per_step: int = 1  # gradient steps per environment step (1 = the paper's Algorithm 1)
     seed: int = 0
 

@@ -61,7 +61,7 @@ def make_train(config: agents.AgentConfig, params, chunk_steps: int = CHUNK_STEP
     """
     contract.check_env(env)
     if isinstance(params, parafoil_env.EnvParams):  # training starts only; evaluation flies full height
-        params = parafoil_env.with_exploring_starts(params, config.start_altitude_min)
+        params = parafoil_env.with_exploring_starts(params, config.start_altitude_min, config.start_reachable)
     obs_size = contract.obs_size(env, params)
     preview = config.exploration == "reward_preview"
 

@@ -7,6 +7,7 @@ and a warning-free match of the scenario it was trained on when asked).
 
 from __future__ import annotations
 
+import dataclasses
 from importlib import resources
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -33,10 +34,26 @@ class TrainedPlanner(NamedTuple):
         """One decision: the action for one observation (jitted)."""
         return float(_act(self.params, jnp.asarray(obs, jnp.float32)))
 
+    def params_for(self, scenario: Scenario) -> env.EnvParams:
+        """`scenario` as this planner must fly it: the observation's glide mismatch is wind-aware
+        or not (`reward.wind_aware`) as it was in training, whatever the scenario file says.
+        Manifests written before the option was recorded were trained without it."""
+        trained = (self.manifest.get("scenario") or {}).get("reward") or {}
+        wind_aware = bool(trained.get("wind_aware", False))
+        if wind_aware != scenario.reward.wind_aware:
+            scenario = scenario.replace(reward={**dataclasses.asdict(scenario.reward), "wind_aware": wind_aware})
+        return env.make_params(scenario)
+
 
 @jax.jit
 def _act(params, obs):
     return nets.actor(params, obs)
+
+
+def flight_params(planner: Any, scenario: Scenario) -> env.EnvParams:
+    """The EnvParams to fly `planner` on `scenario`: a trained planner's own observation settings
+    (`TrainedPlanner.params_for`), or the scenario as it is for any other planner."""
+    return planner.params_for(scenario) if isinstance(planner, TrainedPlanner) else env.make_params(scenario)
 
 
 def actor_apply(params, obs):

@@ -89,6 +89,9 @@ class EnvParams(NamedTuple):
     # `reset` draws the start altitude from U(start_altitude_low, altitude): the training loop's
     # exploring starts (learn/agents.py, start_altitude_min). Equal to `altitude` everywhere else.
     start_altitude_low: jax.Array
+    # with exploring starts, raise a start's altitude to at least what a still-air glide to the
+    # target needs (capped at `altitude`), so low starts are landings the policy can still make
+    start_reachable: jax.Array  # bool
 
 
 class RewardParams(NamedTuple):
@@ -150,15 +153,19 @@ def make_params(scenario: Scenario | str) -> EnvParams:
             shaping_gamma=jnp.float32(scenario.reward.shaping_gamma),
         ),
         start_altitude_low=jnp.float32(scenario.altitude),
+        start_reachable=jnp.asarray(False),
     )
 
 
-def with_exploring_starts(params: EnvParams, low_fraction) -> EnvParams:
-    """`params` whose `reset` draws the start altitude uniformly in [low_fraction, 1] x altitude.
+def with_exploring_starts(params: EnvParams, low_fraction, reachable: bool = True) -> EnvParams:
+    """`params` whose `reset` draws the start altitude uniformly in [low_fraction, 1] x altitude
+    (and, if `reachable`, at least the height a still-air glide to the target needs).
 
     Training with low starts fills the replay buffer with many more final approaches and
     landings per step than full-height flights do (docs/design.md, "Exploring starts")."""
-    return params._replace(start_altitude_low=params.altitude * jnp.float32(low_fraction))
+    return params._replace(
+        start_altitude_low=params.altitude * jnp.float32(low_fraction), start_reachable=jnp.asarray(reachable)
+    )
 
 
 def max_steps(params: EnvParams) -> int:
@@ -241,6 +248,8 @@ def reset(key, params: EnvParams):
     state = state_at(*sample_start(key, params), params)
     # exploring starts; the altitude key is folded in, so the (x, y, heading) draw is unchanged
     z0 = jax.random.uniform(jax.random.fold_in(key, 7), minval=params.start_altitude_low, maxval=params.altitude)
+    reach = distance_to_target(state.x, state.y, params.target) * params.vehicle.sink_rate / params.vehicle.airspeed
+    z0 = jnp.where(params.start_reachable, jnp.minimum(jnp.maximum(z0, reach), params.altitude), z0)
     state = state._replace(z=jnp.where(params.start_altitude_low < params.altitude, z0, params.altitude))
     return observation(state, params), state
 

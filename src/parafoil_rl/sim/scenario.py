@@ -36,7 +36,9 @@ class RewardConfig:
 
     K: float = 100.0  # terminal reward scale, K > 50
     M: float = -100.0  # crash / miss penalty, M < 0
-    wind_aware: bool = False  # mismatch d with ground speed toward the target instead of v_xy
+    # the glide mismatch d (reward and observation) with the ground speed toward the target instead
+    # of the airspeed; a file that does not set it gets True for kind "precision", False for "paper"
+    wind_aware: bool = True
     # "precision" (ours, the default) or "paper" (eq. 21's tiers); docs/design.md, "The precision reward"
     kind: str = "precision"
     precision_scale: float = 5.0  # m; e-folding length of the precision peak
@@ -260,6 +262,7 @@ def _build(data: dict, source: str, default_name: str = "scenario") -> Scenario:
             reward_kwargs[k] = v
         else:
             reward_kwargs[k] = _number(src, f"reward.{k}", v)
+    reward_kwargs.setdefault("wind_aware", reward_kwargs.get("kind", "precision") == "precision")
     reward = RewardConfig(**reward_kwargs)
     if reward.K <= 50:
         _fail(src, "reward.K", f"must be > 50 (paper eq. 21), got {reward.K}")
