@@ -1,7 +1,8 @@
 """Regenerate the paper comparison from scratch: training, evaluation, tables and figures.
 
-    parafoil-rl reproduce            # full: 3000 episodes; ITD3/TD3 x 5 seeds, DDPG x 3, both scenarios,
-                                     # plus the exploration ablation on env1; hours of CPU
+    parafoil-rl reproduce            # full: ITD3/TD3/DDPG x 5 seeds x both scenarios under our recipe
+                                     # and under the paper's, the ablations on env1; hours of CPU
+    parafoil-rl reproduce --only itd3-env1 itd3-env2 --seeds 0 1 2   # a part of it
     parafoil-rl reproduce --quick    # the same pipeline on a small budget, minutes: checks the plumbing
 
 Each training group runs its seeds as parallel processes (train.train_seeds). Finished seeds are
@@ -11,12 +12,14 @@ a separate validation set (seed 7), never on the test starts. Outputs:
 
     OUT/eval/GROUP.json       per-group evaluation (per seed and aggregated, 95% CIs)
     OUT/logs/GROUP/seed_N/    episodes.csv, config.json, train_summary.json of every run
+    OUT/policies/GROUP/seed_N/  every run's final policy (policy.npz + policy.json, for --model)
     OUT/results.md            Tables 3-5 and the ablation, beside the paper's numbers
     OUT/figures/*.png         Figs 8-24 (training starts, reward curves, cases, failure case)
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -204,12 +207,25 @@ def _cached_eval(path: Path, fingerprint: list[str], tests: int) -> dict | None:
 
 
 def _copy_logs(g: Group, runs: Path, out: Path) -> None:
+    """Every seed's logs to OUT/logs/GROUP/seed_N and its final policy to OUT/policies/GROUP/seed_N
+    (small; loadable with --model). Replay buffers and checkpoints stay in the runs folder."""
     for s in g.seeds:
-        src, dst = runs / g.name / f"seed_{s}", out / "logs" / g.name / f"seed_{s}"
-        dst.mkdir(parents=True, exist_ok=True)
-        for name in ("episodes.csv", "config.json", "train_summary.json"):
-            if (src / name).exists():
-                shutil.copy2(src / name, dst / name)
+        src = runs / g.name / f"seed_{s}"
+        for folder, names in (
+            ("logs", ("episodes.csv", "config.json", "train_summary.json")),
+            ("policies", ("policy.npz", "policy.json")),
+        ):
+            dst = out / folder / g.name / f"seed_{s}"
+            dst.mkdir(parents=True, exist_ok=True)
+            for name in names:
+                if (src / name).exists():
+                    shutil.copy2(src / name, dst / name)
+        policy_json = out / "policies" / g.name / f"seed_{s}" / "policy.json"
+        if policy_json.exists():  # a case the tests fly again (the JSON's checksum covers only the npz)
+            manifest = json.loads(policy_json.read_text())
+            manifest["check_case"] = _check_case(src / "policy", g.scenario)
+            manifest["group"] = g.name
+            policy_json.write_text(json.dumps(manifest, indent=2))
 
 
 def _cell(agg: dict, key: str, percent: bool) -> str:
@@ -547,6 +563,7 @@ def configure_cli(p) -> None:
     p.add_argument("--tests", type=int, default=None, help="test starts per model (default 1000; quick 200)")
     p.add_argument("--episodes", type=int, default=None, help="override the training budget of every group")
     p.add_argument("--workers", type=int, default=None, help="parallel training processes (default: cores)")
+    p.add_argument("--seeds", nargs="+", type=int, metavar="SEED", help="only these seeds of each group (default: all)")
     p.add_argument("--only", nargs="+", metavar="GROUP", help="only these groups (e.g. itd3-env1 td3-std0.4-env1)")
     p.add_argument(
         "--set",
@@ -578,6 +595,9 @@ def run_cli(args) -> int:
         if unknown:
             raise ValueError(f"--only: unknown group(s) {sorted(unknown)}; known: {[g.name for g in groups]}")
         groups = [g for g in groups if g.name in args.only]
+    if args.seeds:  # a subset of every group's seeds (e.g. what a shorter session could train)
+        groups = [dataclasses.replace(g, seeds=tuple(s for s in g.seeds if s in args.seeds)) for g in groups]
+        groups = [g for g in groups if g.seeds]
     command = "parafoil-rl reproduce " + " ".join(sys.argv[2:])
     commit = git_commit()
     out.mkdir(parents=True, exist_ok=True)

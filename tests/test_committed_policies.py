@@ -1,0 +1,50 @@
+"""Every committed policy (results/policies/GROUP/seed_N) loads, flies its recorded check case,
+and `evaluate` on a group folder scores all of its seeds."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from parafoil_rl.app import paper_cases
+from parafoil_rl.planners.trained import load_planner
+from parafoil_rl.sim.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1] / "results" / "policies"
+POLICIES = sorted(ROOT.glob("*/seed_*/policy.json")) if ROOT.is_dir() else []
+
+
+def test_policies_are_committed():
+    assert POLICIES, f"no committed policies under {ROOT}"
+
+
+@pytest.mark.parametrize("path", POLICIES, ids=lambda p: f"{p.parent.parent.name}/{p.parent.name}")
+def test_committed_policy_flies_its_check_case(path):
+    manifest = json.loads(path.read_text())
+    scenario = load_scenario(manifest["scenario"]["name"])
+    planner = load_planner(path.parent, scenario)
+    case = manifest["check_case"]
+    assert case, f"{path}: no check case recorded"
+    start = (case["start"][0], case["start"][1], math.radians(case["heading_deg"]))
+    flight = paper_cases.fly_starts(planner.apply, planner.params, planner.params_for(scenario), np.asarray([start]))[0]
+    assert flight.outcome == case["outcome"]
+    assert flight.landing_error == pytest.approx(case["landing_error_m"], abs=0.01)
+
+
+def test_evaluate_on_a_group_folder_aggregates_every_seed(tmp_path):
+    from parafoil_rl.app.cli import main
+
+    groups = sorted({p.parent.parent for p in POLICIES})
+    assert groups
+    group = groups[0]
+    seeds = sorted(group.glob("seed_*/policy.json"))
+    scenario = json.loads(seeds[0].read_text())["scenario"]["name"]
+    out = tmp_path / "eval.json"
+    assert main(["evaluate", "--scenario", scenario, "--model", str(group), "--tests", "20", "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert len(result["per_model"]) == len(seeds) >= 2
+    assert result["aggregate"]["lr10"]["mean"] == pytest.approx(np.mean([m["lr10"] for m in result["per_model"]]))
