@@ -24,7 +24,7 @@ def test_check_env_passes():
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the infinite Box bounds are intended
-        check_env(ParafoilEnv("env2"), skip_render_check=True)
+        check_env(ParafoilEnv("env2", render_mode="rgb_array"))
 
 
 def test_registered_ids(tmp_path):
@@ -161,3 +161,103 @@ def test_render_rgb_array():
     assert img.ndim == 3 and img.shape[2] == 3 and img.dtype == np.uint8
     with pytest.raises(ValueError):
         ParafoilEnv("env1", render_mode="human")
+
+
+def test_render_leaves_the_matplotlib_backend_alone():
+    import matplotlib
+
+    before = matplotlib.get_backend()
+    e = ParafoilEnv("env1", render_mode="rgb_array")
+    e.reset(seed=2)
+    e.render()
+    assert matplotlib.get_backend() == before
+    assert ParafoilEnv.metadata["render_fps"] > 0
+
+
+def test_spec_has_max_episode_steps_and_env_pickles():
+    import pickle
+
+    e = gym.make("parafoil_rl/Env1-v0")
+    assert e.spec.max_episode_steps == functional_env.max_steps(functional_env.make_params("env1"))
+    e.reset(seed=5)
+    e.step(np.array([0.3]))
+    clone = pickle.loads(pickle.dumps(e))
+    for a in (0.1, -0.7, 0.5):
+        o1, r1, *_ = e.step(np.array([a]))
+        o2, r2, *_ = clone.step(np.array([a]))
+        np.testing.assert_array_equal(o1, o2)
+        assert r1 == r2
+
+
+def _vec(n):
+    return gym.make_vec("parafoil_rl/Env1-v0", num_envs=n, vectorization_mode="vector_entry_point")
+
+
+def test_vector_env_matches_single_and_functional_env(env):
+    params = functional_env.make_params("env1")
+    starts = np.array([[150.0, 150.0, 0.4], [396.25, 150.0, math.pi / 2], [400.0, 300.0, 0.0]])
+    n_steps = functional_env.max_steps(params)
+    acts = np.clip(np.cos(np.arange(n_steps)[:, None] * np.array([0.1, 0.0, 0.05])), -1, 1).astype(np.float32)
+    acts[:, 2] = 1.0
+    v = _vec(3)
+    assert v.spec.max_episode_steps == n_steps and v.unwrapped.time_limit == n_steps
+    obs_v, _ = v.reset(options={"start": starts})
+    rows = []
+    for t in range(n_steps):
+        o, r, term, trunc, info = v.step(jnp.asarray(acts[t, :, None]))
+        rows.append((np.asarray(o), np.asarray(r), np.asarray(term), np.asarray(info["outcome"])))
+    step = jax.jit(lambda s, a: functional_env.step(None, s, a, params))
+    for i, start in enumerate(starts):
+        o_g, _ = env.reset(options={"start": tuple(start)})
+        np.testing.assert_allclose(np.asarray(obs_v[i]), o_g, rtol=0, atol=1e-6)
+        s = functional_env.state_at(*start, params)
+        for t in range(n_steps):
+            o_g, r_g, term, _, info = env.step(acts[t, i : i + 1])
+            o_f, s, r_f, d_f, _ = step(s, jnp.float32(acts[t, i]))
+            # batched and single compilations may differ in the last bit (XLA fuses them differently)
+            np.testing.assert_allclose(rows[t][0][i], o_g, rtol=0, atol=1e-5)
+            np.testing.assert_allclose(rows[t][0][i], np.asarray(o_f), rtol=0, atol=1e-5)
+            assert rows[t][1][i] == pytest.approx(r_g, abs=1e-4) and r_g == pytest.approx(float(r_f), abs=1e-4)
+            assert bool(rows[t][2][i]) == term == bool(d_f)
+            if term:
+                assert functional_env.OUTCOMES[rows[t][3][i]] == info["outcome"]
+                break
+    outcomes = [info_row[3] for info_row in rows]
+    assert functional_env.OUTCOMES[outcomes[-1][2]] in ("landed", "flying")  # the circling flight lands at the end
+
+
+def test_vector_env_autoresets_on_the_next_step():
+    v = _vec(2)
+    starts = np.array([[396.25, 150.0, math.pi / 2], [400.0, 300.0, 0.0]])  # env 0 leaves the area early
+    v.reset(options={"start": starts})
+    a = jnp.zeros((2, 1))
+    for _ in range(200):
+        o, r, term, trunc, info = v.step(a)
+        if bool(term[0]):
+            break
+    assert bool(term[0]) and not bool(term[1]) and not bool(trunc[0])
+    o2, r2, term2, trunc2, _ = v.step(a)
+    # env 0 restarts (reward 0, a fresh start at the scenario altitude), env 1 flies on
+    assert float(r2[0]) == 0.0 and not bool(term2[0])
+    state = np.asarray(v.unwrapped.state)
+    assert state[0, 2] == pytest.approx(500.0) and state[1, 2] < 500.0
+    assert float(r2[1]) != 0.0
+
+
+def test_vector_env_seeding_pickling_and_bad_input():
+    import pickle
+
+    v1, v2 = _vec(8), _vec(8)
+    o1, _ = v1.reset(seed=3)
+    o2, _ = v2.reset(seed=3)
+    np.testing.assert_array_equal(np.asarray(o1), np.asarray(o2))
+    a = jnp.full((8, 1), 0.2)
+    v1.step(a)
+    clone = pickle.loads(pickle.dumps(v1))
+    np.testing.assert_array_equal(np.asarray(v1.step(a)[0]), np.asarray(clone.step(a)[0]))
+    with pytest.raises(ValueError, match="shape"):
+        v1.reset(options={"start": np.zeros((3, 3))})
+    with pytest.raises(ValueError, match="no-fly zone"):
+        v1.reset(options={"start": np.tile([100.0, 200.0, 0.0], (8, 1))})
+    with pytest.raises(ValueError, match="unknown reset option"):
+        v1.reset(options={"bogus": 1})

@@ -1,4 +1,4 @@
-"""Figures of the paper, drawn by our code (matplotlib, Agg; no pyplot state, no display needed).
+"""Figures of the paper, drawn by our code (matplotlib's object API: `Figure` objects saved directly, no pyplot state, no backend switch, no display needed).
 
 - `plot_case`: one case, four panels like Figs 10-17: (a) horizontal path with the area, the
   no-fly zones, the target, the start and the landing point; (b) 3-D path; (c) control input
@@ -19,10 +19,6 @@ import math
 import os
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-
-import matplotlib
-
-matplotlib.use("Agg", force=False)  # no-op when a backend is already in use; Figure() below needs none
 
 import numpy as np
 from matplotlib.figure import Figure

@@ -43,14 +43,12 @@ def simulate(scenario, starts: int = 4, seed: int = 0):
 
 
 def plot(scenario, starts, roll, path: Path, title: str = "") -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     from parafoil_rl.app.plots import draw_scenario
 
-    fig, ax = plt.subplots(figsize=(6, 6))
+    fig = Figure(figsize=(6, 6))  # object API: no pyplot state, the process's backend is untouched
+    ax = fig.add_subplot(111)
     draw_scenario(ax, scenario)
     xs, ys = roll.states.x, roll.states.y  # (T + 1, N)
     n_alive = roll.alive.sum(axis=0)
@@ -65,7 +63,6 @@ def plot(scenario, starts, roll, path: Path, title: str = "") -> Path:
     ax.set_title(title or f"{scenario.name}: geometric guidance (o start, s landing, x crash)")
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(fig)
     return path
 
 

@@ -6,11 +6,20 @@ Registered on `import parafoil_rl`:
     gymnasium.make("parafoil_rl/Env2-v0")
     gymnasium.make("parafoil_rl/Parafoil-v0", scenario="my_scenario.toml")
 
+    gymnasium.make_vec("parafoil_rl/Env1-v0", num_envs=1024, vectorization_mode="vector_entry_point")
+
+Built on Gymnasium's functional-JAX classes: `ParafoilFuncEnv` is the env as a Gymnasium
+`FuncEnv` (initial / transition / observation / reward / terminal over one packed float32 state
+vector), `ParafoilEnv` is a `FunctionalJaxEnv` and `ParafoilVectorEnv` a `FunctionalJaxVectorEnv`.
 Nothing here integrates the model or computes a reward: `step`, `observation`,
-`preview_reward` and `sample_start` of env.py do, under `jax.jit`. To keep one Gymnasium step
-cheap, the functional state is packed into one float32 vector and the step returns one packed
-float32 vector (observation, reward and info fields), so a step costs one jitted dispatch and
-one device-to-host copy. The compiled functions are cached per scenario.
+`preview_reward` and `sample_start` of env.py do, under `jax.jit`. Each face overrides the
+stock step (docs/design.md, "Gymnasium face"): the single env so that a step costs one jitted
+dispatch and one device-to-host copy (a packed float32 vector of state, observation and
+reward) and returns numpy values; the vector env so that a step of all its envs, autoreset
+included, is one jitted call. The compiled functions are cached per scenario. The ids have
+`max_episode_steps` (a flight's length, never reached before it lands), the envs pickle (as
+their scenario and state), and `render()` draws on a private matplotlib Figure with its own
+Agg canvas, so the process's matplotlib backend is never changed.
 """
 
 from __future__ import annotations
@@ -24,6 +33,9 @@ import gymnasium as gym
 import jax
 import jax.numpy as jnp
 import numpy as np
+from gymnasium.envs.functional_jax_env import FunctionalJaxEnv, FunctionalJaxVectorEnv
+from gymnasium.experimental.functional import FuncEnv
+from gymnasium.vector import AutoresetMode
 
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import Scenario, load_scenario
@@ -33,6 +45,7 @@ _N_STATE = len(_STATE_FIELDS)
 _OUT_STATE = slice(0, _N_STATE)
 _OUT_OBS = slice(_N_STATE, _N_STATE + env.OBS_SIZE)
 _OUT_REWARD = _N_STATE + env.OBS_SIZE
+_DONE, _OUTCOME, _ERROR = (_STATE_FIELDS.index(f) for f in ("done", "outcome", "landing_error"))
 
 
 def _pack(state: env.EnvState) -> jax.Array:
@@ -46,32 +59,129 @@ def _unpack(vec: jax.Array) -> env.EnvState:
     return env.EnvState(**fields)
 
 
-class _Compiled:
-    """The jitted functions of one scenario (params closed over as constants)."""
+class ParafoilFuncEnv(FuncEnv):
+    """The parafoil env as Gymnasium's functional env (`gymnasium.experimental.functional.FuncEnv`).
+
+    The state is one packed float32 vector (the fields of `env.EnvState`, in order), so that
+    Gymnasium's vector machinery can index and batch it. Every method only unpacks and calls
+    env.py; the scenario's `EnvParams` are closed over as constants. `params` arguments are
+    accepted for the FuncEnv signature and ignored. Pickles as its scenario.
+    """
+
+    def __init__(self, scenario: str | Path | Scenario = "env1"):
+        self.scenario = _resolve(scenario)
+        self.params = env.make_params(self.scenario)
+        self.observation_space = env.observation_space(self.params)
+        self.action_space = env.action_space(self.params)
+        self.max_episode_steps = env.max_steps(self.params)
+        super().__init__()
+
+    def get_default_params(self, **kwargs):
+        return None
+
+    def __getstate__(self):
+        return {"scenario": self.scenario}
+
+    def __setstate__(self, state):
+        self.__init__(state["scenario"])
+
+    # -- the functional API (rng unused except by `initial`: the model is deterministic) --------
+
+    def initial(self, rng, params=None):
+        return _pack(env.state_at(*env.sample_start(rng, self.params), self.params))
+
+    def start(self, x, y, heading):
+        """The packed state at the start of a flight from (x, y) with `heading` (rad)."""
+        return _pack(env.state_at(x, y, heading, self.params))
+
+    def transition(self, state, action, rng=None, params=None):
+        return _pack(env.step(None, _unpack(state), action, self.params)[1])
+
+    def observation(self, state, rng=None, params=None):
+        return env.observation(_unpack(state), self.params)
+
+    def reward(self, state, action, next_state=None, rng=None, params=None):
+        return env.step(None, _unpack(state), action, self.params)[2]
+
+    def terminal(self, state, rng=None, params=None):
+        return state[_DONE] > 0.5
+
+    def state_info(self, state, params=None):
+        return {}
+
+    def transition_info(self, state, action, next_state, params=None):
+        return {"outcome": next_state[_OUTCOME].astype(jnp.int32), "landing_error": next_state[_ERROR]}
+
+    # -- rendering: matplotlib's object API (a Figure on its own Agg canvas), no global backend ---
+
+    def render_init(self, params=None, **kwargs):
+        return _Canvas(self.scenario)
+
+    def render_image(self, state, render_state, params=None):
+        xy = np.asarray(state, np.float64).reshape(-1, _N_STATE)[:, :2]
+        return render_state, render_state.draw(paths=[], points=xy)
+
+    def render_close(self, render_state, params=None):
+        render_state.close()
+
+
+class _Canvas:
+    """A top view of one scenario drawn on a private Figure + Agg canvas (no pyplot, no backend switch)."""
 
     def __init__(self, scenario: Scenario):
-        params = env.make_params(scenario)
-        self.params = params
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        self.scenario = scenario
+        self.fig = Figure(figsize=(4, 4), dpi=80)
+        self.canvas = FigureCanvasAgg(self.fig)
+
+    def draw(self, paths, points=None) -> np.ndarray:
+        from parafoil_rl.app.plots import draw_scenario
+
+        self.fig.clear()
+        ax = self.fig.add_subplot(111)
+        draw_scenario(ax, self.scenario)
+        for p in paths:
+            p = np.asarray(p)
+            ax.plot(p[:, 0], p[:, 1], "b-", lw=1)
+            ax.plot(p[-1, 0], p[-1, 1], "bo", ms=3)
+        if points is not None and len(points):
+            ax.plot(points[:, 0], points[:, 1], "b.", ms=3)
+        self.canvas.draw()
+        return np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
+
+    def close(self) -> None:
+        self.fig.clear()
+
+
+class _Compiled:
+    """The jitted functions of one scenario, built on the FuncEnv's methods."""
+
+    def __init__(self, scenario: Scenario):
+        fe = ParafoilFuncEnv(scenario)
+        self.func_env, self.params = fe, fe.params
 
         @jax.jit
         def step(packed, action):
-            _, nxt, reward, _, _ = env.step(None, _unpack(packed), action, params)
+            state = _unpack(packed)
+            _, nxt, reward, _, _ = env.step(None, state, action, fe.params)
             return jnp.concatenate(
-                [_pack(nxt), env.observation(nxt, params), jnp.reshape(reward, (1,)).astype(jnp.float32)]
+                [_pack(nxt), env.observation(nxt, fe.params), jnp.reshape(reward, (1,)).astype(jnp.float32)]
             )
 
         @jax.jit
         def start(x, y, heading):
-            state = env.state_at(x, y, heading, params)
-            return jnp.concatenate([_pack(state), env.observation(state, params)])
+            packed = fe.start(x, y, heading)
+            return jnp.concatenate([packed, fe.observation(packed)])
 
         @jax.jit
         def sample(key):
-            return jnp.stack(env.sample_start(key, params))
+            return jnp.stack(env.sample_start(key, fe.params))
 
         @jax.jit
         def preview(packed, action):
-            return env.preview_reward(_unpack(packed), action, params)
+            return env.preview_reward(_unpack(packed), action, fe.params)
 
         self.step, self.start, self.sample, self.preview = step, start, sample, preview
 
@@ -87,7 +197,7 @@ def _resolve(scenario: str | Path | Scenario) -> Scenario:
     return load_scenario(scenario)
 
 
-class ParafoilEnv(gym.Env):
+class ParafoilEnv(FunctionalJaxEnv):
     """The parafoil planning problem of Yu, Sun & Sun (2022) as a Gymnasium env.
 
     Parameters
@@ -127,7 +237,7 @@ class ParafoilEnv(gym.Env):
     without changing it (the improved TD3's reward prediction).
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10, "jax": False}
 
     def __init__(self, scenario: str | Path | Scenario = "env1", render_mode: str | None = None):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -135,12 +245,27 @@ class ParafoilEnv(gym.Env):
         self.scenario = _resolve(scenario)
         self._fn = _compiled(self.scenario)
         self.params = self._fn.params
-        self.render_mode = render_mode
-        self.observation_space = env.observation_space(self.params)
-        self.action_space = env.action_space(self.params)
+        super().__init__(self._fn.func_env, metadata=dict(type(self).metadata), render_mode=render_mode)
+        # observation_space / action_space come from the FuncEnv; FunctionalJaxEnv's `rng` is unused
+        # (starts are drawn from the seeded `np_random`, as before the port)
+        self.max_episode_steps = self.func_env.max_episode_steps
         self._packed: jax.Array | None = None
         self._state_np: np.ndarray | None = None
         self._path: list[tuple[float, float]] = []
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        for k in ("_fn", "func_env", "_packed", "render_state", "params", "rng"):
+            state.pop(k, None)
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._fn = _compiled(self.scenario)
+        self.func_env, self.params = self._fn.func_env, self._fn.params
+        self.rng = jax.random.PRNGKey(0)
+        self._packed = None if self._state_np is None else jnp.asarray(self._state_np)
+        self.render_state = self.func_env.render_init() if self.render_mode == "rgb_array" else None
 
     # -- helpers -------------------------------------------------------------------------------
 
@@ -183,7 +308,7 @@ class ParafoilEnv(gym.Env):
     # -- Gymnasium API -------------------------------------------------------------------------
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
+        gym.Env.reset(self, seed=seed)  # seeds np_random; FunctionalJaxEnv.reset is replaced
         options = options or {}
         unknown = set(options) - {"start"}
         if unknown:
@@ -228,27 +353,152 @@ class ParafoilEnv(gym.Env):
         return _unpack(jnp.asarray(self._state_np))
 
     def render(self):
+        """A top view (RGB uint8 array) of the area, zones, target and the path so far; drawn on a
+        private matplotlib Figure with its own Agg canvas, so the process's backend is untouched."""
         if self.render_mode != "rgb_array":
             return None
-        import matplotlib
+        return self.render_state.draw(paths=[self._path] if self._path else [])
 
-        matplotlib.use("Agg", force=False)
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
 
-        fig = Figure(figsize=(4, 4), dpi=80)
-        canvas = FigureCanvasAgg(fig)
-        ax = fig.add_subplot(111)
-        from parafoil_rl.app.plots import draw_scenario
+class ParafoilVectorEnv(FunctionalJaxVectorEnv):
+    """`num_envs` parafoil envs stepped together in one jitted call (Gymnasium's FunctionalJaxVectorEnv).
 
-        draw_scenario(ax, self.scenario)
-        if self._path:
-            p = np.asarray(self._path)
-            ax.plot(p[:, 0], p[:, 1], "b-", lw=1)
-            ax.plot(p[-1, 0], p[-1, 1], "bo", ms=3)
-        canvas.draw()
-        img = np.asarray(canvas.buffer_rgba())[..., :3].copy()
-        return img
+    `gym.make_vec("parafoil_rl/Env1-v0", num_envs=1024, vectorization_mode="vector_entry_point")`
+    builds it. Observations, rewards and flags are JAX arrays (`metadata["jax"]` is True; wrap in
+    `gymnasium.wrappers.vector.JaxToNumpy` for numpy). Autoreset is Gymnasium's next-step mode:
+    the step after an env's episode ends resets it (reward 0, its action ignored) and returns the
+    first observation of the new flight.
+
+    `reset(seed=..., options={"start": starts})` with `starts` of shape (num_envs, 3): x, y, heading
+    (rad) per env, checked as the single env checks one start; otherwise starts are drawn from
+    the seeded key. Later autoresets always draw.
+
+    The stock `FunctionalJaxVectorEnv.step` is replaced: it makes six dispatches and a host
+    sync per step, and on an autoreset builds the next state from the previous one, so every
+    other env loses that step. Here the transition, reward, autoreset and observation are one
+    compiled function of (state, action); `info` has `outcome` (int32, 0 while flying) and
+    `landing_error` (m, NaN unless landed) of the state the step reached.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10, "jax": True, "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        num_envs: int,
+        scenario: str | Path | Scenario = "env1",
+        render_mode: str | None = None,
+        max_episode_steps: int | None = None,
+    ):
+        if int(num_envs) < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        self.scenario = _resolve(scenario)
+        fe = ParafoilFuncEnv(self.scenario)
+        limit = fe.max_episode_steps if max_episode_steps is None else int(max_episode_steps)
+        # FunctionalJaxVectorEnv vmaps the FuncEnv's methods in place: give it its own instance
+        super().__init__(
+            fe, int(num_envs), max_episode_steps=limit, metadata=dict(type(self).metadata), render_mode=render_mode
+        )
+        self._scalar = ParafoilFuncEnv(self.scenario)
+        self._build()
+
+    def _build(self) -> None:
+        fe, n, limit = self._scalar, self.num_envs, self.time_limit
+        v_initial, v_obs = jax.vmap(fe.initial), jax.vmap(fe.observation)
+
+        def one(packed, action):
+            _, nxt, reward, _, _ = env.step(None, _unpack(packed), action, fe.params)
+            return _pack(nxt), reward
+
+        @jax.jit
+        def step(state, steps, prev_done, action, rng):
+            nxt, reward = jax.vmap(one)(state, jnp.reshape(jnp.asarray(action, jnp.float32), (n,)))
+            steps = steps + 1
+            rng, sub = jax.random.split(rng)
+            fresh = jax.lax.cond(jnp.any(prev_done), lambda k: v_initial(jax.random.split(k, n)), lambda k: state, sub)
+            nxt = jnp.where(prev_done[:, None], fresh, nxt)
+            steps = jnp.where(prev_done, 0, steps)
+            terminated = (nxt[:, _DONE] > 0.5) & ~prev_done
+            truncated = (steps >= limit) & (limit > 0) & ~prev_done
+            reward = jnp.where(prev_done, 0.0, reward).astype(jnp.float32)
+            info = {"outcome": nxt[:, _OUTCOME].astype(jnp.int32), "landing_error": nxt[:, _ERROR]}
+            return v_obs(nxt), reward, terminated, truncated, info, nxt, steps, terminated | truncated, rng
+
+        @jax.jit
+        def reset_random(rng):
+            rng, sub = jax.random.split(rng)
+            state = v_initial(jax.random.split(sub, n))
+            return v_obs(state), state, rng
+
+        @jax.jit
+        def reset_at(starts):
+            state = jax.vmap(fe.start)(starts[:, 0], starts[:, 1], starts[:, 2])
+            return v_obs(state), state
+
+        self._step, self._reset_random, self._reset_at = step, reset_random, reset_at
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        for k in ("_step", "_reset_random", "_reset_at", "func_env", "_scalar", "render_state"):
+            state.pop(k, None)
+        return {k: (np.asarray(v) if isinstance(v, jax.Array) else v) for k, v in state.items()}
+
+    def __setstate__(self, state):
+        self.__dict__.update({k: (jnp.asarray(v) if isinstance(v, np.ndarray) else v) for k, v in state.items()})
+        self.func_env = ParafoilFuncEnv(self.scenario)
+        self.func_env.transform(jax.vmap)
+        self._scalar = ParafoilFuncEnv(self.scenario)
+        self.render_state = self.func_env.render_init() if self.render_mode == "rgb_array" else None
+        self._build()
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        gym.vector.VectorEnv.reset(self, seed=seed)
+        options = options or {}
+        unknown = set(options) - {"start"}
+        if unknown:
+            raise ValueError(
+                f"unknown reset option(s) {sorted(unknown)}; the only option is 'start': (num_envs, 3) x, y, heading_rad"
+            )
+        if seed is not None:
+            self.rng = jax.random.PRNGKey(seed)
+        if options.get("start") is not None:
+            starts = np.asarray(options["start"], np.float64)
+            if starts.shape != (self.num_envs, 3):
+                raise ValueError(
+                    f"options['start'] must have shape (num_envs, 3) = ({self.num_envs}, 3), got {starts.shape}"
+                )
+            if not np.all(np.isfinite(starts)):
+                raise ValueError("options['start'] must be finite numbers")
+            for i, (x, y, _) in enumerate(starts):
+                problem = self.scenario.start_problem(float(x), float(y))
+                if problem:
+                    raise ValueError(f"env {i}: {problem}")
+            obs, self.state = self._reset_at(jnp.asarray(starts, jnp.float32))
+        else:
+            obs, self.state, self.rng = self._reset_random(self.rng)
+        self.steps = jnp.zeros(self.num_envs, jnp.int32)
+        self.prev_done = jnp.zeros(self.num_envs, jnp.bool_)
+        return obs, {}
+
+    def step(self, action):
+        if getattr(self, "state", None) is None:
+            raise RuntimeError("call reset() before step()")
+        obs, reward, terminated, truncated, info, self.state, self.steps, self.prev_done, self.rng = self._step(
+            self.state, self.steps, self.prev_done, action, self.rng
+        )
+        return obs, reward, terminated, truncated, info
+
+    def render(self):
+        """A top view with every env's current position (RGB uint8 array), on a private Agg canvas."""
+        if self.render_mode != "rgb_array":
+            return None
+        return self.render_state.draw(paths=[], points=np.asarray(self.state)[:, :2])
+
+
+def make_vec_env(num_envs: int, scenario: str | Path | Scenario = "env1", **kwargs) -> ParafoilVectorEnv:
+    """The vector entry point of the registered ids."""
+    return ParafoilVectorEnv(num_envs, scenario, **kwargs)
 
 
 def _register() -> None:
@@ -258,8 +508,24 @@ def _register() -> None:
         "parafoil_rl/Parafoil-v0": {},
     }
     for env_id, kwargs in ids.items():
-        if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point="parafoil_rl.sim.gym_env:ParafoilEnv", kwargs=kwargs)
+        if env_id in gym.registry:
+            continue
+        # a flight always ends by itself after ceil(z0 / (v_z dt)) steps: that is the time limit
+        # (Parafoil-v0 takes its scenario at make time; its env has `max_episode_steps` instead)
+        steps = _flight_steps(kwargs["scenario"]) if "scenario" in kwargs else None
+        gym.register(
+            id=env_id,
+            entry_point="parafoil_rl.sim.gym_env:ParafoilEnv",
+            vector_entry_point="parafoil_rl.sim.gym_env:make_vec_env",
+            kwargs=kwargs,
+            max_episode_steps=steps,
+        )
+
+
+def _flight_steps(scenario: str) -> int:
+    """Steps of a full flight (env.max_steps), from the scenario file alone (no jax at import)."""
+    s = load_scenario(scenario)
+    return int(math.ceil(s.altitude / s.vehicle.sink_rate / s.vehicle.dt - 1e-6))
 
 
 _register()
