@@ -20,6 +20,7 @@ COMMANDS = {
     "train": ("parafoil_rl.app.train", "train DDPG, TD3 or improved TD3 on a scenario"),
     "evaluate": ("parafoil_rl.evaluation.evaluate", "score trained planners on random starts (the paper's table row)"),
     "reproduce": ("parafoil_rl.app.reproduce", "regenerate the paper comparison: training, tables, figures"),
+    "export": ("parafoil_rl.app.export", "write a trained planner as ONNX, checked with onnxruntime"),
     "simulate": ("parafoil_rl.app.simulate", "fly a simple geometric guidance law from a few starts and plot it"),
 }
 

@@ -1,0 +1,66 @@
+"""Export a trained planner as ONNX (input `observation` float32 (B, 34), output `action` (B,)).
+
+The model is checked with onnxruntime against the JAX policy on 10,000 observations of
+states spread over the scenario (max |a_onnx - a_jax| must be <= --tolerance) and the latency
+of one decision is reported. The observation is computed outside the graph, as
+docs/model.md ("Observation") specifies. Needs the onnx extra: pip install 'parafoil-rl[onnx]'.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+
+def configure_cli(p) -> None:
+    p.add_argument(
+        "--model", required=True, help="a shipped planner name (e.g. itd3-env1), a run folder or a policy file"
+    )
+    p.add_argument("--out", required=True, help="the .onnx file to write")
+    p.add_argument(
+        "--scenario", default=None, help="scenario whose states the check samples (default: the model's own scenario)"
+    )
+    p.add_argument("--check-samples", type=int, default=10_000, help="observations compared (default 10000)")
+    p.add_argument("--tolerance", type=float, default=1e-5, help="largest allowed |a_onnx - a_jax| (default 1e-5)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sampled observations (default 0)")
+
+
+def run_cli(args) -> int:
+    from parafoil_rl.planners import export
+    from parafoil_rl.planners.trained import load_planner
+    from parafoil_rl.sim import env
+    from parafoil_rl.sim.scenario import load_scenario
+
+    out = Path(args.out)
+    if out.suffix != ".onnx":
+        raise ValueError(f"--out must end in .onnx, got {out}")
+    if out.is_dir():
+        raise ValueError(f"--out {out} is a folder")
+    if args.check_samples < 1:
+        raise ValueError(f"--check-samples must be >= 1, got {args.check_samples}")
+    if not args.tolerance > 0:
+        raise ValueError(f"--tolerance must be > 0, got {args.tolerance}")
+    planner = load_planner(args.model)
+    scenario = load_scenario(args.scenario or planner.manifest.get("scenario", {}).get("name") or "env1")
+    tmp = out.with_name(f".{out.stem}.check.onnx")
+    try:
+        export.to_onnx(planner.params, tmp)
+        obs = export.sample_observations(env.make_params(scenario), args.check_samples, args.seed)
+        report = export.verify(tmp, planner.params, obs)
+        if report["max_abs_error"] > args.tolerance:
+            raise RuntimeError(
+                f"ONNX check failed: max |a_onnx - a_jax| = {report['max_abs_error']:.3g} over {report['n']} observations "
+                f"> --tolerance {args.tolerance:g}; nothing written"
+            )
+        tmp.replace(out)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    report.update(model=planner.source, scenario=scenario.name, out=str(out), seed=args.seed)
+    print(
+        f"wrote {out}: max |a_onnx - a_jax| = {report['max_abs_error']:.2e} over {report['n']} observations "
+        f"(scenario {scenario.name}, seed {args.seed}); one decision in onnxruntime {report['onnxruntime']}: "
+        f"{report['latency_us_median']:.1f} us median, {report['latency_us_p99']:.1f} us p99 (1 thread)"
+    )
+    print(json.dumps(report))
+    return 0
