@@ -100,7 +100,13 @@ def _check_same_config(run_dir: Path, wanted: agents.AgentConfig) -> None:
 
 
 def train_all(
-    groups: list[Group], runs: Path, episodes: int | None, workers: int, extra: dict[str, Any], progress: bool = True
+    groups: list[Group],
+    runs: Path,
+    episodes: int | None,
+    workers: int,
+    extra: dict[str, Any],
+    progress: bool = True,
+    ray_address: str | None = None,
 ) -> None:
     """Every unfinished seed of every group in one pool, so no core idles between groups.
     Finished seeds are skipped; interrupted ones resume from their last checkpoint."""
@@ -118,8 +124,9 @@ def train_all(
             if (run_dir / "train_summary.json").exists():
                 continue
             jobs.append(seed_job(g.algo, scenario, s, run_dir, n_episodes, sets))
-    print(f"[train] {len(jobs)} runs to do, {workers} at a time", flush=True)
-    failed = run_jobs(jobs, workers, progress=progress, desc="reproduce")
+    where = f"as Ray tasks ({ray_address or 'local Ray'})" if ray_address is not None else f"{workers} at a time"
+    print(f"[train] {len(jobs)} runs to do, {where}", flush=True)
+    failed = run_jobs(jobs, workers, progress=progress, desc="reproduce", ray_address=ray_address)
     if failed:
         raise RuntimeError("training failed: " + ", ".join(j.label for j in failed) + " (see their train.log)")
 
@@ -474,6 +481,15 @@ def configure_cli(p) -> None:
     p.add_argument("--tests", type=int, default=None, help="test starts per model (default 1000; quick 200)")
     p.add_argument("--episodes", type=int, default=None, help="override the training budget of every group")
     p.add_argument("--workers", type=int, default=None, help="parallel training processes (default: cores)")
+    p.add_argument(
+        "--ray",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="ADDRESS",
+        help="run the training runs as Ray tasks: without ADDRESS on a local Ray instance (or RAY_ADDRESS), else on "
+        "the cluster at ADDRESS (e.g. auto). --runs must be on storage shared with the workers. Needs the ray extra",
+    )
     p.add_argument("--only", nargs="+", metavar="GROUP", help="only these groups (e.g. itd3-env1 td3-std0.4-env1)")
     p.add_argument(
         "--set",
@@ -509,7 +525,7 @@ def run_cli(args) -> int:
     commit = git_commit()
     out.mkdir(parents=True, exist_ok=True)
     if not args.skip_train:
-        train_all(groups, runs, episodes, args.workers or os.cpu_count() or 1, extra)
+        train_all(groups, runs, episodes, args.workers or os.cpu_count() or 1, extra, ray_address=args.ray)
     results = {}
     (out / "eval").mkdir(parents=True, exist_ok=True)
     for g in groups:

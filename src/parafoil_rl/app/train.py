@@ -5,7 +5,8 @@
     parafoil-rl train --resume runs/itd3-env1
 
 Several seeds run as one process each (`run_jobs`, also used by `reproduce`), with XLA pinned
-to one thread per process.
+to one thread per process: on a local pool by default, or as Ray tasks with `--ray [ADDRESS]`
+(`pip install 'parafoil-rl[ray]'`).
 """
 
 from __future__ import annotations
@@ -15,7 +16,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -41,6 +41,16 @@ def configure_cli(p) -> None:
         "--seeds", type=int, nargs="+", help="train several seeds, in parallel processes; each goes to OUT/seed_N"
     )
     p.add_argument("--workers", type=int, default=None, help="parallel processes for --seeds (default: cores)")
+    p.add_argument(
+        "--ray",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="ADDRESS",
+        help="with --seeds: run each seed as a Ray task; without ADDRESS on a local Ray instance (or RAY_ADDRESS), "
+        "else on the cluster at ADDRESS (e.g. auto, ray://head:10001). Run folders must be on storage shared with "
+        "the workers. Needs the ray extra",
+    )
     p.add_argument("--config", help="a training config TOML to start from instead of configs/ALGO.toml")
     p.add_argument(
         "--set",
@@ -77,6 +87,10 @@ def run_cli(args) -> int:
         raise ValueError(f"--checkpoint-every must be >= 1, got {args.checkpoint_every}")
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    if args.ray is not None and not args.seeds:
+        raise ValueError("--ray runs the seeds of --seeds as Ray tasks; give --seeds")
+    if args.ray is not None:
+        _ray()  # fail now, with the install hint, rather than after the set-up
     command = "parafoil-rl train " + " ".join(sys.argv[2:]) if len(sys.argv) > 1 else ""
     if args.resume:
         run_dir = Path(args.resume)
@@ -189,14 +203,39 @@ def seed_job(
     return Job(str(run_dir), cmd, run_dir, episodes)
 
 
-def run_jobs(jobs: list[Job], workers: int, progress: bool = True, desc: str = "training") -> list[Job]:
-    """Run training processes `workers` at a time, each with XLA pinned to one thread, with one
-    progress bar over all their episodes. Returns the jobs that failed (see their train.log)."""
+def run_job(cmd: list[str], run_dir: str, xla_flags: str = ONE_THREAD_XLA_FLAGS) -> int:
+    """Run one training process to the end and return its exit status: the one task function that
+    both the local pool and Ray run. Its output is appended to RUN_DIR/train.log. `cmd[0]` (the
+    interpreter) is replaced by this machine's, so the same job runs on any Ray worker that has
+    parafoil-rl installed; RUN_DIR must be on storage that the worker and the driver share."""
+    run_dir_path = Path(run_dir)
+    run_dir_path.mkdir(parents=True, exist_ok=True)
+    child_env = dict(os.environ, XLA_FLAGS=(os.environ.get("XLA_FLAGS", "") + " " + xla_flags).strip())
+    with open(run_dir_path / "train.log", "a") as log:
+        return subprocess.run(
+            [sys.executable, *cmd[1:]], stdout=log, stderr=subprocess.STDOUT, env=child_env
+        ).returncode
+
+
+def run_jobs(
+    jobs: list[Job], workers: int, progress: bool = True, desc: str = "training", ray_address: str | None = None
+) -> list[Job]:
+    """Run training processes, each with XLA pinned to one thread, with one progress bar over
+    all their episodes. Returns the jobs that failed (see their train.log).
+
+    Locally (`ray_address` None, the default) `workers` run at a time, from a
+    `concurrent.futures` thread pool that waits on the processes. With `ray_address` each job
+    is a Ray task (one CPU each; Ray decides how many run at once, `workers` is not used):
+    "" starts or joins a local Ray instance (or the cluster in RAY_ADDRESS), anything else is
+    passed to `ray.init(address=...)` (e.g. "auto" or "ray://head:10001"). Either way the
+    run folders, logs and resumability are the same."""
+    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor
+    from concurrent.futures import wait as wait_futures
+
     from tqdm import tqdm
 
-    pending, running, failed = list(jobs), {}, []
-    child_env = dict(os.environ, XLA_FLAGS=(os.environ.get("XLA_FLAGS", "") + " " + ONE_THREAD_XLA_FLAGS).strip())
     bar = tqdm(total=sum(j.episodes for j in jobs), unit="ep", desc=desc, disable=not progress, dynamic_ncols=True)
+    failed: list[Job] = []
 
     def episodes_logged(job: Job) -> int:
         try:
@@ -205,36 +244,60 @@ def run_jobs(jobs: list[Job], workers: int, progress: bool = True, desc: str = "
         except OSError:
             return 0
 
-    while pending or running:
-        while pending and len(running) < workers:
-            job = pending.pop(0)
-            job.run_dir.mkdir(parents=True, exist_ok=True)
-            log = open(job.run_dir / "train.log", "a")
-            running[id(job)] = (job, subprocess.Popen(job.cmd, stdout=log, stderr=subprocess.STDOUT, env=child_env))
-        time.sleep(2)
-        for key, (job, proc) in list(running.items()):
-            if proc.poll() is not None:
-                del running[key]
-                if proc.returncode != 0:
-                    failed.append(job)
-                bar.write(
-                    f"  {job.label}: "
-                    + (
-                        "done"
-                        if proc.returncode == 0
-                        else f"FAILED (exit {proc.returncode}, see {job.run_dir}/train.log)"
-                    )
-                )
+    def finished(job: Job, returncode: int) -> None:
+        if returncode != 0:
+            failed.append(job)
+        status = "done" if returncode == 0 else f"FAILED (exit {returncode}, see {job.run_dir}/train.log)"
+        bar.write(f"  {job.label}: {status}")
+
+    def tick(running: int, waiting: int) -> None:
         bar.update(sum(episodes_logged(j) for j in jobs) - bar.n)
-        bar.set_postfix(running=len(running), left=len(pending))
+        bar.set_postfix(running=running, left=waiting)
+
+    if ray_address is None:
+        with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+            pending = {pool.submit(run_job, job.cmd, str(job.run_dir)): job for job in jobs}
+            while pending:
+                ready, _ = wait_futures(list(pending), timeout=2, return_when=FIRST_COMPLETED)
+                for fut in ready:
+                    finished(pending.pop(fut), fut.result())
+                running = min(len(pending), workers)
+                tick(running, len(pending) - running)
+    else:
+        ray = _ray()
+        if not ray.is_initialized():
+            ray.init(address=ray_address or None, log_to_driver=False)
+        task = ray.remote(num_cpus=1)(run_job)
+        pending = {task.remote(job.cmd, str(job.run_dir)): job for job in jobs}
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=2)
+            for ref in ready:
+                job = pending.pop(ref)
+                try:
+                    rc = int(ray.get(ref))
+                except Exception as exc:  # a lost worker or node: the run stays resumable
+                    bar.write(f"  {job.label}: Ray task failed ({exc.__class__.__name__}: {exc})")
+                    rc = -1
+                finished(job, rc)
+            tick(len(pending), 0)  # Ray queues what its cluster cannot run yet
+    bar.update(sum(episodes_logged(j) for j in jobs) - bar.n)
     bar.close()
     return failed
+
+
+def _ray():
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError("--ray needs Ray; install the extra: pip install 'parafoil-rl[ray]'") from None
+    return ray
 
 
 def train_seeds(args, base: agents.AgentConfig, scenario: Scenario, out: Path) -> int:
     """`train --seeds`: one process per seed, `--workers` at a time (default: the cores)."""
     workers = args.workers or os.cpu_count() or 1
-    print(f"training {base.algo} on {scenario.name}, seeds {list(args.seeds)}, {workers} at a time -> {out}/seed_N")
+    where = f"as Ray tasks ({args.ray or 'local Ray'})" if args.ray is not None else f"{workers} at a time"
+    print(f"training {base.algo} on {scenario.name}, seeds {list(args.seeds)}, {where} -> {out}/seed_N")
     jobs = [
         seed_job(
             base.algo,
@@ -250,6 +313,10 @@ def train_seeds(args, base: agents.AgentConfig, scenario: Scenario, out: Path) -
         for seed in args.seeds
     ]
     failed = run_jobs(
-        jobs, workers, progress=not args.no_progress, desc=f"{base.algo} {scenario.name} {len(jobs)} seeds"
+        jobs,
+        workers,
+        progress=not args.no_progress,
+        desc=f"{base.algo} {scenario.name} {len(jobs)} seeds",
+        ray_address=args.ray,
     )
     return 1 if failed else 0
