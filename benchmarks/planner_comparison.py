@@ -1,4 +1,4 @@
-"""OCP baseline vs learned planner: accuracy and time per plan on the same random starts (issue 5).
+"""OCP baseline vs learned planner: accuracy and time per plan on the same random starts.
 
     python benchmarks/planner_comparison.py --scenario env1 --starts 200 [--policy NAME_OR_PATH]
         [--max-iter 300] [--replan-flights 4] [--json out.json]

@@ -86,3 +86,34 @@ def test_format_table():
     assert lines[2].startswith("| ITD3 | 20.0% [")
     assert "30.0% [" in lines[2] and "(20.0% [" in lines[2]
     assert lines[3] == "| guidance | 20.0% | 50.0% | 60.0% | 30.0% (20.0% / 10.0%) | 20.8 m |"
+
+
+def test_resampled_quantiles_are_those_of_the_landed_tests():
+    from parafoil_rl.evaluation.metrics import _resampled_metrics
+
+    rng = np.random.default_rng(4)
+    outcome = rng.choice([LANDED, NO_FLY_ZONE], size=40, p=[0.7, 0.3])
+    err = np.where(outcome == LANDED, rng.uniform(0, 80, 40), np.nan)
+    idx = rng.integers(0, 40, size=(25, 40))
+    idx[0] = np.flatnonzero(outcome != LANDED)[0]  # a replicate without a landing
+    res = _resampled_metrics(outcome, err, None, idx)
+    assert np.isnan(res["median_landing_error_m"][0]) and np.isnan(res["p95_landing_error_m"][0])
+    for b in range(1, 25):
+        landed = err[idx[b]][outcome[idx[b]] == LANDED]
+        assert res["median_landing_error_m"][b] == pytest.approx(np.median(landed))
+        assert res["p95_landing_error_m"][b] == pytest.approx(np.percentile(landed, 95))
+
+
+def test_wilson_and_t_quantiles_match_the_textbook_values():
+    import math
+
+    from parafoil_rl.app.plots import t95
+    from parafoil_rl.evaluation.feasibility import wilson
+
+    for k, n in ((0, 20), (25, 500), (7, 9), (500, 500)):
+        z, p = 1.959964, k / n
+        den = 1 + z * z / n
+        centre, half = (p + z * z / (2 * n)) / den, z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+        assert wilson(k, n) == pytest.approx((centre - half, centre + half), abs=1e-6)
+    assert t95(1) == pytest.approx(12.706, abs=1e-3) and t95(4) == pytest.approx(2.776, abs=1e-3)
+    assert t95(30) == pytest.approx(2.042, abs=1e-3)

@@ -1,4 +1,4 @@
-"""Kinematic invariants of the vehicle model (SPEC section 1)."""
+"""Kinematic invariants of the vehicle model (docs/model.md, "Vehicle")."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""The optimal-control baseline (issue 5): every plan is checked by flying it in the simulator."""
+"""The optimal-control baseline: every plan is checked by flying it in the simulator."""
 
 from __future__ import annotations
 

@@ -72,7 +72,7 @@ def test_reward_bands_and_curves(tmp_path):
     ep, mean, lo, hi = plots.reward_bands([plots.read_returns(a), plots.read_returns(b)], window=10)
     assert len(ep) == n and np.allclose(mean, 2.0)
     half = 12.706 * np.std([1.0, 3.0], ddof=1) / math.sqrt(2)  # Student t, 1 dof
-    assert np.allclose(hi - mean, half) and np.allclose(mean - lo, half)
+    assert np.allclose(hi - mean, half, rtol=1e-4) and np.allclose(mean - lo, half, rtol=1e-4)  # 12.706: rounded
     _, _, lo, hi = plots.reward_bands([plots.read_returns(a), plots.read_returns(b)], window=10, band="minmax")
     assert np.allclose(lo, 1.0) and np.allclose(hi, 3.0)
     assert np.allclose(plots.smooth(np.arange(5.0), 2), [0, 0.5, 1.5, 2.5, 3.5])

@@ -57,3 +57,22 @@ def test_env_module_satisfies_the_contract():
     assert env.action_space(env.default_params).shape == (1,)
     with pytest.raises(TypeError, match="missing"):
         contract.check_env(object())
+
+
+def test_manual_is_self_contained(capsys):
+    """No reference to documents outside the repository (a spec, an issue tracker) in the code,
+    the docs or any --help; docs/model.md exists and states the unit conventions."""
+    root = README.parent
+    pattern = re.compile(r"\bSPEC\b|\bissue \d+|\bissues? #\d+", re.I)
+    files = [README, *(root / "docs").glob("*.md"), *(root / "src").rglob("*.py"), *(root / "src").rglob("*.toml")]
+    hits = [f"{p.relative_to(root)}: {m.group(0)}" for p in files for m in pattern.finditer(p.read_text())]
+    assert not hits, hits
+    from parafoil_rl.app.cli import COMMANDS, main
+
+    for name in COMMANDS:
+        with pytest.raises(SystemExit):
+            main([name, "--help"])
+        text = capsys.readouterr().out
+        assert "usage:" in text and not pattern.search(text), name
+    model = (root / "docs" / "model.md").read_text()
+    assert "degrees" in model and "radians" in model and "## Observation" in model

@@ -1,6 +1,6 @@
 """The paper's case starts as data, flights of one planner from given starts, and the failure-case finder.
 
-Case starts (SPEC section 5; Yu, Sun & Sun 2022): Table 5 and Figures 10-17 give start positions
+Case starts (docs/model.md, "Metrics"; Yu, Sun & Sun 2022): Table 5 and Figures 10-17 give start positions
 only. The paper prints no start headings, so every case here uses one documented rule:
 
     HEADING RULE: the start heading points at the target, phi0 = atan2(y_t - y0, x_t - x0),

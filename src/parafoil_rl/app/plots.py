@@ -271,43 +271,12 @@ def plot_training_starts(starts_xy, scenario: Scenario, out: str | Path, *, titl
 # ---------------------------------------------------------------------------------------------
 # Fig. 9: reward curves over seeds
 
-# Two-sided 95% Student t quantiles for 1..30 degrees of freedom (then 1.96).
-_T95 = (
-    12.706,
-    4.303,
-    3.182,
-    2.776,
-    2.571,
-    2.447,
-    2.365,
-    2.306,
-    2.262,
-    2.228,
-    2.201,
-    2.179,
-    2.160,
-    2.145,
-    2.131,
-    2.120,
-    2.110,
-    2.101,
-    2.093,
-    2.086,
-    2.080,
-    2.074,
-    2.069,
-    2.064,
-    2.060,
-    2.056,
-    2.052,
-    2.048,
-    2.045,
-    2.042,
-)
-
 
 def t95(dof: int) -> float:
-    return _T95[dof - 1] if 1 <= dof <= len(_T95) else 1.96
+    """Two-sided 95% Student t quantile with `dof` degrees of freedom (scipy.stats.t)."""
+    from scipy.stats import t
+
+    return float(t.ppf(0.975, dof))
 
 
 def read_returns(run_dir: str | Path) -> np.ndarray:

@@ -28,7 +28,7 @@ from typing import Any
 
 from parafoil_rl.app import paper_cases
 
-# SPEC section 5: the paper's Table 3/4 rows (one training run, 100 tests), from cases.PAPER_TABLES.
+# docs/model.md, "Metrics": the paper's Table 3/4 rows (one training run, 100 tests), from cases.PAPER_TABLES.
 PAPER = {
     sc: [[algo.upper(), *(f"{v:.0%}" for v in row[:4]), f"{row[4]} m"] for algo, row in rows.items()]
     for sc, rows in paper_cases.PAPER_TABLES.items()

@@ -1,6 +1,6 @@
 """Score trained planners on random starts: the paper's table row, with 95% bootstrap CIs.
 
-A test is one flight from a random start (SPEC section 2) with the deterministic policy.
+A test is one flight from a random start (the start distribution of docs/model.md) with the deterministic policy.
 Every model is flown from the same starts (drawn from `--seed`), each start is labelled
 avoidable or unavoidable (feasibility.py), and several models (seeds) are aggregated with a
 hierarchical bootstrap (metrics.aggregate).

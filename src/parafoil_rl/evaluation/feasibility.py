@@ -180,17 +180,16 @@ def _random_search_one(start, params, key, n_seq, horizon, hold_max, levels):
     return jnp.any(~crashed)
 
 
-def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """95% Wilson score interval of a proportion k / n."""
-    p = k / n
-    den = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return centre - half, centre + half
+def wilson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a proportion k / n (scipy.stats.binomtest)."""
+    from scipy.stats import binomtest
+
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
+    return float(ci.low), float(ci.high)
 
 
 def measure(scenario: str, n: int = 20_000, seed: int = 0) -> dict:
-    """Unavoidable share over `n` uniform random starts (SPEC section 2), with a Wilson 95% CI."""
+    """Unavoidable share over `n` uniform random starts (the training start distribution, docs/model.md), with a Wilson 95% CI."""
     import time
 
     params = env.make_params(scenario)

@@ -1,4 +1,4 @@
-"""Metrics of SPEC section 5 over sets of tests, and hierarchical bootstrap CIs over models.
+"""The metrics of docs/model.md ("Metrics") over sets of tests, and hierarchical bootstrap CIs over models.
 
 A *test* is one episode from a random start with a deterministic policy. Per test we keep
 `outcome` (env.py codes), `landing_error` (m, NaN unless landed) and optionally
@@ -17,6 +17,7 @@ Without labels the avoidable/unavoidable entries are NaN.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Iterable, Sequence
 
 import numpy as np
@@ -115,22 +116,12 @@ def _resampled_metrics(outcome, err, unav, idx) -> dict[str, np.ndarray]:
     count = landed.sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         res["mean_landing_error_m"] = np.where(count > 0, np.nansum(en, axis=1) / np.maximum(count, 1), np.nan)
-    # nan-aware order statistics: sort with NaN last, pick by the landed count of each row
-    srt = np.sort(en, axis=1)
-    res["median_landing_error_m"] = _quantile_sorted(srt, count, 0.5)
-    res["p95_landing_error_m"] = _quantile_sorted(srt, count, 0.95)
+    # the landed tests' order statistics, row by row (NaN: not landed; a row without landings gives NaN)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # "All-NaN slice": no landing in that replicate
+        median, p95 = np.nanquantile(en, [0.5, 0.95], axis=1)
+    res["median_landing_error_m"], res["p95_landing_error_m"] = median, p95
     return res
-
-
-def _quantile_sorted(srt, count, q):
-    """Linear-interpolation quantile (numpy's default) of the first `count[b]` entries of each row."""
-    pos = q * np.maximum(count - 1, 0)
-    lo = np.floor(pos).astype(np.int64)
-    hi = np.minimum(lo + 1, np.maximum(count - 1, 0))
-    rows = np.arange(srt.shape[0])
-    frac = pos - lo
-    val = srt[rows, lo] * (1 - frac) + srt[rows, hi] * frac
-    return np.where(count > 0, val, np.nan)
 
 
 def aggregate(results: Sequence[dict], n_boot: int = 2000, seed: int = 0, ci: float = 0.95) -> dict:
@@ -177,8 +168,6 @@ def aggregate(results: Sequence[dict], n_boot: int = 2000, seed: int = 0, ci: fl
     for k in names:
         vals = np.array([pm[k] for pm in per_model], dtype=np.float64)
         with np.errstate(all="ignore"):
-            import warnings
-
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)
                 reps = np.nanmean(boot[k], axis=1)

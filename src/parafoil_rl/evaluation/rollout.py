@@ -43,7 +43,7 @@ def starts_to_states(starts, params: env.EnvParams) -> env.EnvState:
 
 
 def random_starts(key, n: int, params: env.EnvParams):
-    """(n, 3) starts from the training distribution (SPEC section 2)."""
+    """(n, 3) starts (x, y, heading in rad) from the start distribution of docs/model.md."""
     keys = jax.random.split(key, n)
     x, y, h = jax.vmap(lambda k: env.sample_start(k, params))(keys)
     return jnp.stack([x, y, h], axis=-1)

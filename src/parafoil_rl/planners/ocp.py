@@ -1,4 +1,4 @@
-"""Optimal-control planner: the classical baseline of issue 5 (direct multiple shooting, CasADi + IPOPT).
+"""Optimal-control planner: the classical baseline (direct multiple shooting, CasADi + IPOPT).
 
 Problem (same model and scenario files as the simulator)
     decision variables  a_0 .. a_{T-1} in [-1, 1], one per decision step (dt = 1 s, held

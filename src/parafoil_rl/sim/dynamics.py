@@ -3,7 +3,7 @@
     x' = v_xy cos(phi) + w_x,   y' = v_xy sin(phi) + w_y,   z' = -v_z,   phi' = omega + u
 
 The turn rate is held constant over a step, so the air-relative path is a circular arc and
-the step can be integrated exactly (SPEC section 1). Wind adds a straight drift on top.
+the step can be integrated exactly (docs/model.md, "Vehicle"). Wind adds a straight drift on top.
 Everything here works under `jit` and `vmap`: no Python branching on traced values.
 """
 
@@ -16,7 +16,7 @@ import jax.numpy as jnp
 
 
 class VehicleParams(NamedTuple):
-    """Vehicle constants (SPEC section 1). Fields are floats or 0-d arrays, so the tuple is a pytree."""
+    """Vehicle constants (docs/model.md, "Vehicle"; SI units, rates in rad/s). Fields are floats or 0-d arrays, so the tuple is a pytree."""
 
     airspeed: float = 7.5  # horizontal airspeed v_xy, m/s
     sink_rate: float = 3.7  # v_z, m/s

@@ -237,7 +237,7 @@ def sample_start(key, params: EnvParams):
 
 
 def reset(key, params: EnvParams):
-    """Start a flight from a random start (SPEC section 2). Returns (obs, state)."""
+    """Start a flight from a random start (docs/model.md, "Scenarios"). Returns (obs, state)."""
     state = state_at(*sample_start(key, params), params)
     # exploring starts; the altitude key is folded in, so the (x, y, heading) draw is unchanged
     z0 = jax.random.uniform(jax.random.fold_in(key, 7), minval=params.start_altitude_low, maxval=params.altitude)

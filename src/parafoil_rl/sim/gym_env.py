@@ -220,7 +220,8 @@ class ParafoilEnv(FunctionalJaxEnv):
     Episodes
     --------
     `reset(seed=..., options={"start": (x, y, heading_rad)})` starts at (x, y) with that
-    heading at the scenario's altitude; without a start it draws one as SPEC section 2 says
+    heading at the scenario's altitude; without a start it draws one from the start distribution
+    of docs/model.md
     (uniform outside the zones, uniform heading) from the env's seeded generator, so the same
     seed gives the same episode. A start inside a no-fly zone or outside the area raises
     `ValueError`.

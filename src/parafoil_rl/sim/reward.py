@@ -44,13 +44,13 @@ def distance_to_target(x, y, target):
 
 
 def glide_mismatch(x, y, z, target, wind, airspeed, sink_rate, wind_aware):
-    """Signed mismatch z / v_z * speed - D (positive: spare altitude to burn). SPEC's d is its magnitude."""
+    """Signed mismatch z / v_z * speed - D (positive: spare altitude to burn). The reward's d is its magnitude."""
     speed = glide_speed(x, y, target, wind, airspeed, wind_aware)
     return z / sink_rate * speed - distance_to_target(x, y, target)
 
 
 def shaping_reward(d_now, d_next, action, prev_action):
-    """r_t = r_d + 0.5 r_u, with the sign of r_d as SPEC section 3 reads it."""
+    """r_t = r_d + 0.5 r_u, with the sign of r_d of docs/model.md ("Reward")."""
     r_d = jnp.where((d_now < 1.0) & (d_next < 1.0), 2.0, 0.1 * (d_now - d_next))
     r_u = 1.0 - jnp.abs(action) - jnp.abs(action - prev_action)
     return r_d + 0.5 * r_u

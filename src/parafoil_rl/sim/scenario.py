@@ -32,7 +32,7 @@ class Zone:
 
 @dataclass(frozen=True)
 class RewardConfig:
-    """Reward constants of SPEC section 3 (see docs/design.md for the choice of K and M)."""
+    """Reward constants (docs/model.md, "Reward"; see docs/design.md for the choice of K and M)."""
 
     K: float = 100.0  # terminal reward scale, K > 50
     M: float = -100.0  # crash / miss penalty, M < 0
