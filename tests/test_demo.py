@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import jax
 import pytest
@@ -67,7 +68,17 @@ def test_demo_end_to_end(tmp_path, capsys, monkeypatch):
     for fig in sec["figures"]:  # every figure the report links exists
         assert (out / fig["path"]).is_file()
         assert f"]({fig['path']})" in md
-    assert (out / "report.html").read_text().count("<img") == len(sec["figures"])
+    page = (out / "report.html").read_text()
+    assert page.count("<img") == len(sec["figures"])
+    # a table of contents whose every link has its target, and the embedded interactive replay
+    links = set(re.findall(r"href='#([^']+)'", page))
+    assert {"planners", "s-env1", "s-env1-replay"} <= links
+    assert all(f"id='{a}'" in page for a in links)
+    assert (
+        "id='replay-env1'" in page
+        and page.count("class='replay-data'") == 1
+        and "replay_html" not in rep["scenarios"][0]
+    )
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # temporary folder gone
 
 

@@ -369,6 +369,24 @@ def run_scenario(
             }
         )
 
+    # The interactive replay of the default planner's case flights, embedded in report.html.
+    import dataclasses
+
+    from parafoil_rl.app import replay
+
+    replays = [
+        dataclasses.replace(f, label=f"{c.source} ({c.x:g}, {c.y:g})")
+        for c, f in zip(cases, flights[default_name])
+        if f is not None
+    ]
+    replay_html = (
+        replay.html_fragment(
+            replays, scenario, f"{default_name} on the paper's case starts", dom_id=f"replay-{scenario.name}"
+        )
+        if replays
+        else ""
+    )
+
     return {
         "name": scenario.name,
         "description": getattr(scenario, "description", "") or "",
@@ -382,6 +400,7 @@ def run_scenario(
         "cases": case_rows,
         "failure": failure,
         "figures": figures,
+        "replay_html": replay_html,
     }
 
 

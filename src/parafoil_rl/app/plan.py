@@ -14,7 +14,8 @@ action: t in s, positions in m, heading in degrees CCW from +x in [0, 360), acti
 normalised turn command in [-1, 1] flown from that row's state, empty/null on the landing row),
 and plan.png (path, 3-D path, control input, yaw). The JSON also holds landing_point,
 landing_error_m, outcome, plan_time_s (wall), cpu_time_s and what was timed. Files are replaced only once all three
-are written; on any error nothing is written.
+are written; on any error nothing is written. --animate FILE.gif (or .mp4 with ffmpeg) and
+--html FILE.html also write a replay of the flight (app/replay.py).
 
 Time taken (plan_time_s): for a policy, the wall time of one full-trajectory rollout (every
 decision until landing) after a JIT warm-up call, the compile time reported separately; for the
@@ -232,9 +233,27 @@ def configure_cli(p) -> None:
     )
     p.add_argument("--any-scenario", action="store_true", help="fly a policy trained on another scenario")
     p.add_argument("--out", default="plan-out", help="output folder (default ./plan-out)")
+    p.add_argument(
+        "--animate",
+        metavar="FILE",
+        help="also write an animation of the flight: .gif, or .mp4 where ffmpeg exists (path, heading arrow, "
+        "altitude and time, control input)",
+    )
+    p.add_argument(
+        "--html",
+        metavar="FILE",
+        help="also write a self-contained interactive view (.html, works offline): time slider, zones, wind, "
+        "values per step on hover",
+    )
 
 
 def run_cli(args) -> int:
+    from parafoil_rl.app import replay
+
+    if args.animate:
+        replay.check_animation_path(args.animate)
+    if args.html and Path(args.html).suffix.lower() not in (".html", ".htm"):
+        raise ValueError(f"--html {args.html}: the file must end in .html")
     scenario = load_scenario(args.scenario)
     x, y = args.start
     check_start(scenario, x, y, 0.0 if args.heading is None else args.heading)
@@ -258,6 +277,11 @@ def run_cli(args) -> int:
     how = "" if args.heading is not None else " (toward the target)"
     title = f"{scenario.name}: start ({x:g}, {y:g}), heading {heading:g}°{how}, planner {label}"
     paths = write_outputs(args.out, flight, result, scenario, title)
+    flight.label = label
+    if args.animate:
+        paths.append(replay.animate([flight], scenario, args.animate))
+    if args.html:
+        paths.append(replay.write_html([flight], scenario, args.html, title=title))
 
     lx, ly = flight.landing_point
     err = "-" if not math.isfinite(flight.landing_error) else f"{flight.landing_error:.2f} m"
