@@ -118,7 +118,7 @@ function of (state, action) instead (docs/design.md, "Gymnasium face").
     if "## Gymnasium vector env" in text:
         start = text.index("## Gymnasium vector env")
         nxt = text.find("\n## ", start + 1)
-        text = text[:start] + section + (text[nxt + 1 :] if nxt >= 0 else "")
+        text = text[:start] + section + ("\n" + text[nxt + 1 :] if nxt >= 0 else "")
     else:
         start = text.find("\n## ", text.index("## Environment") + 1)
         text = (

@@ -81,7 +81,7 @@ Python {platform.python_version()}; load average {load:.1f} while measuring.
     if "## ONNX planner" in text:
         start = text.index("## ONNX planner")
         nxt = text.find("\n## ", start + 1)
-        text = text[:start] + section + (text[nxt + 1 :] if nxt >= 0 else "")
+        text = text[:start] + section + ("\n" + text[nxt + 1 :] if nxt >= 0 else "")
     else:
         text = text.rstrip("\n") + "\n\n" + section
     path.write_text(text, encoding="utf-8")
