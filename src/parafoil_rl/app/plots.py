@@ -1,4 +1,4 @@
-"""Figures of the paper, drawn by our code (matplotlib, Agg; no pyplot state, no display needed).
+"""Figures of the paper, drawn by our code (matplotlib's object API: `Figure` objects saved directly, no pyplot state, no backend switch, no display needed).
 
 - `plot_case`: one case, four panels like Figs 10-17: (a) horizontal path with the area, the
   no-fly zones, the target, the start and the landing point; (b) 3-D path; (c) control input
@@ -19,10 +19,6 @@ import math
 import os
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-
-import matplotlib
-
-matplotlib.use("Agg", force=False)  # no-op when a backend is already in use; Figure() below needs none
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -275,43 +271,12 @@ def plot_training_starts(starts_xy, scenario: Scenario, out: str | Path, *, titl
 # ---------------------------------------------------------------------------------------------
 # Fig. 9: reward curves over seeds
 
-# Two-sided 95% Student t quantiles for 1..30 degrees of freedom (then 1.96).
-_T95 = (
-    12.706,
-    4.303,
-    3.182,
-    2.776,
-    2.571,
-    2.447,
-    2.365,
-    2.306,
-    2.262,
-    2.228,
-    2.201,
-    2.179,
-    2.160,
-    2.145,
-    2.131,
-    2.120,
-    2.110,
-    2.101,
-    2.093,
-    2.086,
-    2.080,
-    2.074,
-    2.069,
-    2.064,
-    2.060,
-    2.056,
-    2.052,
-    2.048,
-    2.045,
-    2.042,
-)
-
 
 def t95(dof: int) -> float:
-    return _T95[dof - 1] if 1 <= dof <= len(_T95) else 1.96
+    """Two-sided 95% Student t quantile with `dof` degrees of freedom (scipy.stats.t)."""
+    from scipy.stats import t
+
+    return float(t.ppf(0.975, dof))
 
 
 def read_returns(run_dir: str | Path) -> np.ndarray:
