@@ -397,6 +397,7 @@ def _take(r: rollout.Rollout, i: slice) -> rollout.Rollout:
         landing_point=r.landing_point[i],
         landing_error=r.landing_error[i],
         returns=r.returns[i],
+        overridden=r.overridden[:, i],
     )
 
 

@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from parafoil_rl.evaluation.shield import ShieldConfig, config_for, shield_batch
 from parafoil_rl.sim import env
 
 
@@ -31,6 +32,7 @@ class Rollout(NamedTuple):
     landing_point: jax.Array  # (N, 2) position at the end (the landing point when landed)
     landing_error: jax.Array  # (N,) m, NaN unless landed
     returns: jax.Array  # (N,) undiscounted
+    overridden: jax.Array  # (T, N) bool: the safety shield replaced the policy's action (all False unshielded)
 
 
 PolicyFn = Callable[[object, jax.Array], jax.Array]  # (policy_params, observation) -> action ()
@@ -49,22 +51,34 @@ def random_starts(key, n: int, params: env.EnvParams):
     return jnp.stack([x, y, h], axis=-1)
 
 
-@partial(jax.jit, static_argnames=("policy", "n_steps"))
-def rollout(policy: PolicyFn, policy_params, params: env.EnvParams, states: env.EnvState, n_steps: int) -> Rollout:
+@partial(jax.jit, static_argnames=("policy", "n_steps", "shield"))
+def rollout(
+    policy: PolicyFn,
+    policy_params,
+    params: env.EnvParams,
+    states: env.EnvState,
+    n_steps: int,
+    shield: ShieldConfig | None = None,
+) -> Rollout:
     """Fly `policy` from each of the batched `states` for `n_steps` steps (env.max_steps for a full flight).
 
     `policy(policy_params, obs)` maps one observation to one action. It is a static argument
     (a module-level function), and its weights `policy_params` are traced, so new weights do
-    not recompile.
+    not recompile. With `shield` (a `shield.ShieldConfig`, `shield.config_for(params)`) every
+    action goes through the safety shield (evaluation/shield.py) before it is flown.
     """
 
     def one_step(state, _):
         obs = jax.vmap(env.observation, in_axes=(0, None))(state, params)
-        action = jax.vmap(policy, in_axes=(None, 0))(policy_params, obs)
+        action = jnp.reshape(jax.vmap(policy, in_axes=(None, 0))(policy_params, obs), (-1,))
+        if shield is None:
+            over = jnp.zeros(action.shape, bool)
+        else:
+            action, over = shield_batch(state, action, params, shield)
         _, nxt, reward, _, _ = jax.vmap(env.step, in_axes=(None, 0, 0, None))(None, state, action, params)
-        return nxt, (nxt, jnp.clip(jnp.reshape(action, (-1,)), -1, 1), reward, ~state.done)
+        return nxt, (nxt, jnp.clip(action, -1, 1), reward, ~state.done, over & ~state.done)
 
-    final, (traj, actions, rewards, alive) = jax.lax.scan(one_step, states, None, length=n_steps)
+    final, (traj, actions, rewards, alive, overridden) = jax.lax.scan(one_step, states, None, length=n_steps)
     all_states = jax.tree_util.tree_map(lambda s0, s: jnp.concatenate([s0[None], s], axis=0), states, traj)
     return Rollout(
         states=all_states,
@@ -75,12 +89,15 @@ def rollout(policy: PolicyFn, policy_params, params: env.EnvParams, states: env.
         landing_point=jnp.stack([final.x, final.y], axis=-1),
         landing_error=final.landing_error,
         returns=jnp.sum(rewards, axis=0),
+        overridden=overridden,
     )
 
 
-def fly(policy: PolicyFn, policy_params, params: env.EnvParams, starts) -> Rollout:
-    """Full flights of `policy` from (N, 3) starts (x, y, heading_rad)."""
-    return rollout(policy, policy_params, params, starts_to_states(starts, params), env.max_steps(params))
+def fly(policy: PolicyFn, policy_params, params: env.EnvParams, starts, shield: bool = False) -> Rollout:
+    """Full flights of `policy` from (N, 3) starts (x, y, heading_rad); `shield=True` flies
+    every action through the safety shield (evaluation/shield.py)."""
+    cfg = config_for(params) if shield else None
+    return rollout(policy, policy_params, params, starts_to_states(starts, params), env.max_steps(params), cfg)
 
 
 def to_numpy(r: Rollout) -> Rollout:
