@@ -21,6 +21,7 @@ Compiled JAX programs are kept in ~/.cache/parafoil-rl/jax, so a rerun compiles 
 
 from __future__ import annotations
 
+import argparse
 import datetime as _dt
 import math
 import os
@@ -125,10 +126,15 @@ def check_required(available: dict[str, Path], scenarios: list[Scenario], where:
 
 
 def evaluate_planners(
-    named: list[tuple[str, trained.TrainedPlanner]], scenario: Scenario, tests: int, seed: int, extra_starts=()
+    named: list[tuple[str, trained.TrainedPlanner]],
+    scenario: Scenario,
+    tests: int,
+    seed: int,
+    extra_starts=(),
+    shield: bool = False,
 ):
     """Fly every planner from the same `tests` random starts (then `extra_starts`, in the same batch,
-    so one compile serves both).
+    so one compile serves both), through the safety shield with `shield`.
 
     Returns (starts, labels, per-planner numpy rollouts of all starts, per-planner metrics of the
     tests in metrics.aggregate form, the table as Markdown)."""
@@ -142,7 +148,7 @@ def evaluate_planners(
     batch = np.concatenate([starts, np.asarray(extra_starts, np.float32).reshape(-1, 3)]).astype(np.float32)
     flown, rows = {}, []
     for name, pl in named:
-        r = rollout.to_numpy(rollout.fly(pl.apply, pl.params, params, batch))
+        r = rollout.to_numpy(rollout.fly(pl.apply, pl.params, params, batch, shield=shield))
         flown[name] = r
         per_test = {"outcome": r.outcome[:tests], "landing_error": r.landing_error[:tests], "unavoidable": labels}
         agg = metrics.aggregate([per_test])
@@ -154,14 +160,14 @@ def evaluate_planners(
 # One scenario
 
 
-def _fly_padded(planner, params, starts: list, label: str) -> list[paper_cases.Flight]:
+def _fly_padded(planner, params, starts: list, label: str, shield: bool = False) -> list[paper_cases.Flight]:
     """Fly starts in batches of CASE_BATCH (padding with the first start) so the compile is shared."""
     out = []
     for i in range(0, len(starts), CASE_BATCH):
         chunk = list(starts[i : i + CASE_BATCH])
         n = len(chunk)
         chunk += [chunk[0]] * (CASE_BATCH - n)
-        out += paper_cases.fly_starts(planner.apply, planner.params, params, chunk, label)[:n]
+        out += paper_cases.fly_starts(planner.apply, planner.params, params, chunk, label, shield)[:n]
     return out
 
 
@@ -182,6 +188,7 @@ def run_scenario(
     seed: int,
     log: Progress,
     ocp: bool = False,
+    shield: bool = True,
 ) -> dict[str, Any]:
     params = env.make_params(scenario)
     default_name, default = named[0]
@@ -191,10 +198,10 @@ def run_scenario(
 
     log(
         f"{scenario.name}: flying {len(cases)} case starts and {tests} random tests (seed {seed}) with "
-        f"{', '.join(n for n, _ in named)}"
+        f"{', '.join(n for n, _ in named)}" + (" through the safety shield" if shield else "")
     )
     padded = starts + [starts[0]] * (-len(starts) % CASE_BATCH)  # same batch shape for every scenario
-    tstarts, labels, flown, rows, table = evaluate_planners(named, scenario, tests, seed, padded)
+    tstarts, labels, flown, rows, table = evaluate_planners(named, scenario, tests, seed, padded, shield)
     flights = {
         name: paper_cases.flights_from_rollout(_take(flown[name], slice(tests, tests + len(starts))), name)
         for name, _ in named
@@ -202,7 +209,7 @@ def run_scenario(
     g = _guidance_baseline()
     if g is not None:
         try:
-            flights["guidance"] = _fly_padded(g, params, starts, "guidance")
+            flights["guidance"] = _fly_padded(g, params, starts, "guidance", shield)
         except Exception as exc:  # another engineer's module: never let it sink the demo
             log(f"{scenario.name}: guidance baseline skipped ({type(exc).__name__}: {exc})")
     if ocp:
@@ -242,7 +249,7 @@ def run_scenario(
         "95% bootstrap CIs (metrics.aggregate); crashes split by feasibility.unavoidable"
         if labels is not None
         else "95% bootstrap CIs (metrics.aggregate); no avoidable/unavoidable split (feasibility unavailable)"
-    )
+    ) + ("; every planner flown through the safety shield (--no-shield: without)" if shield else "; no safety shield")
 
     # Failure case among the same tests, for the default planner.
     r = flown[default_name]
@@ -382,6 +389,7 @@ def run_scenario(
         "cases": case_rows,
         "failure": failure,
         "figures": figures,
+        "shield": bool(shield),
     }
 
 
@@ -415,6 +423,7 @@ def run_demo(
     quiet: bool = False,
     command: str = "parafoil-rl demo",
     compile_cache: str | None = None,
+    shield: bool = True,
 ) -> Path:
     if tests < 1:
         raise ValueError(f"--tests must be >= 1, got {tests}")
@@ -432,7 +441,7 @@ def run_demo(
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
     try:
-        sections = [run_scenario(s, per[s.name], tmp, tests, seed, log, ocp) for s in scens]
+        sections = [run_scenario(s, per[s.name], tmp, tests, seed, log, ocp, shield) for s in scens]
         rep = {
             "title": "parafoil-rl demo: the shipped planners on the paper's cases and random tests",
             "command": command,
@@ -519,6 +528,12 @@ def configure_cli(p) -> None:
     p.add_argument("--scenario", nargs="+", choices=SCENARIOS, help="only these scenarios (default: both)")
     p.add_argument("--ocp", action="store_true", help="also plan each case start with the OCP (slower)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument(
+        "--shield",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="fly every planner through the safety shield (default: on; --no-shield: the planners alone)",
+    )
 
 
 def enable_compile_cache() -> str | None:
@@ -541,5 +556,7 @@ def enable_compile_cache() -> str | None:
 def run_cli(args) -> int:
     cache = enable_compile_cache()
     cmd = "parafoil-rl " + " ".join(sys.argv[1:]) if sys.argv and "demo" in sys.argv else "parafoil-rl demo"
-    run_demo(args.out, args.tests, args.seed, args.planners, args.scenario, args.ocp, args.quiet, cmd, cache)
+    run_demo(
+        args.out, args.tests, args.seed, args.planners, args.scenario, args.ocp, args.quiet, cmd, cache, args.shield
+    )
     return 0

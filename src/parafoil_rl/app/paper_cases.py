@@ -206,15 +206,19 @@ def flights_from_rollout(r: rollout.Rollout, label: str = "") -> list[Flight]:
                 landing_point=(float(r.landing_point[i, 0]), float(r.landing_point[i, 1])),
                 landing_error=float(r.landing_error[i]),
                 label=label,
+                extra={"overridden": np.asarray(r.overridden[:n, i], bool)} if r.overridden[:n, i].any() else {},
             )
         )
     return out
 
 
-def fly_starts(policy_apply, policy_params, params: env.EnvParams, starts, label: str = "") -> list[Flight]:
-    """Fly a policy (e.g. a `TrainedPlanner`'s apply/params) from (N, 3) starts (x, y, heading_rad)."""
+def fly_starts(
+    policy_apply, policy_params, params: env.EnvParams, starts, label: str = "", shield: bool = False
+) -> list[Flight]:
+    """Fly a policy (e.g. a `TrainedPlanner`'s apply/params) from (N, 3) starts (x, y, heading_rad),
+    through the safety shield with `shield`."""
     starts = np.asarray(starts, np.float32).reshape(-1, 3)
-    return flights_from_rollout(rollout.fly(policy_apply, policy_params, params, starts), label)
+    return flights_from_rollout(rollout.fly(policy_apply, policy_params, params, starts, shield=shield), label)
 
 
 def fly_cases(planner, params: env.EnvParams, cases: Sequence[Case], label: str = "") -> list[Flight]:

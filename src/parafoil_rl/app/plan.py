@@ -23,6 +23,7 @@ OCP, the solver's guess + IPOPT solve (plus its one-off symbolic build on the fi
 
 from __future__ import annotations
 
+import argparse
 import csv
 import io
 import json
@@ -44,7 +45,7 @@ from parafoil_rl.planners.trained import default_planner_name, load_planner
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import Scenario, load_scenario
 
-COLUMNS = ("t", "x", "y", "z", "heading", "action")
+COLUMNS = ("t", "x", "y", "z", "heading", "action", "overridden")
 UNITS = {
     "t": "s",
     "x": "m",
@@ -52,6 +53,7 @@ UNITS = {
     "z": "m",
     "heading": "deg, counter-clockwise from +x, [0, 360)",
     "action": "normalised turn command in [-1, 1], flown from this row's state (null on the landing row)",
+    "overridden": "1 where the safety shield replaced the planner's action at this row, else 0 (null on the landing row)",
 }
 
 
@@ -83,15 +85,16 @@ def load_for(model: str, scenario: Scenario, any_scenario: bool = False):
     return planner
 
 
-def plan_policy(planner, scenario: Scenario, start) -> tuple[Flight, dict[str, Any]]:
-    """Fly `planner` from `start` = (x, y, heading_rad); returns the flight and its timings."""
+def plan_policy(planner, scenario: Scenario, start, use_shield: bool = False) -> tuple[Flight, dict[str, Any]]:
+    """Fly `planner` from `start` = (x, y, heading_rad), through the safety shield with
+    `use_shield`; returns the flight and its timings."""
     params = env.make_params(scenario)
     starts = np.asarray([start], np.float32)
     t0 = time.perf_counter()
-    jax.block_until_ready(rollout.fly(planner.apply, planner.params, params, starts))  # compile (or cache hit)
+    jax.block_until_ready(rollout.fly(planner.apply, planner.params, params, starts, shield=use_shield))  # compile
     compile_s = time.perf_counter() - t0
     t0, c0 = time.perf_counter(), time.process_time()
-    result = jax.block_until_ready(rollout.fly(planner.apply, planner.params, params, starts))
+    result = jax.block_until_ready(rollout.fly(planner.apply, planner.params, params, starts, shield=use_shield))
     plan_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
     flight = flights_from_rollout(result)[0]
     n = len(flight.t) - 1
@@ -99,8 +102,11 @@ def plan_policy(planner, scenario: Scenario, start) -> tuple[Flight, dict[str, A
         "plan_time_s": plan_s,
         "cpu_time_s": cpu_s,
         "compile_time_s": compile_s,
-        "timed": f"one full-trajectory rollout of the policy ({n} decisions until the end of the flight, "
-        "batch of 1, jitted), after a JIT warm-up call; compile time reported separately",
+        "timed": f"one full-trajectory rollout of the policy{' with the safety shield' if use_shield else ''} "
+        f"({n} decisions until the end of the flight, batch of 1, jitted), after a JIT warm-up call; "
+        "compile time reported separately",
+        "shield": bool(use_shield),
+        "shield_overrides": int(np.asarray(result.overridden).sum()),
     }
     return flight, timing
 
@@ -151,7 +157,7 @@ def result_dict(
     timing: dict[str, Any],
     source: str = "",
 ) -> dict[str, Any]:
-    rows = flight.rows()
+    rows = _rows(flight)
     return {
         "scenario": scenario.name,
         "planner": planner_kind,
@@ -170,11 +176,20 @@ def result_dict(
     }
 
 
+def _rows(flight: Flight) -> list[list[float]]:
+    """flight.rows() with the `overridden` column (1.0 / 0.0; NaN on the landing row)."""
+    over = np.asarray(flight.extra.get("overridden", ()), bool)
+    rows = flight.rows()
+    for i, r in enumerate(rows):
+        r.append(float("nan") if i == len(rows) - 1 else float(i < over.size and over[i]))
+    return rows
+
+
 def trajectory_csv(flight: Flight) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(COLUMNS)
-    for r in flight.rows():
+    for r in _rows(flight):
         w.writerow(["" if not math.isfinite(v) else repr(round(v, 6)) for v in r])
     return buf.getvalue()
 
@@ -230,11 +245,20 @@ def configure_cli(p) -> None:
         default="geometric",
         help="initial guess of the OCP (policy: the --model policy's rollout)",
     )
+    p.add_argument(
+        "--shield",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="fly the policy through the safety shield (default: on for --planner policy; not available with ocp)",
+    )
     p.add_argument("--any-scenario", action="store_true", help="fly a policy trained on another scenario")
     p.add_argument("--out", default="plan-out", help="output folder (default ./plan-out)")
 
 
 def run_cli(args) -> int:
+    if args.shield and args.planner == "ocp":
+        raise ValueError("--shield works with --planner policy only (the OCP flies an open-loop plan); drop --shield")
+    use_shield = args.planner == "policy" and args.shield is not False
     scenario = load_scenario(args.scenario)
     x, y = args.start
     check_start(scenario, x, y, 0.0 if args.heading is None else args.heading)
@@ -247,8 +271,8 @@ def run_cli(args) -> int:
     if args.planner == "policy" or args.ocp_guess == "policy":
         planner = load_for(model, scenario, args.any_scenario)
     if args.planner == "policy":
-        flight, timing = plan_policy(planner, scenario, start)
-        label, source = _short(model), planner.source
+        flight, timing = plan_policy(planner, scenario, start, use_shield)
+        label, source = _short(model) + (" + shield" if use_shield else ""), planner.source
     else:
         flight, timing = plan_ocp(scenario, start, args.ocp_guess, planner)
         label, source = "ocp", f"parafoil_rl.planners.ocp (guess: {timing.get('guess')})"
@@ -273,6 +297,8 @@ def run_cli(args) -> int:
         )
     )
     print(f"  flight time    {flight.t[-1]:.1f} s, {len(flight.t) - 1} decisions")
+    if use_shield:
+        print(f"  shield         on, overrode {timing['shield_overrides']} of {len(flight.t) - 1} decisions")
     pt = timing["plan_time_s"]
     extra = ""
     if "compile_time_s" in timing:

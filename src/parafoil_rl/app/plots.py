@@ -122,6 +122,11 @@ def _draw_horizontal(ax, flights: Sequence[Flight], scenario: Scenario, labels: 
             ls="none",
             zorder=6,
         )
+    over = [(f, np.asarray(f.extra.get("overridden", ()), bool)) for f in flights]
+    if any(o.any() for _, o in over):  # where the safety shield replaced the planner's action
+        for f, o in over:
+            ax.plot(f.x[: o.size][o], f.y[: o.size][o], "o", ms=4, mfc="none", mec="darkorange", zorder=5)
+        ax.plot([], [], "o", ms=4, mfc="none", mec="darkorange", ls="none", label="shield override")
     f0 = flights[0]
     ax.plot([f0.x[0]], [f0.y[0]], marker="o", ms=7, color="k", ls="none", zorder=6, label="start")
     # An arrow for the start heading, 30 m long.

@@ -35,6 +35,7 @@ chunks.
 from __future__ import annotations
 
 import math
+import time
 from typing import NamedTuple
 
 import jax
@@ -238,3 +239,43 @@ def shield_batch(states: env.EnvState, actions, params: env.EnvParams, cfg: Shie
 
     _, out, over = jax.lax.while_loop(cond, body, (need, actions, jnp.zeros((n,), bool)))
     return out, over
+
+
+def make_decision(policy, params: env.EnvParams, shield: bool = True):
+    """One decision for one vehicle, compiled: `decide(policy_params, state) -> (action, overridden)`
+    (observation, policy and, with `shield`, the shield). What `decision_times_us` times and what
+    the Gymnasium wrapper calls."""
+    cfg = config_for(params) if shield else None
+
+    @jax.jit
+    def decide(policy_params, state):
+        action = jnp.reshape(policy(policy_params, env.observation(state, params)), ()).astype(jnp.float32)
+        if cfg is None:
+            return action, jnp.bool_(False)
+        return shield_action(state, action, params, cfg)
+
+    return decide
+
+
+def decision_times_us(policy, policy_params, params: env.EnvParams, states: env.EnvState, shield: bool) -> np.ndarray:
+    """CPU microseconds (process time, all threads) of one compiled decision for each of the
+    (N,) `states`, one vehicle at a time (batch of one), after one warm-up call."""
+    decide = make_decision(policy, params, shield)
+    one = [jax.tree_util.tree_map(lambda a, i=i: jnp.asarray(a[i]), states) for i in range(np.shape(states.x)[0])]
+    if not one:
+        return np.zeros(0)
+    jax.block_until_ready(decide(policy_params, one[0]))
+    out = np.empty(len(one))
+    for i, s in enumerate(one):
+        t0 = time.process_time_ns()
+        jax.block_until_ready(decide(policy_params, s))
+        out[i] = (time.process_time_ns() - t0) / 1e3
+    return out
+
+
+def sample_decisions(r, n: int, seed: int = 0) -> env.EnvState:
+    """`n` states (drawn without replacement, seeded) at which the flights of rollout `r` (numpy)
+    took a decision: what `decision_times_us` is measured over."""
+    t_idx, f_idx = np.nonzero(np.asarray(r.alive))
+    pick = np.random.default_rng(seed).permutation(t_idx.size)[: min(n, t_idx.size)]
+    return jax.tree_util.tree_map(lambda a: np.asarray(a)[t_idx[pick], f_idx[pick]], r.states)

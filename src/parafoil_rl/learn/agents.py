@@ -56,6 +56,9 @@ class AgentConfig:
     # in [start_altitude_min, 1] x the scenario's; 1.0 is the paper's (always the full height).
     start_altitude_min: float = 0.05
     updates_per_step: int = 1  # gradient steps per environment step (1 = the paper's Algorithm 1)
+    # Shielded exploration (docs/shield.md): every action flown in training, warm-up included,
+    # goes through the safety shield; the buffer stores the action flown.
+    shield: bool = False
     seed: int = 0
 
     def validate(self) -> AgentConfig:

@@ -64,6 +64,13 @@ def make_train(config: agents.AgentConfig, params, chunk_steps: int = CHUNK_STEP
         params = parafoil_env.with_exploring_starts(params, config.start_altitude_min)
     obs_size = contract.obs_size(env, params)
     preview = config.exploration == "reward_preview"
+    shield_cfg = None
+    if config.shield:
+        if not isinstance(params, parafoil_env.EnvParams):
+            raise ValueError("shield = true needs the parafoil environment")
+        from parafoil_rl.evaluation import shield as safety  # the shield flies env.step, like rollout
+
+        shield_cfg = safety.config_for(params)
 
     def init(key):
         k_learner, k_env, k_run = jax.random.split(key, 3)
@@ -90,6 +97,8 @@ def make_train(config: agents.AgentConfig, params, chunk_steps: int = CHUNK_STEP
         noisy, sigma = agents.explore(k_act, config, mean_action, r_predict, ts.episodes)
         warm = ts.steps < config.warmup_steps
         action = jnp.where(warm, jax.random.uniform(k_rand, minval=-1.0, maxval=1.0), noisy)
+        if shield_cfg is not None:
+            action, _ = safety.shield_action(ts.env_state, action, params, shield_cfg)
 
         next_obs, env_state, reward, done, info = env.step(None, ts.env_state, action, params)
         buffer = replay.add(ts.buffer, ts.obs, action, reward, done, next_obs)
