@@ -1,0 +1,55 @@
+"""Gymnasium wrappers for the parafoil env.
+
+    env = parafoil_rl.wrappers.Shield(gymnasium.make("parafoil_rl/Env1-v0"))
+
+`Shield` passes each action through the safety shield (evaluation/shield.py) before the env
+flies it: the action is kept when the state after it still has an escape manoeuvre, and
+replaced otherwise. `info["shield_overridden"]` says whether it was replaced, and
+`info["shield_action"]` is the action flown. The check reads the wrapped env's functional
+state (`env.unwrapped.state`, an `EnvState`) and its `params`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import jax
+import numpy as np
+
+from parafoil_rl.evaluation import shield as _shield
+from parafoil_rl.sim import env as _env
+
+
+def _functional(unwrapped):
+    params = getattr(unwrapped, "params", None)
+    if params is None and hasattr(unwrapped, "func_env"):
+        params = getattr(unwrapped.func_env, "params", None)
+    if not isinstance(params, _env.EnvParams) or not hasattr(type(unwrapped), "state"):
+        raise TypeError(f"Shield needs a parafoil_rl env (with .params and .state), got {type(unwrapped).__name__}")
+    return params
+
+
+class Shield(gym.ActionWrapper):
+    """Replace an action whose successor has no escape manoeuvre (see the module docstring)."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        params = _functional(env.unwrapped)
+        cfg = _shield.config_for(params)
+        self._decide = jax.jit(lambda state, a: _shield.shield_action(state, a, params, cfg))
+        self.overrides = 0
+
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float64)
+        if a.size != 1 or not math.isfinite(float(a.reshape(-1)[0])):
+            return self.env.step(action)  # the env's own one-line ValueError
+        flown, over = self._decide(self.env.unwrapped.state, np.float32(a.reshape(-1)[0]))
+        flown, over = float(flown), bool(over)
+        self.overrides += int(over)
+        obs, reward, terminated, truncated, info = self.env.step(np.asarray([flown], np.float32))
+        info = dict(info, shield_overridden=over, shield_action=flown)
+        return obs, reward, terminated, truncated, info
+
+    def action(self, action):  # ActionWrapper's hook; step above does the work
+        return action
