@@ -60,7 +60,8 @@ def test_inductive_step_holds_on_10000_states_against_adversaries():
 
 @pytest.mark.parametrize("policy,pp", [(zone_seeking_policy, None), (random_policy, jax.random.PRNGKey(5))])
 def test_shielded_adversary_never_crashes_from_avoidable_starts(policy, pp):
-    starts = np.asarray(rollout.random_starts(jax.random.PRNGKey(77), 1000, P1))
+    """Whole flights (the inductive test above covers 10,000 states; flights are dearer)."""
+    starts = np.asarray(rollout.random_starts(jax.random.PRNGKey(77), 300, P1))
     labels = feasibility.unavoidable(starts, P1)
     free = rollout.to_numpy(rollout.fly(policy, pp, P1, starts))
     r = rollout.to_numpy(rollout.fly(policy, pp, P1, starts, shield=True))
@@ -71,42 +72,53 @@ def test_shielded_adversary_never_crashes_from_avoidable_starts(policy, pp):
     assert r.overridden.any()
 
 
+def constant_policy(c, obs):
+    """The action c whatever the observation (module level: one compile for every c)."""
+    del obs
+    return jnp.float32(c)
+
+
+WEST_EDGE = (21.0, 300.0, math.pi / 2)  # near the west edge, heading north
+OPEN_AIR = [(400.0, 300.0, 0.0), (420.0, 250.0, 1.0)]  # left circles from here touch nothing
+AT_ZONE = (100.0, 146.0, math.pi / 2)  # 4 m from zone 0, heading at its centre
+
+
+def _fly_const(c, starts, shielded):
+    return rollout.to_numpy(rollout.fly(constant_policy, jnp.float32(c), P1, np.asarray(starts, np.float32), shielded))
+
+
 def test_start_that_escapes_only_turning_right():
     """Near the west edge heading north: the left circle leaves the area, the right one does not.
     A planner that always turns left crashes alone and lands shielded."""
-    start = np.array([[21.0, 300.0, math.pi / 2]], np.float32)
-    s0 = env.state_at(*start[0], P1)
+    s0 = env.state_at(*WEST_EDGE, P1)
     assert not bool(shield._circle_clear(s0, 1.0, P1)) and bool(shield._circle_clear(s0, -1.0, P1))
-    assert not feasibility.unavoidable(start, P1)[0]
-    left = lambda p, o: jnp.float32(1.0)  # noqa: E731
-    alone = rollout.to_numpy(rollout.fly(left, None, P1, start))
-    shielded = rollout.to_numpy(rollout.fly(left, None, P1, start, shield=True))
+    assert not feasibility.unavoidable(np.asarray([WEST_EDGE]), P1)[0]
+    starts = [WEST_EDGE, *OPEN_AIR]
+    alone, shielded = _fly_const(1.0, starts, False), _fly_const(1.0, starts, True)
     assert alone.outcome[0] == env.OUT_OF_AREA
     assert shielded.outcome[0] == env.LANDED
     flown = shielded.actions[shielded.overridden[:, 0], 0]
     assert flown.size and (flown < 1.0).all()
 
 
-def test_unavoidable_start_still_crashes_and_is_reported_unavoidable():
-    start = np.array([[100.0, 146.0, math.pi / 2]], np.float32)  # 4 m from zone 0, heading at its centre
-    labels = feasibility.unavoidable(start, P1)
-    assert labels[0]
-    r = rollout.to_numpy(rollout.fly(lambda p, o: jnp.float32(0.0), None, P1, start, shield=True))
-    assert r.outcome[0] == env.NO_FLY_ZONE
-    m = metrics.summarize(r.outcome, r.landing_error, labels)
-    assert m["unavoidable_crash_rate"] == 1.0 and m["avoidable_crash_rate"] == 0.0
-
-
 def test_flights_without_override_are_bit_identical():
     """A planner far from every zone and edge (a left circle in open air) is never touched."""
-    starts = np.array([[400.0, 300.0, 0.0], [420.0, 250.0, 1.0]], np.float32)
-    circle = lambda p, o: jnp.float32(1.0)  # noqa: E731
-    a = rollout.to_numpy(rollout.fly(circle, None, P1, starts))
-    b = rollout.to_numpy(rollout.fly(circle, None, P1, starts, shield=True))
-    assert not b.overridden.any()
+    starts = [WEST_EDGE, *OPEN_AIR]
+    a, b = _fly_const(1.0, starts, False), _fly_const(1.0, starts, True)
+    assert not b.overridden[:, 1:].any()
     for f in env.EnvState._fields:
-        np.testing.assert_array_equal(getattr(a.states, f), getattr(b.states, f))
-    np.testing.assert_array_equal(a.actions, b.actions)
+        np.testing.assert_array_equal(getattr(a.states, f)[:, 1:], getattr(b.states, f)[:, 1:])
+    np.testing.assert_array_equal(a.actions[:, 1:], b.actions[:, 1:])
+
+
+def test_unavoidable_start_still_crashes_and_is_reported_unavoidable():
+    starts = [AT_ZONE, *OPEN_AIR]
+    labels = feasibility.unavoidable(np.asarray(starts, np.float32), P1)
+    assert labels.tolist() == [True, False, False]
+    r = _fly_const(0.0, starts, True)
+    assert r.outcome[0] == env.NO_FLY_ZONE
+    m = metrics.summarize(r.outcome[:1], r.landing_error[:1], labels[:1])
+    assert m["unavoidable_crash_rate"] == 1.0 and m["avoidable_crash_rate"] == 0.0
 
 
 def test_single_decision_matches_batch():

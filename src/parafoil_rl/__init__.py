@@ -19,15 +19,19 @@ The layers, in the order data flows (each a subpackage):
     evaluation/   scoring
         rollout.py    batch rollout of a policy under jit/vmap
         feasibility.py  which starts cannot avoid a crash
+        shield.py     the runtime safety shield (no avoidable crash, for any planner)
         metrics.py    LR10/20/50, crash rates, bootstrap CIs
         evaluate.py   the evaluate command
     planners/     planners
         trained.py    trained policies (TrainedPlanner; the shipped ones live in zoo/)
         ocp.py        optimal control (CasADi + IPOPT)
         guidance.py   a geometric guidance law
+        adversarial.py  a random and a zone-seeking policy (the shield's adversaries)
     app/          the command line and what it shows
         cli.py, train.py, plan.py, simulate.py, demo.py, reproduce.py   the commands
         paper_cases.py, plots.py, report.py   the paper's cases, figures, reports
+
+    wrappers.py   Gymnasium wrappers (Shield)
 
 `parafoil_rl.env` is the functional environment (`parafoil_rl.sim.env`).
 """
