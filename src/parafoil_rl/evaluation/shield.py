@@ -135,10 +135,15 @@ def cheap_ok(state: env.EnvState, params: env.EnvParams, cfg: ShieldConfig):
     CHEAP_STRAIGHT straight steps; with wind or lag: after 0 or CHEAP_STRAIGHT steps). False
     proves nothing (the full family may still escape); a crashed state is never ok."""
     if cfg.analytic:
-        line = _fly(_broadcast(state, 1), jnp.zeros((1,), jnp.float32), CHEAP_STRAIGHT, params)
-        pts = jax.tree_util.tree_map(lambda s0, t: jnp.concatenate([s0[None], t[:, 0]]), state, line)
-        survive, _ = _circles(pts, params, cfg)
-        return jnp.any(survive)
+
+        def after_straight(s):
+            line = _fly(_broadcast(s, 1), jnp.zeros((1,), jnp.float32), CHEAP_STRAIGHT, params)
+            pts = jax.tree_util.tree_map(lambda s0, t: jnp.concatenate([s0[None], t[:, 0]]), s, line)
+            return jnp.any(_circles(pts, params, cfg)[0])
+
+        # a circle at once needs no step of env.step: two disk tests (a real branch for one vehicle)
+        at_once = jnp.any(_circles(_broadcast(state, 1), params, cfg)[0])
+        return jax.lax.cond(at_once, lambda s: jnp.bool_(True), after_straight, state)
     line = _fly(_broadcast(state, 1), jnp.zeros((1,), jnp.float32), CHEAP_STRAIGHT, params)
     pts = jax.tree_util.tree_map(lambda s0, t: jnp.stack([s0, t[-1, 0]]), state, line)
     survive, _ = _circles(pts, params, cfg)
