@@ -57,6 +57,9 @@ class AgentConfig:
     start_altitude_min: float = 0.05
     start_reachable: bool = True  # ... and at least the height a still-air glide to the target needs
     updates_per_step: int = 1  # gradient steps per environment step (1 = the paper's Algorithm 1)
+    # Shielded exploration (docs/shield.md): every action flown in training, warm-up included,
+    # goes through the safety shield; the buffer stores the action flown.
+    shield: bool = False
     seed: int = 0
 
     def validate(self) -> AgentConfig:
