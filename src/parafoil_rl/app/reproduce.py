@@ -614,6 +614,16 @@ def run_cli(args) -> int:
     if args.seeds:  # a subset of every group's seeds (e.g. what a shorter session could train)
         groups = [dataclasses.replace(g, seeds=tuple(s for s in g.seeds if s in args.seeds)) for g in groups]
         groups = [g for g in groups if g.seeds]
+    if args.skip_train:  # evaluate what was trained: the finished seeds of each group
+        done = [
+            dataclasses.replace(
+                g, seeds=tuple(s for s in g.seeds if (runs / g.name / f"seed_{s}" / "train_summary.json").exists())
+            )
+            for g in groups
+        ]
+        groups = [g for g in done if g.seeds]
+        if not groups:
+            raise ValueError(f"--skip-train: no finished run under {runs} for the groups asked")
     command = "parafoil-rl reproduce " + " ".join(sys.argv[2:])
     commit = git_commit()
     out.mkdir(parents=True, exist_ok=True)
