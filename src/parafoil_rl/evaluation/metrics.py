@@ -5,7 +5,7 @@ A *test* is one episode from a random start with a deterministic policy. Per tes
 `unavoidable` (bool, from feasibility.unavoidable). All rates are fractions of ALL tests:
 
     lr10, lr20, lr50         landed with landing error < 10 / 20 / 50 m
-    crash_rate               no-fly zone entered or area left
+    crash_rate               no-fly zone entered, area left, or invalid (non-finite action or state)
     avoidable_crash_rate     crashed from a start labelled avoidable
     unavoidable_crash_rate   crashed from a start labelled unavoidable
     unavoidable_share        starts labelled unavoidable (crashed or not)
@@ -21,7 +21,7 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from parafoil_rl.sim.env import LANDED, NO_FLY_ZONE, OUT_OF_AREA
+from parafoil_rl.sim.env import INVALID, LANDED, NO_FLY_ZONE, OUT_OF_AREA
 
 METRICS = (
     "tests",
@@ -60,7 +60,7 @@ def summarize(outcome, landing_error, unavoidable=None) -> dict:
     if n == 0:
         raise ValueError("summarize needs at least one test")
     landed = outcome == LANDED
-    crashed = (outcome == NO_FLY_ZONE) | (outcome == OUT_OF_AREA)
+    crashed = (outcome == NO_FLY_ZONE) | (outcome == OUT_OF_AREA) | (outcome == INVALID)
     e = np.where(landed, err, np.inf)
     out = {
         "tests": int(n),
@@ -93,7 +93,7 @@ def _resampled_metrics(outcome, err, unav, idx) -> dict[str, np.ndarray]:
     """Metrics of each row of test indices `idx` (B, n): arrays of shape (B,)."""
     o, e = outcome[idx], err[idx]
     landed = o == LANDED
-    crashed = (o == NO_FLY_ZONE) | (o == OUT_OF_AREA)
+    crashed = (o == NO_FLY_ZONE) | (o == OUT_OF_AREA) | (o == INVALID)
     el = np.where(landed, e, np.inf)
     res = {
         "lr10": np.mean(el < 10.0, axis=1),

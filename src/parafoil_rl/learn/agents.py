@@ -10,6 +10,7 @@ Everything here is pure and jittable; `train.py` runs it inside `lax.scan`.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
@@ -80,6 +81,17 @@ class AgentConfig:
                 problems.append(f"{name} must be >= 0, got {getattr(self, name)}")
         if not self.hidden or any(int(h) < 1 for h in self.hidden):
             problems.append(f"hidden must be a list of positive widths, got {list(self.hidden)}")
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, float) and not math.isfinite(value):
+                problems.append(f"{f.name} must be finite, got {value}")
+            elif isinstance(value, int) and not isinstance(value, bool):
+                if f.name == "seed" and not 0 <= value <= 2**32 - 1:
+                    problems.append(f"seed must lie in 0..{2**32 - 1}, got {value}")
+                elif value > 2**31 - 1:
+                    problems.append(f"{f.name} must be <= {2**31 - 1}, got {value}")
+        if any(int(h) > 65536 for h in self.hidden):
+            problems.append(f"hidden widths must be <= 65536, got {list(self.hidden)}")
         if self.warmup_steps < self.batch_size:
             problems.append(f"warmup_steps ({self.warmup_steps}) must be >= batch_size ({self.batch_size})")
         if problems:
@@ -104,8 +116,12 @@ def load_config(algo: str, overrides: dict[str, Any] | None = None, path: str | 
     try:
         text = open(source, encoding="utf-8").read() if path else config_path(algo).read_text()
         data = tomllib.loads(text)
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise ValueError(f"config {source}: {exc}") from None
+    except OSError as exc:
+        raise ValueError(f"config {source}: cannot be read ({exc.strerror or exc})") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"config {source}: not a UTF-8 text file (TOML expected)") from None
+    except (tomllib.TOMLDecodeError, RecursionError) as exc:
+        raise ValueError(f"config {source}: not valid TOML ({exc})") from None
     data.update(overrides or {})
     return config_from_dict(data, source)
 
@@ -130,10 +146,9 @@ def config_from_dict(data: dict[str, Any], source: str = "config") -> AgentConfi
                 value = float(value)
             elif isinstance(default, str):
                 value = str(value)
-        except (TypeError, ValueError):
-            raise ValueError(
-                f"{source}: config key {key!r}: cannot use {value!r} as {type(default).__name__}"
-            ) from None
+        except (TypeError, ValueError, OverflowError):
+            shown = repr(value) if len(repr(value)) <= 60 else repr(value)[:57] + "..."
+            raise ValueError(f"{source}: config key {key!r}: cannot use {shown} as {type(default).__name__}") from None
         kwargs[key] = value
     return AgentConfig(**kwargs).validate()
 
@@ -202,7 +217,9 @@ def _all_critics(critics, obs, action):
 
 
 def update(key, state: LearnerState, batch: Batch, config: AgentConfig):
-    """One critic update, and every `policy_delay`-th call an actor update with soft target updates."""
+    """One critic update, and every `policy_delay`-th call an actor update with soft target updates.
+
+    Returns (new state, UpdateInfo)."""
     actor_tx, critic_tx = optimizers(config)
 
     # Critic: y = r + gamma (1 - done) min_j Q'_j(s', mu'(s') + clip(N(0, s), -c, c))
@@ -217,9 +234,9 @@ def update(key, state: LearnerState, batch: Batch, config: AgentConfig):
 
     def critic_loss(critics):
         q = _all_critics(critics, batch.obs, batch.action)
-        return jnp.mean(jnp.sum((q - target[None]) ** 2, axis=0))
+        return jnp.mean(jnp.sum((q - target[None]) ** 2, axis=0)), jnp.mean(q[0])
 
-    c_loss, c_grads = jax.value_and_grad(critic_loss)(state.critics)
+    (c_loss, q_mean), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critics)
     c_updates, critic_opt = critic_tx.update(c_grads, state.critic_opt, state.critics)
     critics = optax.apply_updates(state.critics, c_updates)
     state = state._replace(critics=critics, critic_opt=critic_opt, updates=state.updates + 1)
@@ -229,7 +246,7 @@ def update(key, state: LearnerState, batch: Batch, config: AgentConfig):
             first = jax.tree_util.tree_map(lambda x: x[0], s.critics)
             return -jnp.mean(nets.critic(first, batch.obs, nets.actor(actor, batch.obs)))
 
-        grads = jax.grad(actor_loss)(s.actor)
+        a_loss, grads = jax.value_and_grad(actor_loss)(s.actor)
         a_updates, actor_opt = actor_tx.update(grads, s.actor_opt, s.actor)
         actor = optax.apply_updates(s.actor, a_updates)
         return s._replace(
@@ -237,10 +254,25 @@ def update(key, state: LearnerState, batch: Batch, config: AgentConfig):
             actor_opt=actor_opt,
             target_actor=optax.incremental_update(actor, s.target_actor, config.tau),
             target_critics=optax.incremental_update(s.critics, s.target_critics, config.tau),
-        )
+        ), (a_loss, jnp.bool_(True))
 
-    state = jax.lax.cond(state.updates % config.policy_delay == 0, actor_step, lambda s: s, state)
-    return state, c_loss
+    def no_actor_step(s: LearnerState):
+        return s, (jnp.float32(0.0), jnp.bool_(False))
+
+    state, (a_loss, actor_updated) = jax.lax.cond(
+        state.updates % config.policy_delay == 0, actor_step, no_actor_step, state
+    )
+    return state, UpdateInfo(critic_loss=c_loss, q_mean=q_mean, actor_loss=a_loss, actor_updated=actor_updated)
+
+
+class UpdateInfo(NamedTuple):
+    """Diagnostics of one `update`: the critic loss, mean Q of the first critic on the batch, and
+    the actor loss (-mean Q(s, mu(s))) where the actor was updated (`actor_updated`), else 0."""
+
+    critic_loss: jax.Array
+    q_mean: jax.Array
+    actor_loss: jax.Array
+    actor_updated: jax.Array
 
 
 def explore(key, config: AgentConfig, mean_action, r_predict, episode):

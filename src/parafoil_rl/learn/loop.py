@@ -43,6 +43,13 @@ class StepLog(NamedTuple):
     landing_error: jax.Array
     sigma_mean: jax.Array
     start: jax.Array
+    # diagnostics of this step's gradient update (the last one, with updates_per_step > 1)
+    updated: jax.Array  # bool: a gradient step was taken (false during the warm-up)
+    critic_loss: jax.Array
+    q_mean: jax.Array
+    actor_loss: jax.Array
+    actor_updated: jax.Array  # bool: the actor was updated (every policy_delay-th update)
+    nonfinite: jax.Array  # bool: a non-finite action, loss or observation at this step
 
 
 def _start_of(env_state):
@@ -95,14 +102,24 @@ def make_train(config: agents.AgentConfig, params, chunk_steps: int = CHUNK_STEP
         buffer = replay.add(ts.buffer, ts.obs, action, reward, done, next_obs)
         done = done | info["truncated"]  # ends the episode, but was stored as non-terminal
 
+        f0 = jnp.float32(0.0)
+        no_info = agents.UpdateInfo(critic_loss=f0, q_mean=f0, actor_loss=f0, actor_updated=jnp.bool_(False))
+
         def learn(learner):
-            def one_update(i, learner_i):
+            def one_update(i, carry):
                 ks, ku = jax.random.split(jax.random.fold_in(k_update, i))
-                return agents.update(ku, learner_i, replay.sample(ks, buffer, config.batch_size), config)[0]
+                return agents.update(ku, carry[0], replay.sample(ks, buffer, config.batch_size), config)
 
-            return jax.lax.fori_loop(0, config.updates_per_step, one_update, learner)
+            return jax.lax.fori_loop(0, config.updates_per_step, one_update, (learner, no_info))
 
-        learner = jax.lax.cond(warm, lambda unchanged: unchanged, learn, ts.learner)
+        learner, upd = jax.lax.cond(warm, lambda unchanged: (unchanged, no_info), learn, ts.learner)
+        nonfinite = ~(
+            jnp.isfinite(mean_action)
+            & jnp.isfinite(action)
+            & jnp.isfinite(upd.critic_loss)
+            & jnp.isfinite(upd.actor_loss)
+            & jnp.all(jnp.isfinite(next_obs))
+        )
 
         ep_return, ep_length, ep_sigma = ts.ep_return + reward, ts.ep_length + 1, ts.ep_sigma + sigma
         log = StepLog(
@@ -113,6 +130,12 @@ def make_train(config: agents.AgentConfig, params, chunk_steps: int = CHUNK_STEP
             landing_error=info["landing_error"].astype(jnp.float32),
             sigma_mean=ep_sigma / ep_length,
             start=ts.ep_start,
+            updated=~warm,
+            critic_loss=upd.critic_loss,
+            q_mean=upd.q_mean,
+            actor_loss=upd.actor_loss,
+            actor_updated=upd.actor_updated,
+            nonfinite=nonfinite,
         )
         reset_obs, reset_state = env.reset(k_reset, params)
         pick = lambda fresh, cur: jnp.where(done, fresh, cur)  # noqa: E731
@@ -142,6 +165,12 @@ def make_train(config: agents.AgentConfig, params, chunk_steps: int = CHUNK_STEP
             landing_error=f,
             sigma_mean=f,
             start=jnp.full((3,), jnp.nan),
+            updated=jnp.bool_(False),
+            critic_loss=f,
+            q_mean=f,
+            actor_loss=f,
+            actor_updated=jnp.bool_(False),
+            nonfinite=jnp.bool_(False),
         )
 
     def scan_body(ts, _):

@@ -7,10 +7,15 @@ run from its last checkpoint bit for bit.
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import hashlib
+import io
 import json
+import os
 import subprocess
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +32,7 @@ from parafoil_rl.sim.scenario import Scenario
 
 LOG_FIELDS = (
     "episode",
-    "step",
+    "step",  # global env step at the end of the episode
     "return",
     "length",
     "outcome",
@@ -37,7 +42,23 @@ LOG_FIELDS = (
     "start_y",
     "start_heading",
     "wall_s",
+    "updates",  # gradient updates so far (critic updates; x updates_per_step)
+    "critic_loss",  # mean over the episode's updates (empty during the warm-up)
+    "actor_loss",  # mean over the episode's actor updates: -mean Q(s, mu(s))
+    "q_mean",  # mean Q of the first critic on the sampled batches
+    "steps_per_s",  # env steps per second of the chunk that ended the episode
 )
+EVAL_FIELDS = ("episode", "step", "tests", "lr10", "lr20", "lr50", "crash_rate", "mean_landing_error_m")
+VALIDATION_SEED = 7  # fixed validation starts of the periodic evaluation (as reproduce's model selection)
+MIN_UPDATES = 1000  # fewer expected gradient updates than this: `train` warns that it will barely learn
+
+
+class TrainingDiverged(RuntimeError):
+    """A non-finite loss, parameter or action: training stopped, the last finite checkpoint is kept."""
+
+
+class RunFolderBusy(ValueError):
+    """Another process holds the run folder's lock."""
 
 
 def policy_manifest(config: agents.AgentConfig, scenario: Scenario, episode: int, extra: dict | None = None) -> dict:
@@ -86,12 +107,207 @@ def _template_arrays(template):
     return jax.tree_util.tree_map(lambda s: np.zeros(s.shape, s.dtype), template)
 
 
+def has_checkpoint(run_dir: str | Path) -> bool:
+    """Whether `run_dir` holds a training-state checkpoint (so `--resume` applies)."""
+    d = Path(run_dir) / "checkpoint"
+    return (d / "state.json").exists() or (d / "state.npz").exists()
+
+
 def load_train_state(run_dir: Path, config: agents.AgentConfig, params: env.EnvParams):
     template = _template_arrays(_state_template(config, params))
-    state, manifest = ckpt.load(run_dir / "checkpoint" / "state", template)
+    # the replay buffer is saved up to its fill level (docs/reliability.md); padded back here
+    state, manifest = ckpt.load(Path(run_dir) / "checkpoint" / "state", template, pad=(".buffer.",))
     if manifest.get("kind") != "train_state":
         raise ckpt.CheckpointError(f"{run_dir}/checkpoint/state is not a training-state checkpoint")
     return jax.tree_util.tree_map(jnp.asarray, state), manifest
+
+
+@contextlib.contextmanager
+def run_lock(run_dir: str | Path):
+    """Hold an exclusive lock on `run_dir` (file `.lock`, released by the OS if the process dies)."""
+    import fcntl
+
+    d = Path(run_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    f = open(d / ".lock", "a+")
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.seek(0)
+        pid = f.read().strip() or "unknown"
+        f.close()
+        raise RunFolderBusy(
+            f"run folder {d} is in use by another training process (PID {pid}); wait for it or use another --out"
+        ) from None
+    try:
+        f.seek(0)
+        f.truncate()
+        f.write(str(os.getpid()))
+        f.flush()
+        yield
+    finally:
+        f.close()
+
+
+def _config_key(config: dict) -> dict:
+    """A config without the keys a resume may change (the budget)."""
+    return {k: v for k, v in config.items() if k != "episodes"}
+
+
+def run_fingerprint(config: agents.AgentConfig, scenario: Scenario) -> dict[str, str]:
+    """What a resume must match: the algorithm, the config (except the budget), the scenario's
+    content (with its reward: a training choice) and the code version."""
+    cfg = _config_key(config.to_dict())
+    sc = {k: v for k, v in scenario.to_dict().items() if k not in ("source", "description")}
+    return {
+        "algo": config.algo,
+        "config_sha256": _sha(cfg),
+        "scenario_sha256": _sha(sc),
+        "package_version": __version__,
+    }
+
+
+def _sha(obj) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()
+
+
+def read_log(path: Path, fields: tuple[str, ...], upto_episode: int) -> list[dict]:
+    """The rows of a log CSV up to `upto_episode`, schema-checked; a torn last line is dropped.
+
+    An older log whose columns are a prefix-subset of `fields` is accepted (new columns empty)."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a text CSV file") from None
+    lines = text.splitlines(keepends=True)
+    if not lines:
+        return []
+    if lines and not lines[-1].endswith("\n"):
+        lines = lines[:-1]  # torn by a kill mid-write
+    reader = csv.reader(lines)
+    header = next(reader, None)
+    if header is None:
+        return []
+    unknown = [h for h in header if h not in fields]
+    if "episode" not in header or unknown:
+        raise ValueError(
+            f"{path}: header {','.join(header)[:80]!r} is not a training log's "
+            f"(expected columns {','.join(fields)}); move the file away to start the log afresh"
+        )
+    rows = []
+    for n, values in enumerate(reader, start=2):
+        if len(values) != len(header):
+            raise ValueError(f"{path}: line {n} has {len(values)} values, the header {len(header)}")
+        row = dict(zip(header, values))
+        try:
+            episode = int(row["episode"])
+        except ValueError:
+            raise ValueError(f"{path}: line {n}: episode {row['episode']!r} is not an integer") from None
+        if episode <= upto_episode:
+            rows.append({k: row.get(k, "") for k in fields})
+    return rows
+
+
+def _rewrite_log(path: Path, fields: tuple[str, ...], rows: list[dict]) -> None:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fields, lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    ckpt.atomic_write(path, buf.getvalue())
+
+
+def expected_steps(config: agents.AgentConfig, params: env.EnvParams) -> tuple[int, int]:
+    """(upper bound, expectation without crashes) of the env steps of `config.episodes` episodes."""
+    full = env.max_steps(params)
+    mean_height = (1.0 + config.start_altitude_min) / 2.0
+    return config.episodes * full, int(config.episodes * full * mean_height)
+
+
+def check_budget(config: agents.AgentConfig, params: env.EnvParams, steps_done: int = 0) -> str | None:
+    """Refuse a budget that can take no gradient step; return a warning when it can take few."""
+    upper, expect = expected_steps(config, params)
+    if upper <= config.warmup_steps:
+        raise ValueError(
+            f"{config.episodes} episodes are at most {upper} env steps ({env.max_steps(params)} per flight), "
+            f"not more than warmup_steps={config.warmup_steps}: not one gradient update would be taken. "
+            f"Raise --episodes or lower warmup_steps (--set warmup_steps=N)"
+        )
+    updates = (expect - max(config.warmup_steps, steps_done)) * config.updates_per_step
+    if updates < MIN_UPDATES:
+        return (
+            f"{config.episodes} episodes are about {expect} env steps (flights of up to {env.max_steps(params)} "
+            f"steps, exploring starts): about {max(updates, 0)} gradient updates after the {config.warmup_steps}-step "
+            f"warm-up, fewer than {MIN_UPDATES}; the policy will barely train"
+        )
+    return None
+
+
+@jax.jit
+def _all_finite(tree) -> jax.Array:
+    leaves = [
+        jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)
+    ]
+    return jnp.all(jnp.stack(leaves)) if leaves else jnp.bool_(True)
+
+
+def _divergence(log, learner_ok: bool) -> tuple[int, str] | None:
+    """(index of the first bad step in the chunk, what was non-finite), or None."""
+    bad = np.flatnonzero(log.nonfinite)
+    if bad.size:
+        i = int(bad[0])
+        if not np.isfinite(log.critic_loss[i]):
+            return i, "critic loss"
+        if not np.isfinite(log.actor_loss[i]):
+            return i, "actor loss"
+        return i, "action or observation"
+    if not learner_ok:
+        live = np.flatnonzero(log.length > 0)
+        return (int(live[-1]) if live.size else 0), "network parameter"
+    return None
+
+
+class _EpisodeStats:
+    """Per-episode sums of the update diagnostics, carried across chunks (and checkpoints)."""
+
+    def __init__(self, carry: dict | None = None):
+        c = carry or {}
+        self.n = int(c.get("n", 0))
+        self.closs = float(c.get("closs", 0.0))
+        self.q = float(c.get("q", 0.0))
+        self.na = int(c.get("na", 0))
+        self.aloss = float(c.get("aloss", 0.0))
+
+    def add(self, log, lo: int, hi: int) -> None:
+        upd = log.updated[lo:hi]
+        self.n += int(np.sum(upd))
+        self.closs += float(np.sum(log.critic_loss[lo:hi][upd], dtype=np.float64))
+        self.q += float(np.sum(log.q_mean[lo:hi][upd], dtype=np.float64))
+        act = log.actor_updated[lo:hi]
+        self.na += int(np.sum(act))
+        self.aloss += float(np.sum(log.actor_loss[lo:hi][act], dtype=np.float64))
+
+    def row(self) -> dict:
+        out = {
+            "critic_loss": self.closs / self.n if self.n else "",
+            "q_mean": self.q / self.n if self.n else "",
+            "actor_loss": self.aloss / self.na if self.na else "",
+        }
+        self.__init__()
+        return out
+
+    def carry(self) -> dict:
+        return {"n": self.n, "closs": self.closs, "q": self.q, "na": self.na, "aloss": self.aloss}
+
+
+def periodic_eval(actor, params: env.EnvParams, tests: int) -> dict[str, float]:
+    """The deterministic policy on `tests` fixed validation starts (seed VALIDATION_SEED)."""
+    from parafoil_rl.evaluation import metrics, rollout
+    from parafoil_rl.planners.trained import actor_apply
+
+    starts = rollout.random_starts(jax.random.PRNGKey(VALIDATION_SEED), tests, params)
+    r = rollout.fly(actor_apply, actor, params, starts)
+    m = metrics.summarize(np.asarray(r.outcome), np.asarray(r.landing_error))
+    return {k: m[k] for k in EVAL_FIELDS[2:]}
 
 
 def train(
@@ -104,47 +320,89 @@ def train(
     progress: bool = True,
     command: str = "",
     chunk_steps: int = CHUNK_STEPS,
+    keep_buffer: bool = False,
+    eval_every: int = 0,
+    eval_tests: int = 100,
 ) -> dict[str, Any]:
-    """Train one seed; writes logs, checkpoints and the final policy into `out_dir`. Returns a summary."""
+    """Train one seed; writes logs, checkpoints and the final policy into `out_dir`. Returns a summary.
+
+    The run folder is locked for the duration (a second writer is refused). With `resume`, the
+    run continues from `checkpoint/state` (bit for bit as if never interrupted) up to
+    `config.episodes`, which may be larger than the run's first budget (an extension).
+    Raises `TrainingDiverged` at the first non-finite loss, parameter or action.
+    """
+    out = Path(out_dir)
+    with run_lock(out):
+        return _train_locked(
+            config,
+            scenario,
+            out,
+            resume,
+            checkpoint_every,
+            progress,
+            command,
+            chunk_steps,
+            keep_buffer,
+            eval_every,
+            eval_tests,
+        )
+
+
+def _train_locked(
+    config, scenario, out, resume, checkpoint_every, progress, command, chunk_steps, keep_buffer, eval_every, eval_tests
+):
     from tqdm import tqdm
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     params = env.make_params(scenario)
+    if not resume and has_checkpoint(out):
+        raise ValueError(f"{out} already holds a run; use --resume {out} or another --out")
+    if resume and not has_checkpoint(out):
+        raise ValueError(
+            f"{out} has no checkpoint to resume from (stopped before its first one?); "
+            f"start it again with train --out {out}"
+        )
     init, run_chunk = make_train(config, params, chunk_steps)
-
+    stats = _EpisodeStats()
     if resume:
         state, manifest = load_train_state(out, config, params)
         wall_offset = float(manifest.get("wall_s", 0.0))
+        saved_cfg = manifest.get("config")
+        if isinstance(saved_cfg, dict) and _config_key(saved_cfg) != _config_key(config.to_dict()):
+            diff = [k for k in _config_key(config.to_dict()) if saved_cfg.get(k) != getattr(config, k, None)]
+            diff = [k for k in diff if not (k == "hidden" and list(saved_cfg.get(k, [])) == list(config.hidden))]
+            if diff:
+                k = diff[0]
+                raise ValueError(
+                    f"{out}/checkpoint/state was written with {k}={saved_cfg.get(k)!r}, the run resumes with "
+                    f"{k}={getattr(config, k)!r}" + (f" (and {len(diff) - 1} more)" if len(diff) > 1 else "")
+                )
+        if manifest.get("buffer") == "dropped" and int(manifest.get("episode", 0)) < config.episodes:
+            raise ValueError(
+                f"{out} finished without its replay buffer, so it cannot be extended to {config.episodes} episodes "
+                f"(train with --keep-buffer to keep it)"
+            )
+        if int(manifest.get("episode", 0)) > config.episodes:
+            raise ValueError(
+                f"--episodes {config.episodes} is fewer than the {manifest.get('episode')} episodes {out} has done"
+            )
+        stats = _EpisodeStats(manifest.get("log_carry"))
     else:
         state, wall_offset = init(jax.random.PRNGKey(config.seed)), 0.0
-        (out / "config.json").write_text(
-            json.dumps(
-                {
-                    "config": config.to_dict(),
-                    "scenario": scenario.to_dict(),
-                    "package_version": __version__,
-                    "commit": git_commit(),
-                    "command": command,
-                    "chunk_steps": chunk_steps,
-                },
-                indent=2,
-            )
-        )
+    warning = check_budget(config, params, int(state.steps))
+    if warning:
+        warnings.warn(warning, stacklevel=3)
+    _write_config(out, config, scenario, command, chunk_steps, resume)
     episodes_done = int(state.episodes)
+    last_ckpt = episodes_done if resume else None
 
-    csv_path = out / "episodes.csv"
-    if resume and csv_path.exists():  # drop rows logged after the checkpoint we resume from
-        rows = list(csv.DictReader(csv_path.open()))
-        rows = [r for r in rows if int(r["episode"]) <= episodes_done]
-        with csv_path.open("w", newline="") as f:
-            w = csv.DictWriter(f, LOG_FIELDS)
-            w.writeheader()
-            w.writerows(rows)
-    new_csv = not resume or not csv_path.exists()  # a fresh run never appends to an old log
-    csv_file = csv_path.open("w" if new_csv else "a", newline="")
-    writer = csv.DictWriter(csv_file, LOG_FIELDS)
-    if new_csv:
+    csv_path, eval_path = out / "episodes.csv", out / "eval.csv"
+    for path, fields in ((csv_path, LOG_FIELDS), (eval_path, EVAL_FIELDS)):
+        rows = read_log(path, fields, episodes_done) if resume and path.exists() else []
+        if resume or path.exists():  # a fresh run never appends to an old log
+            _rewrite_log(path, fields, rows)
+    csv_file = csv_path.open("a", newline="")
+    writer = csv.DictWriter(csv_file, LOG_FIELDS, lineterminator="\n")
+    if csv_path.stat().st_size == 0:
         writer.writeheader()
     try:
         from tensorboardX import SummaryWriter
@@ -157,7 +415,7 @@ def train(
     bar = tqdm(
         total=config.episodes,
         initial=episodes_done,
-        disable=not progress,
+        disable=None if progress else True,  # None: only on a terminal, never in a pipe or a log
         unit="ep",
         desc=f"{config.algo} {scenario.name} seed {config.seed}",
         dynamic_ncols=True,
@@ -165,17 +423,28 @@ def train(
     t0 = time.perf_counter()
     steps_before = int(state.steps)
     next_ckpt = (episodes_done // checkpoint_every + 1) * checkpoint_every
+    next_eval = (episodes_done // eval_every + 1) * eval_every if eval_every else None
+    eval_params = env.make_params(scenario)
     try:
         while episodes_done < config.episodes:
+            chunk_t0, chunk_steps0 = time.perf_counter(), int(state.steps)
+            updates0 = int(state.learner.updates)
             state, log = run_chunk(state)
             log = jax.tree_util.tree_map(np.asarray, log)
+            learner_ok = bool(_all_finite(state.learner))
             wall = wall_offset + time.perf_counter() - t0
-            step0 = int(state.steps) - int(np.sum(~np.isnan(log.ret)))
-            for i in np.flatnonzero(log.done):
+            live = int(np.sum(log.length > 0))
+            sps = live / max(time.perf_counter() - chunk_t0, 1e-9)
+            bad = _divergence(log, learner_ok)
+            stop = bad[0] if bad else len(log.done)
+            prev = 0
+            for i in np.flatnonzero(log.done[:stop]):
+                stats.add(log, prev, i + 1)
+                prev = i + 1
                 episodes_done += 1
                 row = {
                     "episode": episodes_done,
-                    "step": step0 + i + 1,
+                    "step": chunk_steps0 + i + 1,
                     "return": float(log.ret[i]),
                     "length": int(log.length[i]),
                     "outcome": env.OUTCOMES[int(log.outcome[i])],
@@ -185,29 +454,56 @@ def train(
                     "start_y": float(log.start[i, 1]),
                     "start_heading": float(log.start[i, 2]),
                     "wall_s": round(wall, 2),
+                    "updates": updates0 + int(np.sum(log.updated[: i + 1])) * config.updates_per_step,
+                    **stats.row(),
+                    "steps_per_s": round(sps, 1),
                 }
                 writer.writerow(row)
                 if tb is not None:
-                    tb.add_scalar("episode/return", row["return"], episodes_done)
-                    tb.add_scalar("episode/crashed", float(row["outcome"] != "landed"), episodes_done)
-                    tb.add_scalar("episode/outcome_code", int(log.outcome[i]), episodes_done)  # env.OUTCOMES
-                    tb.add_scalar("episode/sigma_mean", row["sigma_mean"], episodes_done)
-                    if row["outcome"] == "landed":
-                        tb.add_scalar("episode/landing_error", row["landing_error"], episodes_done)
+                    _tb_episode(tb, row, int(log.outcome[i]), episodes_done)
                 recent = (recent + [(row["return"], int(log.outcome[i]), row["landing_error"])])[-100:]
+            stats.add(log, prev, len(log.done))
+            csv_file.flush()
+            if bad:
+                i, what = bad
+                kept = (
+                    f"the last finite checkpoint (episode {last_ckpt}) is kept"
+                    if last_ckpt is not None
+                    else "no checkpoint had been written"
+                )
+                raise TrainingDiverged(
+                    f"training diverged: non-finite {what} at step {chunk_steps0 + i + 1} (episode {episodes_done + 1}); "
+                    f"stopped, {kept}. Lower the learning rates or check the config"
+                )
             bar.update(episodes_done - bar.n)
             if recent:
                 errs = [e for _, o, e in recent if o == env.LANDED]
-                sps = (int(state.steps) - steps_before) / max(time.perf_counter() - t0, 1e-9)
                 bar.set_postfix(
                     ret=f"{np.mean([r for r, _, _ in recent]):.1f}",
                     err=f"{np.mean(errs):.1f}m" if errs else "-",
                     crash=f"{np.mean([o != env.LANDED for _, o, _ in recent]):.0%}",
                     sps=f"{sps:,.0f}",
                 )
-            csv_file.flush()
+            if next_eval is not None and episodes_done >= next_eval:
+                result = periodic_eval(state.learner.actor, eval_params, eval_tests)
+                _append_eval(eval_path, {"episode": episodes_done, "step": int(state.steps), **result})
+                if tb is not None:
+                    for k, v in result.items():
+                        tb.add_scalar(f"eval/{k}", v, episodes_done)
+                next_eval = (episodes_done // eval_every + 1) * eval_every
             if episodes_done >= next_ckpt or episodes_done >= config.episodes:
-                save_checkpoints(out, state, config, scenario, episodes_done, wall)
+                final = episodes_done >= config.episodes
+                save_checkpoints(
+                    out,
+                    state,
+                    config,
+                    scenario,
+                    episodes_done,
+                    wall,
+                    keep_buffer=keep_buffer or not final,
+                    log_carry=stats.carry(),
+                )
+                last_ckpt = episodes_done
                 next_ckpt = (episodes_done // checkpoint_every + 1) * checkpoint_every
     finally:
         bar.close()
@@ -218,17 +514,101 @@ def train(
     summary = {
         "episodes": episodes_done,
         "steps": int(state.steps),
+        "gradient_updates": int(state.learner.updates),
         "wall_s": wall_offset + elapsed,
         "steps_per_s": (int(state.steps) - steps_before) / max(elapsed, 1e-9),
+        "replay_buffer": "kept" if keep_buffer else "dropped",
     }
-    (out / "train_summary.json").write_text(json.dumps(summary, indent=2))
+    ckpt.atomic_write(out / "train_summary.json", json.dumps(summary, indent=2))
     return summary
 
 
-def save_checkpoints(out: Path, state: TrainState, config, scenario, episode: int, wall: float) -> None:
-    """Full training state (for --resume) and the actor alone (for evaluate / plan)."""
+def _tb_episode(tb, row: dict, code: int, episode: int) -> None:
+    tb.add_scalar("episode/return", row["return"], episode)
+    tb.add_scalar("episode/crashed", float(row["outcome"] != "landed"), episode)
+    tb.add_scalar("episode/outcome_code", code, episode)  # env.OUTCOMES
+    tb.add_scalar("episode/sigma_mean", row["sigma_mean"], episode)
+    if row["outcome"] == "landed":
+        tb.add_scalar("episode/landing_error", row["landing_error"], episode)
+    tb.add_scalar("train/global_step", row["step"], episode)
+    tb.add_scalar("train/gradient_updates", row["updates"], episode)
+    tb.add_scalar("train/steps_per_s", row["steps_per_s"], episode)
+    for k in ("critic_loss", "actor_loss", "q_mean"):
+        if row[k] != "":
+            tb.add_scalar(f"train/{k}", row[k], episode)
+
+
+def _append_eval(path: Path, row: dict) -> None:
+    new = not path.exists() or path.stat().st_size == 0
+    with path.open("a", newline="") as f:
+        w = csv.DictWriter(f, EVAL_FIELDS, lineterminator="\n")
+        if new:
+            w.writeheader()
+        w.writerow(row)
+
+
+def _write_config(out: Path, config, scenario: Scenario, command: str, chunk_steps: int, resume: bool) -> None:
+    """config.json: the run's settings, its scenario by content and its fingerprint (atomically)."""
+    path = out / "config.json"
+    previous = {}
+    if resume and path.exists():
+        try:
+            previous = json.loads(path.read_text())
+        except (OSError, ValueError):
+            previous = {}
+    data = {
+        "config": config.to_dict(),
+        "scenario": scenario.to_dict(),
+        "package_version": __version__,
+        "commit": git_commit(),
+        "command": previous.get("command", command),
+        "chunk_steps": chunk_steps,
+        "fingerprint": run_fingerprint(config, scenario),
+    }
+    if resume:
+        data["resumed_by"] = [*previous.get("resumed_by", []), {"command": command, "commit": data["commit"]}]
+    ckpt.atomic_write(path, json.dumps(data, indent=2))
+
+
+def _trimmed(state: TrainState, keep: bool) -> TrainState:
+    """`state` with the replay buffer cut to its filled part (or emptied when not `keep`)."""
+    n = int(state.buffer.size) if keep else 0
+    b = state.buffer
+    return state._replace(
+        buffer=b._replace(
+            obs=b.obs[:n], action=b.action[:n], reward=b.reward[:n], done=b.done[:n], next_obs=b.next_obs[:n]
+        )
+    )
+
+
+def save_checkpoints(
+    out: Path,
+    state: TrainState,
+    config,
+    scenario,
+    episode: int,
+    wall: float,
+    *,
+    keep_buffer: bool = True,
+    log_carry: dict | None = None,
+) -> None:
+    """Full training state (for --resume) and the actor alone (for evaluate / plan).
+
+    The replay buffer is saved compressed and only up to its fill level; without `keep_buffer`
+    (the end of a run) it is dropped: the run can then be evaluated but not extended."""
+    out = Path(out)
     manifest = policy_manifest(config, scenario, episode, {"commit": git_commit()})
     ckpt.save(
-        out / "checkpoint" / "state", state, dict(manifest, kind="train_state", wall_s=wall, steps=int(state.steps))
+        out / "checkpoint" / "state",
+        _trimmed(state, keep_buffer),
+        dict(
+            manifest,
+            kind="train_state",
+            wall_s=wall,
+            steps=int(state.steps),
+            buffer="kept" if keep_buffer else "dropped",
+            log_carry=log_carry or {},
+        ),
+        compress=True,
     )
     ckpt.save(out / "policy", state.learner.actor, manifest)

@@ -7,8 +7,9 @@ We do not subclass gymnax's `Environment`: gymnax depends on Flax, and its base 
 an auto-reset we do not want here (the training loop resets explicitly, and evaluation
 needs the terminal state).
 
-Actions are clipped to [-1, 1]. Under `jit` a NaN action cannot raise; the Gymnasium face and
-the CLI check for it and raise `ValueError` before it gets here.
+Actions are clipped to [-1, 1]. Under `jit` a NaN action cannot raise: a non-finite action or
+state ends the flight with outcome `invalid` (never `landed`). The Gymnasium face and the CLI
+also check for it and raise `ValueError` before it gets here.
 """
 
 from __future__ import annotations
@@ -38,8 +39,9 @@ from parafoil_rl.sim.reward import (
 from parafoil_rl.sim.scenario import Scenario, load_scenario
 
 # Outcome codes carried in the state.
-FLYING, LANDED, NO_FLY_ZONE, OUT_OF_AREA = 0, 1, 2, 3
-OUTCOMES = ("flying", "landed", "no_fly_zone", "out_of_area")
+# INVALID: a non-finite action or state (a diverged policy, bad input); a failure, never "landed".
+FLYING, LANDED, NO_FLY_ZONE, OUT_OF_AREA, INVALID = 0, 1, 2, 3, 4
+OUTCOMES = ("flying", "landed", "no_fly_zone", "out_of_area", "invalid")
 
 N_SUBSTEPS = 8  # chords per step for the crash check (see model.path_points)
 N_ZONE_OBS = 4  # nearest no-fly zones in the observation; fewer are padded, more are ignored
@@ -263,7 +265,8 @@ def step(key, state: EnvState, action, params: EnvParams):
     """
     del key
     vehicle = params.vehicle
-    a = jnp.clip(jnp.reshape(action, ()).astype(jnp.float32), -1.0, 1.0)
+    raw = jnp.reshape(action, ()).astype(jnp.float32)
+    a = jnp.clip(raw, -1.0, 1.0)
     h = step_duration(state.z, vehicle)
     # this step reaches z = 0; the 1 mm absorbs float32 drift of z when z0 is a multiple of v_z dt
     landed = state.z <= vehicle.sink_rate * vehicle.dt * (1.0 + 1e-6) + 1e-3
@@ -296,7 +299,10 @@ def step(key, state: EnvState, action, params: EnvParams):
     reward = jnp.where(crashed, params.M, jnp.where(landed, r + final, r))
 
     outcome = jnp.where(hit_zone, NO_FLY_ZONE, jnp.where(left_area, OUT_OF_AREA, jnp.where(landed, LANDED, FLYING)))
-    done = crashed | landed
+    invalid = ~(jnp.isfinite(raw) & jnp.isfinite(x1) & jnp.isfinite(y1) & jnp.isfinite(z1) & jnp.isfinite(phi1))
+    outcome = jnp.where(invalid, INVALID, outcome)
+    reward = jnp.where(invalid, params.M, reward)
+    done = crashed | landed | invalid
     moved = EnvState(
         x=x1,
         y=y1,
