@@ -55,13 +55,31 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+SEED_MAX = 2**32 - 1
+
+
+def check_seeds(args) -> None:
+    """Every command's --seed / --seeds must lie in 0..2^32-1 (what a JAX PRNG key holds)."""
+    for flag, values in (("--seed", getattr(args, "seed", None)), ("--seeds", getattr(args, "seeds", None))):
+        for v in values if isinstance(values, list) else [values]:
+            if v is not None and not 0 <= v <= SEED_MAX:
+                raise UserError(f"{flag} must lie in 0..{SEED_MAX}, got {v}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser(argv)
     args = parser.parse_args(argv)
     if not getattr(args, "_run", None):
         parser.print_help()
         return 2
+    import warnings
+
+    def one_line_warning(message, category, filename, lineno, file=None, line=None):
+        print(f"parafoil-rl {args.command}: warning: {message}", file=file or sys.stderr)
+
+    warnings.showwarning = one_line_warning  # the CLI's warnings are one line, like its errors
     try:
+        check_seeds(args)
         return int(args._run(args) or 0)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

@@ -40,7 +40,7 @@ import numpy as np
 
 from parafoil_rl.app.paper_cases import Flight, flights_from_rollout, heading_toward
 from parafoil_rl.evaluation import rollout
-from parafoil_rl.planners.trained import default_planner_name, load_planner
+from parafoil_rl.planners.trained import default_planner_name, load_planner, scenario_mismatch
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import Scenario, load_scenario
 
@@ -65,21 +65,14 @@ def check_start(scenario: Scenario, x: float, y: float, heading_deg: float) -> N
         raise ValueError(problem)
 
 
-def _trained_on(manifest: dict) -> str | None:
-    return (manifest.get("scenario") or {}).get("name")
-
-
 def load_for(model: str, scenario: Scenario, any_scenario: bool = False):
-    """load_planner, refusing (unless any_scenario) a policy trained on another scenario."""
+    """load_planner, refusing (unless any_scenario) a policy trained on a scenario of other content."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         planner = load_planner(model, scenario)
-    trained = _trained_on(planner.manifest)
-    if trained and trained != scenario.name and not any_scenario:
-        raise ValueError(
-            f"model {model} was trained on scenario '{trained}', not '{scenario.name}' "
-            f"(pass --any-scenario to fly it anyway)"
-        )
+    problem = scenario_mismatch(planner.manifest, scenario, model)
+    if problem and not any_scenario:
+        raise ValueError(f"{problem} (pass --any-scenario to fly it anyway)")
     return planner
 
 

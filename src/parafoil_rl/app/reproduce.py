@@ -110,7 +110,7 @@ def train_all(
     for g in groups:
         overrides = {**g.overrides, **extra}
         sets = [f"{k}={json.dumps(v) if not isinstance(v, str) else v}" for k, v in overrides.items()]
-        n_episodes = episodes or agents.load_config(g.algo, overrides).episodes
+        n_episodes = episodes if episodes is not None else agents.load_config(g.algo, overrides).episodes
         scenario = load_scenario(g.scenario)
         for s in g.seeds:
             run_dir = runs / g.name / f"seed_{s}"
@@ -484,18 +484,23 @@ def configure_cli(p) -> None:
         help="config override applied to every group (recorded in the results)",
     )
     p.add_argument("--skip-train", action="store_true", help="evaluate and plot existing runs only")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (it shows only on a terminal anyway)")
     p.add_argument("--ship", metavar="DIR", help="also copy the best seed of each group into DIR/NAME/policy.*")
 
 
 def run_cli(args) -> int:
+    from parafoil_rl.app.processes import children_die_with_me
     from parafoil_rl.app.train import parse_overrides
     from parafoil_rl.learn.trainer import git_commit
 
+    for flag, value in (("--episodes", args.episodes), ("--tests", args.tests), ("--workers", args.workers)):
+        if value is not None and value < 1:
+            raise ValueError(f"{flag} must be >= 1, got {value}")
     quick = args.quick
     out = Path(args.out or ("results-quick" if quick else "results"))
     runs = Path(args.runs or ("runs/reproduce-quick" if quick else "runs/reproduce"))
-    tests = args.tests or (200 if quick else 1000)
-    episodes = args.episodes or (60 if quick else None)
+    tests = args.tests if args.tests is not None else (200 if quick else 1000)
+    episodes = args.episodes if args.episodes is not None else (60 if quick else None)
     extra = parse_overrides(args.overrides)
     if quick:
         extra = {"warmup_steps": 1000, "buffer_size": 20000, **extra}
@@ -509,7 +514,8 @@ def run_cli(args) -> int:
     commit = git_commit()
     out.mkdir(parents=True, exist_ok=True)
     if not args.skip_train:
-        train_all(groups, runs, episodes, args.workers or os.cpu_count() or 1, extra)
+        with children_die_with_me():  # SIGTERM / SIGINT: the training children go too
+            train_all(groups, runs, episodes, args.workers or os.cpu_count() or 1, extra, not args.no_progress)
     results = {}
     (out / "eval").mkdir(parents=True, exist_ok=True)
     for g in groups:

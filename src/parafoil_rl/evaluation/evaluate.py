@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -21,10 +22,12 @@ import numpy as np
 
 from parafoil_rl.evaluation import metrics, rollout
 from parafoil_rl.evaluation.feasibility import unavoidable
+from parafoil_rl.learn import checkpoint as ckpt
 from parafoil_rl.planners.trained import TrainedPlanner, default_planner_name, load_planner
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import Scenario, load_scenario
 
+MAX_TESTS = 1_000_000
 _random_starts = jax.jit(rollout.random_starts, static_argnums=1)  # one compile, not one per op
 
 
@@ -107,7 +110,27 @@ def configure_cli(p) -> None:
     p.add_argument("--json", help="also write the result to this JSON file")
 
 
+def check_output_file(path: str | Path, flag: str) -> Path:
+    """Refuse an output file path that cannot be written, before any work is done."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{flag} {path}: is a folder; give a file name")
+    parent = path.parent
+    existing = next((p for p in (parent, *parent.parents) if p.exists()), Path("."))
+    if not existing.is_dir():
+        raise ValueError(f"{flag} {path}: {existing} is not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise ValueError(f"{flag} {path}: not writable")
+    return path
+
+
 def run_cli(args) -> int:
+    if not 0 <= args.seed <= 2**32 - 1:
+        raise ValueError(f"--seed must lie in 0..{2**32 - 1}, got {args.seed}")
+    if not 1 <= args.tests <= MAX_TESTS:
+        raise ValueError(f"--tests must lie in 1..{MAX_TESTS}, got {args.tests}")
+    if args.json:
+        check_output_file(args.json, "--json")
     scenario = load_scenario(args.scenario)
     models = args.model or [default_planner_name(scenario)]
     result = evaluate(models, scenario, args.tests, args.seed)
@@ -117,8 +140,6 @@ def run_cli(args) -> int:
     if args.json:
         path = Path(args.json)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(_clean(result), indent=2))  # NaN (no landing) -> null
-        tmp.replace(path)
+        ckpt.atomic_write(path, json.dumps(_clean(result), indent=2))  # NaN (no landing) -> null
         print(f"wrote {path}")
     return 0

@@ -18,7 +18,7 @@ import numpy as np
 from parafoil_rl.learn import checkpoint as ckpt
 from parafoil_rl.learn import networks as nets
 from parafoil_rl.sim import env
-from parafoil_rl.sim.scenario import Scenario
+from parafoil_rl.sim.scenario import Scenario, world_difference, world_of
 
 SHIPPED_DIR = "zoo"
 
@@ -77,20 +77,42 @@ def resolve(name_or_path: str | Path) -> Path:
     )
 
 
+def check_manifest(manifest: dict, label: str) -> None:
+    """Schema of a policy manifest: one-line `CheckpointError`s instead of tracebacks later."""
+    if manifest.get("kind") != "policy":
+        raise ckpt.CheckpointError(f"model {label}: it is a {manifest.get('kind')!r} checkpoint, not a policy")
+    obs_size = manifest.get("obs_size")
+    if obs_size != env.OBS_SIZE:
+        raise ckpt.CheckpointError(
+            f"model {label}: observation size {obs_size!r} does not match this version's {env.OBS_SIZE}"
+        )
+    hidden = manifest.get("hidden")
+    if (
+        not isinstance(hidden, list)
+        or not hidden
+        or not all(isinstance(h, int) and not isinstance(h, bool) and 1 <= h <= 65536 for h in hidden)
+    ):
+        raise ckpt.CheckpointError(
+            f"model {label}: manifest field 'hidden' must be a list of layer widths, got {hidden!r}"
+        )
+    scenario = manifest.get("scenario")
+    if scenario is not None:
+        if not isinstance(scenario, dict):
+            raise ckpt.CheckpointError(
+                f"model {label}: manifest field 'scenario' must be a table, got {type(scenario).__name__}"
+            )
+        try:
+            world_of(scenario)
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise ckpt.CheckpointError(f"model {label}: manifest field 'scenario' is malformed ({exc!r})") from None
+
+
 def load_planner(name_or_path: str | Path, scenario: Scenario | None = None) -> TrainedPlanner:
     """Load a trained policy; with `scenario`, check that it can fly it."""
     stem = resolve(name_or_path)
     manifest = ckpt.read_manifest(stem)
-    if manifest.get("kind") != "policy":
-        raise ckpt.CheckpointError(
-            f"model {name_or_path}: {stem}.json is a '{manifest.get('kind')}' checkpoint, not a policy"
-        )
-    obs_size = manifest.get("obs_size")
-    if obs_size != env.OBS_SIZE:
-        raise ckpt.CheckpointError(
-            f"model {name_or_path}: observation size {obs_size} does not match this version's {env.OBS_SIZE}"
-        )
-    hidden = tuple(manifest.get("hidden", ()))
+    check_manifest(manifest, str(name_or_path))
+    hidden = tuple(manifest["hidden"])
     template = nets.init_actor(jax.random.PRNGKey(0), env.OBS_SIZE, hidden)
     template = jax.tree_util.tree_map(np.asarray, template)
     params, manifest = ckpt.load(stem, template)
@@ -100,13 +122,28 @@ def load_planner(name_or_path: str | Path, scenario: Scenario | None = None) -> 
     return TrainedPlanner(apply=actor_apply, params=params, manifest=manifest, source=str(stem))
 
 
+def scenario_mismatch(manifest: dict, scenario: Scenario, label: str) -> str | None:
+    """Why the policy's training scenario differs from `scenario` by content (area, target,
+    altitude, wind, zones, vehicle; never the [reward] table or the name alone), or None.
+
+    A manifest without a scenario is compared by nothing and passes."""
+    trained = manifest.get("scenario")
+    if not isinstance(trained, dict) or "area" not in trained:
+        return None
+    diff = world_difference(trained, scenario.to_dict())
+    if diff is None:
+        return None
+    name = trained.get("name", "?")
+    if name == scenario.name:
+        return f"model {label} was trained on a different scenario named '{name}' ({diff} differ)"
+    return f"model {label} was trained on scenario '{name}', not '{scenario.name}' ({diff} differ)"
+
+
 def check_scenario(manifest: dict, scenario: Scenario, label: str) -> None:
-    """A policy flies any scenario with its observation size; refuse only a size mismatch, which
-    `load_planner` already checked. Report (do not refuse) a policy trained elsewhere."""
-    trained = manifest.get("scenario", {}).get("name")
-    if trained and trained != scenario.name:
+    """A policy flies any scenario with its observation size (checked by `load_planner`); warn
+    when it was trained on a scenario of other content, whatever the names say."""
+    problem = scenario_mismatch(manifest, scenario, label)
+    if problem:
         import warnings
 
-        warnings.warn(
-            f"model {label} was trained on scenario '{trained}', flying it on '{scenario.name}'", stacklevel=3
-        )
+        warnings.warn(problem, stacklevel=3)

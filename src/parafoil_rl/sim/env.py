@@ -224,16 +224,16 @@ def sample_start(key, params: EnvParams):
         return (jax.random.uniform(kx, minval=a[0], maxval=a[1]), jax.random.uniform(ky, minval=a[2], maxval=a[3]))
 
     def cond(carry):
-        _, x, y = carry
-        return in_zone(x, y, params)
+        _, x, y, tries = carry
+        return in_zone(x, y, params) & (tries < 100_000)  # bounded: scenarios keep >= 1% free
 
     def body(carry):
-        k, _, _ = carry
+        k, _, _, tries = carry
         k, sub = jax.random.split(k)
-        return (k, *draw(sub))
+        return (k, *draw(sub), tries + 1)
 
     key, kpos, khead = jax.random.split(key, 3)
-    _, x, y = jax.lax.while_loop(cond, body, (key, *draw(kpos)))
+    _, x, y, _ = jax.lax.while_loop(cond, body, (key, *draw(kpos), jnp.int32(0)))
     heading = jax.random.uniform(khead, minval=0.0, maxval=2 * jnp.pi)
     return x, y, heading
 

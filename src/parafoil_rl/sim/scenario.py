@@ -16,6 +16,15 @@ from pathlib import Path
 from typing import Any
 
 SHIPPED = ("env1", "env2")
+
+# Bounds on a scenario (docs/reliability.md): what the tools handle in seconds, with float32 state.
+MAX_COORD = 1e6  # m; |x|, |y| of the area, target and zones
+MAX_AREA_SIDE = 1e5  # m
+MAX_ALTITUDE = 1e4  # m
+DT_RANGE = (0.01, 60.0)  # s
+MAX_FLIGHT_STEPS = 20_000  # altitude / (sink_rate dt): steps of one flight
+MAX_ZONES = 200  # a plan (policy or OCP) with this many zones answers in seconds
+MIN_FREE_SHARE = 0.01  # share of the area outside every zone, where starts are drawn
 REWARD_KINDS = ("precision", "paper")
 
 
@@ -156,10 +165,20 @@ def _check_keys(source: str, where: str, table: Any, allowed: set[str], required
 
 def _number(source: str, name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        _fail(source, name, f"must be a number, got {type(value).__name__} {value!r}")
-    if not math.isfinite(value):
-        _fail(source, name, f"must be finite, got {value}")
-    return float(value)
+        shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:37] + "..."
+        _fail(source, name, f"must be a number, got {type(value).__name__} {shown}")
+    try:
+        number = float(value)
+    except OverflowError:
+        number = math.inf
+    if not math.isfinite(number):
+        _fail(source, name, f"must be finite, got {'a number beyond 1e308' if isinstance(value, int) else value}")
+    return number
+
+
+def _within(source: str, name: str, value: float, lo: float, hi: float, unit: str = "") -> None:
+    if not lo <= value <= hi:
+        _fail(source, name, f"must lie in [{lo:g}, {hi:g}]{unit}, got {value:g}")
 
 
 def _from_file_layout(data: dict, path: Path) -> dict:
@@ -203,10 +222,15 @@ def _build(data: dict, source: str, default_name: str = "scenario") -> Scenario:
     x_min, x_max, y_min, y_max = (
         _number(src, f"area.{k}", v) for k, v in zip(("x_min", "x_max", "y_min", "y_max"), data["area"])
     )
+    for k, v in zip(("x_min", "x_max", "y_min", "y_max"), (x_min, x_max, y_min, y_max)):
+        _within(src, f"area.{k}", v, -MAX_COORD, MAX_COORD, " m")
     if not (x_max > x_min):
         _fail(src, "area.x_max", f"must be greater than area.x_min ({x_max} <= {x_min})")
     if not (y_max > y_min):
         _fail(src, "area.y_max", f"must be greater than area.y_min ({y_max} <= {y_min})")
+    for k, side in (("x", x_max - x_min), ("y", y_max - y_min)):
+        if not 1.0 <= side <= MAX_AREA_SIDE:
+            _fail(src, "area", f"{k} extent must lie in [1, {MAX_AREA_SIDE:g}] m, got {side:g}")
 
     def inside(px: float, py: float) -> bool:
         return x_min <= px <= x_max and y_min <= py <= y_max
@@ -218,8 +242,13 @@ def _build(data: dict, source: str, default_name: str = "scenario") -> Scenario:
     altitude = _number(src, "start.altitude", data["altitude"])
     if altitude <= 0:
         _fail(src, "start.altitude", f"must be > 0, got {altitude}")
+    _within(src, "start.altitude", altitude, 0.0, MAX_ALTITUDE, " m")
     wx, wy = (_number(src, f"wind.{k}", v) for k, v in zip("xy", data["wind"]))
 
+    if not isinstance(data["zones"], (list, tuple)):
+        _fail(src, "no_fly_zones", "must be an array of tables ([[no_fly_zones]])")
+    if len(data["zones"]) > MAX_ZONES:
+        _fail(src, "no_fly_zones", f"{len(data['zones'])} zones; at most {MAX_ZONES} are supported")
     zones = []
     for i, z in enumerate(data["zones"]):
         if not isinstance(z, dict):
@@ -243,6 +272,20 @@ def _build(data: dict, source: str, default_name: str = "scenario") -> Scenario:
             _fail(src, f"vehicle.{key}", f"must be > 0, got {getattr(vehicle, key)}")
     if vehicle.actuator_lag < 0:
         _fail(src, "vehicle.actuator_lag", f"must be >= 0, got {vehicle.actuator_lag}")
+    _within(src, "vehicle.dt", vehicle.dt, *DT_RANGE, " s")
+    _within(src, "vehicle.airspeed", vehicle.airspeed, 1e-3, 200.0, " m/s")
+    _within(src, "vehicle.sink_rate", vehicle.sink_rate, 1e-3, 100.0, " m/s")
+    _within(src, "vehicle.min_turn_radius", vehicle.min_turn_radius, 1e-2, MAX_AREA_SIDE, " m")
+    _within(src, "vehicle.yaw_rate_bias", vehicle.yaw_rate_bias, -10.0, 10.0, " rad/s")
+    _within(src, "vehicle.actuator_lag", vehicle.actuator_lag, 0.0, 1e3, " s")
+    steps = altitude / (vehicle.sink_rate * vehicle.dt)
+    if steps > MAX_FLIGHT_STEPS:
+        _fail(
+            src,
+            "start.altitude",
+            f"a flight would take {steps:,.0f} steps (altitude / (sink_rate dt)); at most {MAX_FLIGHT_STEPS:,} "
+            "are supported: lower the altitude or raise vehicle.dt",
+        )
     if math.hypot(wx, wy) >= vehicle.airspeed:
         _fail(src, "wind", f"wind speed {math.hypot(wx, wy):.2f} m/s must be below the airspeed {vehicle.airspeed} m/s")
 
@@ -273,6 +316,15 @@ def _build(data: dict, source: str, default_name: str = "scenario") -> Scenario:
             _fail(src, f"reward.{key}", f"must be >= 0, got {getattr(reward, key)}")
     if not 0 < reward.shaping_gamma <= 1:
         _fail(src, "reward.shaping_gamma", f"must lie in (0, 1], got {reward.shaping_gamma}")
+    for key in ("K", "M", "precision_scale", "precision_weight", "clearance_weight", "clearance_margin"):
+        _within(src, f"reward.{key}", getattr(reward, key), -1e6, 1e6)
+    free = free_share((x_min, x_max, y_min, y_max), zones)
+    if free < MIN_FREE_SHARE:
+        _fail(
+            src,
+            "no_fly_zones",
+            f"the zones cover {1 - free:.1%} of the area; at least {MIN_FREE_SHARE:.0%} must be free to draw starts",
+        )
 
     return Scenario(
         name=name,
@@ -286,3 +338,89 @@ def _build(data: dict, source: str, default_name: str = "scenario") -> Scenario:
         description=description,
         source=src,
     )
+
+
+def free_share(area, zones, grid: int = 200) -> float:
+    """Share of `area` outside every zone, on a grid x grid lattice of cell centres."""
+    import numpy as np
+
+    x0, x1, y0, y1 = area
+    xs = x0 + (np.arange(grid) + 0.5) / grid * (x1 - x0)
+    ys = y0 + (np.arange(grid) + 0.5) / grid * (y1 - y0)
+    px, py = np.meshgrid(xs, ys)
+    free = np.ones(px.shape, bool)
+    for z in zones:
+        free &= (px - z.x) ** 2 + (py - z.y) ** 2 >= z.radius**2
+    return float(free.mean())
+
+
+def scenario_from_dict(data: Any, source: str = "<dict>") -> Scenario:
+    """A `Scenario` from `Scenario.to_dict()` (e.g. stored in a run's config.json), validated."""
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{source}: must be a table, got {type(data).__name__}")
+    d = dict(data)
+    for key in ("area", "target", "altitude"):
+        if key not in d:
+            raise ScenarioError(f"{source}: field '{key}': missing")
+    for key, n in (("area", 4), ("target", 2), ("wind", 2)):
+        value = d.get(key, (0.0, 0.0))
+        if not isinstance(value, (list, tuple)) or len(value) != n:
+            raise ScenarioError(f"{source}: field '{key}': must be a list of {n} numbers")
+    d.setdefault("wind", (0.0, 0.0))
+    d.setdefault("zones", [])
+    d.pop("source", None)
+    try:
+        return _build(d, source)
+    except (TypeError, AttributeError) as exc:
+        raise ScenarioError(f"{source}: not a scenario ({exc})") from None
+
+
+WORLD_FIELDS = ("area", "target", "altitude", "wind", "zones", "vehicle")
+
+
+def world_of(data: dict) -> dict:
+    """The world content of a scenario dict (area, target, altitude, wind, zones, vehicle) as
+    plain floats: what a planner's fitness depends on. The [reward] table is a training choice
+    and the name a label; neither is part of it. Fields missing from an older manifest get the
+    defaults they had."""
+    out: dict[str, Any] = {}
+    out["area"] = [float(v) for v in data["area"]]
+    out["target"] = [float(v) for v in data["target"]]
+    out["altitude"] = float(data["altitude"])
+    out["wind"] = [float(v) for v in data.get("wind", (0.0, 0.0))]
+    out["zones"] = [[float(z["x"]), float(z["y"]), float(z["radius"])] for z in data.get("zones", [])]
+    vehicle = {**asdict(VehicleConfig()), **(data.get("vehicle") or {})}
+    out["vehicle"] = {k: float(v) for k, v in sorted(vehicle.items())}
+    return out
+
+
+def world_difference(a: dict, b: dict, rel: float = 1e-6) -> str | None:
+    """The first world field in which scenario dicts `a` and `b` differ (None: the same world)."""
+    wa, wb = world_of(a), world_of(b)
+    for key in WORLD_FIELDS:
+        x, y = wa[key], wb[key]
+        if key == "zones" and len(x) != len(y):
+            return f"zones ({len(x)} vs {len(y)})"
+        if key == "vehicle":
+            for k in x:
+                if not math.isclose(x[k], y.get(k, math.nan), rel_tol=rel, abs_tol=1e-9):
+                    return f"vehicle.{k} ({x[k]:g} vs {y.get(k)})"
+            continue
+        flat_x = [
+            v for item in (x if isinstance(x, list) else [x]) for v in (item if isinstance(item, list) else [item])
+        ]
+        flat_y = [
+            v for item in (y if isinstance(y, list) else [y]) for v in (item if isinstance(item, list) else [item])
+        ]
+        if len(flat_x) != len(flat_y) or any(
+            not math.isclose(p, q, rel_tol=rel, abs_tol=1e-9) for p, q in zip(flat_x, flat_y)
+        ):
+            return key
+    return None
+
+
+def same_scenario(a: Scenario, b: Scenario, with_reward: bool = False) -> bool:
+    """Whether `a` and `b` describe the same world (and, with `with_reward`, the same reward)."""
+    if world_difference(a.to_dict(), b.to_dict()) is not None:
+        return False
+    return not with_reward or a.reward == b.reward
