@@ -158,6 +158,188 @@ def kill_campaign(out: Path, n_random: int, seed: int) -> dict:
     return summary
 
 
+def _zones(n: int) -> str:
+    return "".join(
+        f"[[no_fly_zones]]\nx = {10 + i % 380}.0\ny = {10 + (i // 380) % 380}.0\nradius = 1.0\n" for i in range(n)
+    )
+
+
+def input_cases(d: Path) -> list[tuple[str, list[str]]]:
+    """(label, argv) of malformed or extreme inputs; every one must be refused in one line."""
+    sc = {
+        "altitude-1e12": OPEN.replace("altitude = 120.0", "altitude = 1e12"),
+        "dt-1e-9": OPEN.replace("[target]", "[vehicle]\ndt = 1e-9\n[target]"),
+        "area-1e308": OPEN.replace("x_min = 0.0", "x_min = -1e308").replace("x_max = 400.0", "x_max = 1e308"),
+        "value-10^400": OPEN.replace("x_max = 400.0", "x_max = 1" + "0" * 400),
+        "zones-200000": OPEN + _zones(200_000),
+        "zones-201": OPEN + _zones(201),
+        "no-free-area": OPEN.replace("x = 200.0\ny = 200.0", "x = 1.0\ny = 1.0")
+        + "[[no_fly_zones]]\nx = 220.0\ny = 220.0\nradius = 309.0\n",
+        "target-in-zone": OPEN + "[[no_fly_zones]]\nx = 200.0\ny = 200.0\nradius = 10.0\n",
+        "wind-too-strong": OPEN + "[wind]\nx = 9.0\n",
+        "nan-altitude": OPEN.replace("altitude = 120.0", "altitude = nan"),
+        "string-altitude": OPEN.replace("altitude = 120.0", 'altitude = "high"'),
+        "unknown-key": OPEN + "[vehicle]\nwings = 2\n",
+        "not-toml": "this is [ not toml",
+        "empty": "",
+        "flight-steps": OPEN.replace("altitude = 120.0", "altitude = 9000.0") + "[vehicle]\ndt = 0.01\n",
+        "negative-radius": OPEN + "[[no_fly_zones]]\nx = 50.0\ny = 50.0\nradius = -5.0\n",
+        "reward-K-1e30": OPEN + "[reward]\nK = 1e30\n",
+        "zero-area": OPEN.replace("x_max = 400.0", "x_max = 0.0"),
+    }
+    paths = {}
+    for name, text in sc.items():
+        paths[name] = d / f"{name}.toml"
+        paths[name].write_text(text)
+    (d / "binary.toml").write_bytes(b"\x00\xff\xfe\x80 binary")
+    (d / "bad-config.toml").write_text("episodes = [1, 2")
+    (d / "dir").mkdir(exist_ok=True)
+    bad_run = d / "bad-run"
+    bad_run.mkdir(exist_ok=True)
+    (bad_run / "config.json").write_text("{not json")
+    cases: list[tuple[str, list[str]]] = []
+    for name, path in paths.items():
+        cases.append((f"evaluate scenario {name}", ["evaluate", "--scenario", str(path), "--tests", "5"]))
+    for name in ("altitude-1e12", "zones-200000", "no-free-area", "value-10^400"):
+        cases.append((f"plan scenario {name}", ["plan", "--scenario", str(paths[name]), "--start", "5", "5"]))
+        cases.append((f"simulate scenario {name}", ["simulate", "--scenario", str(paths[name])]))
+        cases.append((f"train scenario {name}", ["train", "--scenario", str(paths[name]), "--out", str(d / "t")]))
+    out = ["--out", str(d / "never")]
+    cases += [
+        ("train --seed 1e20", ["train", "--seed", "99999999999999999999", *out]),
+        ("train --seed -1", ["train", "--seed", "-1", *out]),
+        ("train --seeds 1 2^32", ["train", "--seeds", "1", "4294967296", *out]),
+        ("train --episodes 0", ["train", "--episodes", "0", *out]),
+        ("train --episodes -5", ["train", "--episodes", "-5", *out]),
+        ("train --episodes 3 (budget)", ["train", "--episodes", "3", *out]),
+        ("train --checkpoint-every 0", ["train", "--checkpoint-every", "0", *out]),
+        ("train --workers 0", ["train", "--seeds", "1", "2", "--workers", "0", *out]),
+        ("train --eval-every -1", ["train", "--eval-every", "-1", *out]),
+        ("train --chunk-steps 0", ["train", "--chunk-steps", "0", *out]),
+        ("train --set actor_lr=inf", ["train", "--set", "actor_lr=inf", *out]),
+        ("train --set critic_lr=nan", ["train", "--set", "critic_lr=nan", *out]),
+        ("train --set gamma=1e400", ["train", "--set", "gamma=1e400", *out]),
+        ("train --set unknown key", ["train", "--set", "wings=2", *out]),
+        ("train --set hidden=[0]", ["train", "--set", "hidden=[0]", *out]),
+        ("train --set episodes=1e10", ["train", "--set", "episodes=1e10", *out]),
+        ("train --set seed=-3", ["train", "--set", "seed=-3", *out]),
+        ("train --set no equals", ["train", "--set", "gamma", *out]),
+        ("train --config binary", ["train", "--config", str(d / "binary.toml"), *out]),
+        ("train --config missing", ["train", "--config", str(d / "missing.toml"), *out]),
+        ("train --config bad TOML", ["train", "--config", str(d / "bad-config.toml"), *out]),
+        ("train --scenario missing", ["train", "--scenario", str(d / "missing.toml"), *out]),
+        ("train --resume missing", ["train", "--resume", str(d / "nothing")]),
+        ("train --resume bad config.json", ["train", "--resume", str(bad_run)]),
+        ("evaluate --tests 0", ["evaluate", "--tests", "0"]),
+        ("evaluate --tests 10^7", ["evaluate", "--tests", "10000000"]),
+        ("evaluate --seed -1", ["evaluate", "--seed", "-1"]),
+        ("evaluate --json DIR", ["evaluate", "--tests", "5", "--json", str(d / "dir")]),
+        ("evaluate --json under a file", ["evaluate", "--tests", "5", "--json", str(d / "binary.toml" / "x.json")]),
+        ("evaluate --model missing", ["evaluate", "--model", str(d / "nothing"), "--tests", "5"]),
+        ("evaluate --model a run folder without policy", ["evaluate", "--model", str(bad_run), "--tests", "5"]),
+        ("plan --start outside", ["plan", "--start", "-50", "5", "--out", str(d / "p")]),
+        ("plan --start nan", ["plan", "--start", "nan", "5", "--out", str(d / "p")]),
+        ("plan --heading inf", ["plan", "--start", "100", "100", "--heading", "inf", "--out", str(d / "p")]),
+        ("plan --model missing", ["plan", "--start", "100", "100", "--model", str(d / "x"), "--out", str(d / "p")]),
+        ("simulate --starts 0", ["simulate", "--starts", "0", "--out", str(d / "s")]),
+        ("simulate --starts 10^6", ["simulate", "--starts", "1000000", "--out", str(d / "s")]),
+        ("simulate --seed 2^32", ["simulate", "--seed", "4294967296", "--out", str(d / "s")]),
+        ("reproduce --episodes 0", ["reproduce", "--quick", "--episodes", "0", "--out", str(d / "r")]),
+        ("reproduce --episodes -1", ["reproduce", "--quick", "--episodes", "-1", "--out", str(d / "r")]),
+        ("reproduce --tests 0", ["reproduce", "--quick", "--tests", "0", "--out", str(d / "r")]),
+        ("reproduce --workers 0", ["reproduce", "--quick", "--workers", "0", "--out", str(d / "r")]),
+        ("reproduce --only unknown", ["reproduce", "--quick", "--only", "nope", "--out", str(d / "r")]),
+        ("reproduce --set x=inf", ["reproduce", "--quick", "--set", "actor_lr=inf", "--out", str(d / "r")]),
+        ("demo --tests 0", ["demo", "--tests", "0", "--out", str(d / "demo")]),
+        ("demo --seed -1", ["demo", "--seed", "-1", "--out", str(d / "demo")]),
+    ]
+    return cases
+
+
+def manifest_cases(d: Path) -> list[tuple[str, list[str]]]:
+    """Policy folders whose manifest or arrays are broken, flown through evaluate."""
+    import jax
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+    from parafoil_rl.learn import agents, trainer
+    from parafoil_rl.learn import checkpoint as ckpt
+    from parafoil_rl.learn import networks as nets
+    from parafoil_rl.sim import env
+    from parafoil_rl.sim.scenario import load_scenario
+
+    cfg = agents.load_config("itd3", {"hidden": [16, 16]})
+    actor = nets.init_actor(jax.random.PRNGKey(0), env.OBS_SIZE, cfg.hidden)
+    edits = {
+        "hidden-null": lambda m: m.update(hidden=None),
+        "hidden-strings": lambda m: m.update(hidden=["a"]),
+        "scenario-string": lambda m: m.update(scenario="env1"),
+        "scenario-no-area": lambda m: m["scenario"].pop("area"),
+        "obs-size": lambda m: m.update(obs_size=3),
+        "kind-state": lambda m: m.update(kind="train_state"),
+        "list-manifest": None,
+        "torn-npz": None,
+    }
+    cases = []
+    for name, edit in edits.items():
+        stem = d / f"m-{name}" / "policy"
+        ckpt.save(stem, actor, trainer.policy_manifest(cfg, load_scenario("env1"), 0))
+        m = json.loads(stem.with_suffix(".json").read_text())
+        if name == "list-manifest":
+            stem.with_suffix(".json").write_text("[1, 2, 3]")
+            data = stem.with_suffix(".npz").read_bytes()
+            stem.with_suffix(".npz").write_bytes(data[: len(data) // 2])
+        elif name == "torn-npz":
+            data = stem.with_suffix(".npz").read_bytes()
+            stem.with_suffix(".npz").write_bytes(data[: len(data) - 100])
+        else:
+            edit(m)
+            stem.with_suffix(".json").write_text(json.dumps(m))
+        cases.append((f"evaluate manifest {name}", ["evaluate", "--model", str(stem), "--tests", "5"]))
+    return cases
+
+
+def inputs_campaign(out: Path, timeout: float = 30.0) -> dict:
+    out.mkdir(parents=True, exist_ok=True)
+    cases = input_cases(out) + manifest_cases(out)
+    results = []
+    for label, argv in cases:
+        t0 = time.perf_counter()
+        try:
+            r = cli(argv, timeout=timeout)
+            rc, err, hang = r.returncode, r.stderr, False
+        except subprocess.TimeoutExpired:
+            rc, err, hang = None, "", True
+        wall = time.perf_counter() - t0
+        lines = [x for x in err.strip().splitlines() if x]
+        traceback = "Traceback" in err
+        errors = [x for x in lines if ": error: " in x]
+        one_line = len(errors) == 1 and all(x.startswith("parafoil-rl ") for x in lines)
+        results.append(
+            {
+                "case": label,
+                "rc": rc,
+                "wall_s": round(wall, 2),
+                "hang": hang,
+                "traceback": traceback,
+                "silent_success": rc == 0,
+                "one_line": one_line,
+                "message": errors[0] if errors else (lines[-1] if lines else ""),
+            }
+        )
+        print(json.dumps(results[-1]), flush=True)
+    summary = {
+        "cases": len(results),
+        "tracebacks": sum(r["traceback"] for r in results),
+        "hangs": sum(r["hang"] for r in results),
+        "silent_successes": sum(r["silent_success"] for r in results),
+        "not_one_line": sum(not r["one_line"] for r in results),
+        "max_wall_s": max(r["wall_s"] for r in results),
+        "timeout_s": timeout,
+    }
+    (out / "input_results.json").write_text(json.dumps({"summary": summary, "cases": results}, indent=2))
+    return summary
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="what", required=True)
@@ -165,7 +347,12 @@ def main() -> int:
     k.add_argument("--random", type=int, default=24)
     k.add_argument("--seed", type=int, default=0)
     k.add_argument("--out", default="/tmp/parafoil-kill")
+    i = sub.add_parser("inputs")
+    i.add_argument("--out", default="/tmp/parafoil-inputs")
+    i.add_argument("--timeout", type=float, default=30.0)
     args = p.parse_args()
+    if args.what == "inputs":
+        print(json.dumps(inputs_campaign(Path(args.out), args.timeout)))
     if args.what == "kill":
         print(json.dumps(kill_campaign(Path(args.out), args.random, args.seed)))
     return 0

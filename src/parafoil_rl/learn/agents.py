@@ -90,8 +90,8 @@ class AgentConfig:
                     problems.append(f"seed must lie in 0..{2**32 - 1}, got {value}")
                 elif value > 2**31 - 1:
                     problems.append(f"{f.name} must be <= {2**31 - 1}, got {value}")
-        if any(int(h) > 65536 for h in self.hidden):
-            problems.append(f"hidden widths must be <= 65536, got {list(self.hidden)}")
+        if any(int(h) > 4096 for h in self.hidden) or len(self.hidden) > 16:
+            problems.append(f"hidden must be at most 16 layers of at most 4096 units, got {list(self.hidden)}")
         if self.warmup_steps < self.batch_size:
             problems.append(f"warmup_steps ({self.warmup_steps}) must be >= batch_size ({self.batch_size})")
         if problems:

@@ -387,8 +387,10 @@ def _train_locked(
             )
         stats = _EpisodeStats(manifest.get("log_carry"))
     else:
+        warning = check_budget(config, params)  # before any compile: refuse early
         state, wall_offset = init(jax.random.PRNGKey(config.seed)), 0.0
-    warning = check_budget(config, params, int(state.steps))
+    if resume:  # an extension must be able to train too; a finished run has nothing left to check
+        warning = check_budget(config, params, int(state.steps)) if config.episodes > int(state.episodes) else None
     if warning:
         warnings.warn(warning, stacklevel=3)
     _write_config(out, config, scenario, command, chunk_steps, resume)

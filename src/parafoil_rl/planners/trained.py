@@ -90,7 +90,7 @@ def check_manifest(manifest: dict, label: str) -> None:
     if (
         not isinstance(hidden, list)
         or not hidden
-        or not all(isinstance(h, int) and not isinstance(h, bool) and 1 <= h <= 65536 for h in hidden)
+        or not all(isinstance(h, int) and not isinstance(h, bool) and 1 <= h <= 4096 for h in hidden)
     ):
         raise ckpt.CheckpointError(
             f"model {label}: manifest field 'hidden' must be a list of layer widths, got {hidden!r}"
@@ -103,7 +103,7 @@ def check_manifest(manifest: dict, label: str) -> None:
             )
         try:
             world_of(scenario)
-        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
             raise ckpt.CheckpointError(f"model {label}: manifest field 'scenario' is malformed ({exc!r})") from None
 
 

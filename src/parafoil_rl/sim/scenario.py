@@ -24,6 +24,7 @@ MAX_ALTITUDE = 1e4  # m
 DT_RANGE = (0.01, 60.0)  # s
 MAX_FLIGHT_STEPS = 20_000  # altitude / (sink_rate dt): steps of one flight
 MAX_ZONES = 200  # a plan (policy or OCP) with this many zones answers in seconds
+MAX_FILE_BYTES = 1_000_000  # a scenario file larger than this is refused before parsing
 MIN_FREE_SHARE = 0.01  # share of the area outside every zone, where starts are drawn
 REWARD_KINDS = ("precision", "paper")
 
@@ -137,6 +138,12 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     """Load and validate a scenario by shipped name or path. Raises `ScenarioError`."""
     path = scenario_path(name_or_path)
     try:
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ScenarioError(
+                f"{path}: {size / 1e6:.1f} MB; a scenario file may hold at most {MAX_FILE_BYTES // 1000} kB "
+                f"(at most {MAX_ZONES} zones)"
+            )
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
@@ -323,7 +330,7 @@ def _build(data: dict, source: str, default_name: str = "scenario") -> Scenario:
         _fail(
             src,
             "no_fly_zones",
-            f"the zones cover {1 - free:.1%} of the area; at least {MIN_FREE_SHARE:.0%} must be free to draw starts",
+            f"the zones cover {1 - free:.2%} of the area; at least {MIN_FREE_SHARE:.0%} must be free to draw starts",
         )
 
     return Scenario(

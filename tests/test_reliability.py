@@ -1,0 +1,482 @@
+"""Nothing lost, nothing silent: crash-safe run folders, locks, loud numerics, resume checks,
+budgets, bounds on inputs, and one-line errors for malformed files."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from parafoil_rl.app.cli import main as cli_main
+from parafoil_rl.evaluation import rollout
+from parafoil_rl.learn import agents, trainer
+from parafoil_rl.learn import checkpoint as ckpt
+from parafoil_rl.learn import networks as nets
+from parafoil_rl.planners.trained import load_planner
+from parafoil_rl.sim import env
+from parafoil_rl.sim.scenario import ScenarioError, load_scenario
+
+REPO = Path(__file__).resolve().parents[1]
+OPEN = """name = "open"
+[area]
+x_min = 0.0
+x_max = 400.0
+y_min = 0.0
+y_max = 400.0
+[start]
+altitude = 120.0
+[target]
+x = 200.0
+y = 200.0
+"""
+TINY = {"warmup_steps": 200, "buffer_size": 4000, "batch_size": 32, "hidden": [16, 16]}
+TRAIN_ARGS = [
+    "--algo", "td3", "--episodes", "24", "--seed", "3", "--set", "warmup_steps=200", "--set", "buffer_size=4000",
+    "--set", "batch_size=32", "--set", "hidden=[16,16]", "--checkpoint-every", "4", "--chunk-steps", "64",
+    "--eval-every", "0", "--no-progress",
+]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def open_toml(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("sc") / "open.toml"
+    path.write_text(OPEN)
+    return path
+
+
+def tiny(algo="td3", **kw) -> agents.AgentConfig:
+    return agents.load_config(algo, {**TINY, "episodes": 24, "seed": 3, **kw})
+
+
+def _last_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+# --- checkpoints: a kill at any instant leaves one whole checkpoint ----------------------------
+
+
+def _tree(v: float):
+    return {"a": np.full((3, 2), v, np.float32), "b": np.arange(4, dtype=np.int32) + int(v)}
+
+
+@pytest.mark.parametrize("point", ["before-rename:c.npz", "after-rename:c.npz", "before-rename:c.json"])
+def test_a_save_cut_between_renames_leaves_the_old_or_the_new_checkpoint(tmp_path, monkeypatch, point):
+    ckpt.save(tmp_path / "c", _tree(1.0), {"kind": "test", "episode": 1})
+
+    class Killed(Exception):
+        pass
+
+    def fault(p):
+        if p == point:
+            raise Killed(p)
+
+    monkeypatch.setattr(ckpt, "_fault", fault)
+    with pytest.raises(Killed):
+        ckpt.save(tmp_path / "c", _tree(2.0), {"kind": "test", "episode": 2})
+    tree, manifest = ckpt.load(tmp_path / "c", _tree(0.0))
+    expect = 1 if point.startswith("before-rename:c.npz") else 2  # the npz rename is the commit point
+    assert manifest["episode"] == expect
+    np.testing.assert_array_equal(tree["a"], _tree(float(expect))["a"])
+    assert not list(tmp_path.glob("*.tmp*"))  # no temporary file left behind
+
+
+def test_a_torn_or_altered_npz_is_still_refused_as_corrupt(tmp_path):
+    ckpt.save(tmp_path / "c", _tree(1.0), {"kind": "test"})
+    data = bytearray((tmp_path / "c.npz").read_bytes())
+    data[len(data) // 3] ^= 0xFF
+    (tmp_path / "c.npz").write_bytes(bytes(data))
+    with pytest.raises(ckpt.CheckpointError, match="corrupt"):
+        ckpt.load(tmp_path / "c", _tree(0.0))
+
+
+def _cli(args, env_extra=None, timeout=300, cache=None):
+    environ = {**os.environ, "PYTHONPATH": str(REPO / "src"), **(env_extra or {})}
+    if cache:
+        environ.update(JAX_COMPILATION_CACHE_DIR=str(cache), JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
+    return subprocess.run(
+        [sys.executable, "-m", "parafoil_rl.app.cli", *args],
+        env=environ,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def _arrays(stem: Path) -> dict:
+    with np.load(stem.with_suffix(".npz"), allow_pickle=False) as z:
+        return {k: z[k] for k in z.files if k != ckpt.EMBEDDED}
+
+
+def _same_run(a: Path, b: Path) -> None:
+    for stem in ("policy", "checkpoint/state"):
+        x, y = _arrays(a / stem), _arrays(b / stem)
+        assert x.keys() == y.keys()
+        for k in x:
+            np.testing.assert_array_equal(x[k], y[k], err_msg=f"{stem}: {k}")
+
+    def strip(path: Path) -> list[list[str]]:  # the log less its wall-clock columns
+        rows = list(csv.reader(path.read_text().splitlines()))
+        keep = [i for i, h in enumerate(rows[0]) if h not in ("wall_s", "steps_per_s")]
+        return [[r[i] for i in keep] for r in rows]
+
+    assert strip(a / "episodes.csv") == strip(b / "episodes.csv")
+
+
+def test_sigkill_between_renames_and_at_a_random_instant_then_resume_is_bit_identical(tmp_path, open_toml):
+    cache = tmp_path / "jaxcache"
+    ref = tmp_path / "ref"
+    r = _cli(["train", "--scenario", str(open_toml), "--out", str(ref), *TRAIN_ARGS], cache=cache)
+    assert r.returncode == 0, r.stderr
+    # 1) killed by the fault hook between the two renames of the 3rd state checkpoint
+    run = tmp_path / "fault"
+    r = _cli(
+        ["train", "--scenario", str(open_toml), "--out", str(run), *TRAIN_ARGS],
+        {"PARAFOIL_FAULT_AT": "after-rename:state.npz@3"},
+        cache=cache,
+    )
+    assert r.returncode == -signal.SIGKILL
+    assert not (run / "train_summary.json").exists()
+    r = _cli(["train", "--resume", str(run), "--no-progress"], cache=cache)
+    assert r.returncode == 0, r.stderr
+    _same_run(ref, run)
+    # 2) SIGKILL at a random instant while it trains (or compiles); resumed or restarted
+    run = tmp_path / "random"
+    environ = {**os.environ, "PYTHONPATH": str(REPO / "src"), "JAX_COMPILATION_CACHE_DIR": str(cache)}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "parafoil_rl.app.cli", "train", "--scenario", str(open_toml), "--out", str(run)]
+        + TRAIN_ARGS,
+        env=environ,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 120
+    while not (run / "checkpoint" / "state.json").exists() and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    time.sleep(float(np.random.default_rng().uniform(0.0, 0.5)))
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    resume = ["--resume", str(run), "--no-progress"]
+    r = _cli(
+        ["train", *resume] if trainer.has_checkpoint(run) else ["train", "--out", str(run), *TRAIN_ARGS], cache=cache
+    )
+    assert r.returncode == 0, r.stderr
+    _same_run(ref, run)
+
+
+# --- one writer per run folder -------------------------------------------------------------
+
+
+def test_a_second_writer_is_refused_naming_the_pid(tmp_path, open_toml):
+    with trainer.run_lock(tmp_path / "run"):
+        with pytest.raises(trainer.RunFolderBusy, match=f"PID {os.getpid()}"):
+            trainer.train(tiny(), load_scenario(open_toml), tmp_path / "run", progress=False)
+    with trainer.run_lock(tmp_path / "run"):  # released on exit
+        pass
+
+
+# --- loud numerics ---------------------------------------------------------------------------
+
+
+def test_divergence_stops_training_and_keeps_the_last_finite_checkpoint(tmp_path, open_toml):
+    import dataclasses
+
+    cfg = dataclasses.replace(tiny(episodes=40), actor_lr=float("inf"), critic_lr=float("inf"))
+    with pytest.raises(trainer.TrainingDiverged, match="non-finite"):
+        trainer.train(
+            cfg, load_scenario(open_toml), tmp_path / "run", progress=False, chunk_steps=64, checkpoint_every=2
+        )
+    if (tmp_path / "run" / "policy.json").exists():  # a checkpoint from before the first update
+        planner = load_planner(tmp_path / "run")
+        assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(planner.params))
+    assert not (tmp_path / "run" / "train_summary.json").exists()
+
+
+def test_infinite_set_values_are_refused(tmp_path, capsys):
+    assert cli_main(["train", "--set", "actor_lr=inf", "--out", str(tmp_path / "r")]) == 2
+    assert "finite" in _last_line(capsys.readouterr().err)
+    assert cli_main(["train", "--set", "critic_lr=1e400", "--out", str(tmp_path / "r")]) == 2
+    assert "finite" in _last_line(capsys.readouterr().err)
+
+
+def test_non_finite_action_or_state_is_invalid_never_landed():
+    params = env.make_params("env1")
+    _, state = env.reset(jax.random.PRNGKey(0), params)
+    _, nxt, reward, done, info = env.step(None, state, jnp.float32(jnp.nan), params)
+    assert bool(done) and int(info["outcome"]) == env.INVALID and np.isfinite(float(reward))
+    bad = env.state_at(jnp.nan, 100.0, 0.0, params)
+    _, nxt, _, done, info = env.step(None, bad, jnp.float32(0.0), params)
+    assert int(info["outcome"]) == env.INVALID
+
+
+def test_nan_weights_are_reported_as_invalid_crashes(tmp_path, capsys):
+    cfg = tiny("itd3")
+    actor = nets.init_actor(jax.random.PRNGKey(1), env.OBS_SIZE, cfg.hidden)
+    actor = jax.tree_util.tree_map(lambda x: jnp.full_like(x, jnp.nan), actor)
+    ckpt.save(tmp_path / "policy", actor, trainer.policy_manifest(cfg, load_scenario("env1"), 0))
+    planner = load_planner(tmp_path / "policy")
+    starts = np.asarray(rollout.random_starts(jax.random.PRNGKey(2), 16, env.make_params("env1")))
+    flown = rollout.fly(planner.apply, planner.params, env.make_params("env1"), starts)
+    assert np.all(np.asarray(flown.outcome) == env.INVALID)
+    out = tmp_path / "e.json"
+    assert cli_main(["evaluate", "--model", str(tmp_path / "policy"), "--tests", "20", "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["crash_rate"] == 1.0 and result["lr50"] == 0.0
+
+
+# --- resume that checks ---------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory, open_toml):
+    """A finished 24-episode run (buffer kept), trained through the CLI from its own cwd."""
+    root = tmp_path_factory.mktemp("runs")
+    cwd = os.getcwd()
+    os.chdir(root)
+    try:
+        sc = Path("open.toml")
+        sc.write_text(OPEN)
+        rc = cli_main(["train", "--scenario", "open.toml", "--out", "run", "--keep-buffer", *TRAIN_ARGS])
+    finally:
+        os.chdir(cwd)
+    assert rc == 0
+    return root
+
+
+def test_resume_refuses_conflicting_flags_and_works_from_anywhere(finished_run, tmp_path, capsys, monkeypatch):
+    run = finished_run / "run"
+    for flags, word in (
+        (["--algo", "itd3"], "--algo itd3"),
+        (["--set", "gamma=0.5"], "--set gamma=0.5"),
+        (["--seed", "9"], "--seed 9"),
+        (["--scenario", "env1"], "--scenario env1"),
+    ):
+        assert cli_main(["train", "--resume", str(run), *flags]) == 2
+        assert word in _last_line(capsys.readouterr().err)
+    # from another working directory, the relative scenario path is not needed: the run has its copy
+    monkeypatch.chdir(tmp_path)
+    assert cli_main(["train", "--resume", str(run), "--no-progress"]) == 0
+    capsys.readouterr()
+
+
+def test_resume_refuses_a_checkpoint_of_another_algorithm(finished_run, tmp_path, capsys):
+    import shutil
+
+    run = tmp_path / "mixed"
+    shutil.copytree(finished_run / "run", run)
+    saved = json.loads((run / "config.json").read_text())
+    saved["config"] = agents.load_config("itd3", {**TINY, "episodes": 24, "seed": 3}).to_dict()
+    (run / "config.json").write_text(json.dumps(saved))
+    assert cli_main(["train", "--resume", str(run)]) == 2
+    assert "was written with" in _last_line(capsys.readouterr().err)
+
+
+def test_resume_warns_when_the_scenario_file_was_edited(finished_run, tmp_path, capsys):
+    import shutil
+
+    root = tmp_path / "edited"
+    shutil.copytree(finished_run, root)
+    saved = json.loads((root / "run" / "config.json").read_text())
+    source = root / "open.toml"
+    source.write_text(OPEN.replace("x = 200.0", "x = 150.0"))
+    saved["scenario"]["source"] = str(source)
+    (root / "run" / "config.json").write_text(json.dumps(saved))
+    assert cli_main(["train", "--resume", str(root / "run"), "--no-progress"]) == 0
+    err = capsys.readouterr().err
+    assert "changed since the run started" in err
+
+
+def test_episodes_on_resume_extend_the_run(finished_run, tmp_path, capsys):
+    import shutil
+
+    run = tmp_path / "ext"
+    shutil.copytree(finished_run / "run", run)
+    assert cli_main(["train", "--resume", str(run), "--episodes", "28", "--no-progress"]) == 0
+    assert json.loads((run / "train_summary.json").read_text())["episodes"] == 28
+    assert len((run / "episodes.csv").read_text().splitlines()) == 29
+    capsys.readouterr()
+    # now finished without its buffer: it cannot be extended again, and says so
+    assert cli_main(["train", "--resume", str(run), "--episodes", "40"]) == 2
+    assert "without its replay buffer" in _last_line(capsys.readouterr().err)
+    assert cli_main(["train", "--resume", str(run), "--episodes", "10"]) == 2
+    capsys.readouterr()
+
+
+def test_torn_csv_row_is_dropped_and_a_headerless_csv_refused(finished_run, tmp_path, capsys):
+    import shutil
+
+    run = tmp_path / "torn"
+    shutil.copytree(finished_run / "run", run)
+    csv_path = run / "episodes.csv"
+    csv_path.write_text(csv_path.read_text() + "25,999,1.0,3,lan")  # torn by a kill
+    assert cli_main(["train", "--resume", str(run), "--no-progress"]) == 0
+    capsys.readouterr()
+    assert csv_path.read_text().splitlines()[-1].startswith("24,")
+    csv_path.write_text("\n".join(csv_path.read_text().splitlines()[1:]) + "\n")  # no header
+    assert cli_main(["train", "--resume", str(run)]) == 2
+    assert "episodes.csv" in _last_line(capsys.readouterr().err)
+
+
+def test_the_finished_run_folder_is_small(finished_run, tmp_path, open_toml):
+    run = finished_run / "run"
+    # kept buffer: the filled part only, compressed; far below the preallocated 4000 transitions
+    kept = (run / "checkpoint" / "state.npz").stat().st_size
+    assert kept < 4000 * (2 * env.OBS_SIZE + 3) * 4
+    manifest = ckpt.read_manifest(run / "checkpoint" / "state")
+    assert manifest["buffer"] == "kept"
+
+
+# --- a budget that can train ----------------------------------------------------------------
+
+
+def test_a_budget_below_the_warm_up_is_refused(tmp_path, open_toml, capsys):
+    args = ["train", "--scenario", str(open_toml), "--episodes", "3", "--out", str(tmp_path / "r")]
+    assert cli_main(args) == 2
+    assert "not one gradient update" in _last_line(capsys.readouterr().err)
+    assert not (tmp_path / "r" / "policy.json").exists()
+
+
+# --- bounds and one-line errors ---------------------------------------------------------------
+
+
+def _scenario(tmp_path, text: str, name="s.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        (("altitude = 120.0", "altitude = 1e12"), "start.altitude"),
+        (("[target]", "[vehicle]\ndt = 1e-9\n[target]"), "vehicle.dt"),
+        (("x_max = 400.0", "x_max = 1e308"), "area.x_max"),
+        (("x_max = 400.0", "x_max = 1" + "0" * 400), "area.x_max"),
+        (("altitude = 120.0", "altitude = 9000.0\n[vehicle]\ndt = 0.01"), "steps"),
+    ],
+)
+def test_extreme_scenarios_are_refused_in_one_line(tmp_path, change, words):
+    path = _scenario(tmp_path, OPEN.replace(*change))
+    with pytest.raises(ScenarioError, match=words.replace(".", r"\.")):
+        load_scenario(path)
+
+
+def test_too_many_zones_and_no_free_area_are_refused(tmp_path):
+    zones = "".join(f"[[no_fly_zones]]\nx = {10 + i % 300}.0\ny = 20.0\nradius = 1.0\n" for i in range(201))
+    with pytest.raises(ScenarioError, match="at most 200"):
+        load_scenario(_scenario(tmp_path, OPEN + zones))
+    full = (
+        OPEN.replace("x = 200.0\ny = 200.0", "x = 1.0\ny = 1.0")
+        + "[[no_fly_zones]]\nx = 220.0\ny = 220.0\nradius = 309.0\n"
+    )
+    with pytest.raises(ScenarioError, match="must be free"):
+        load_scenario(_scenario(tmp_path, full))
+
+
+@pytest.mark.parametrize("argv", [["evaluate", "--seed", "99999999999999999999"], ["simulate", "--seed", "-1"]])
+def test_seeds_outside_32_bits_are_refused(argv, capsys):
+    assert cli_main(argv) == 2
+    assert "0..4294967295" in _last_line(capsys.readouterr().err)
+
+
+def test_reproduce_validates_zero_episodes(tmp_path, capsys):
+    assert cli_main(["reproduce", "--quick", "--episodes", "0", "--out", str(tmp_path / "o")]) == 2
+    assert "--episodes must be >= 1" in _last_line(capsys.readouterr().err)
+    assert not (tmp_path / "o").exists()
+
+
+def test_evaluate_json_to_a_folder_fails_before_the_work(tmp_path, capsys):
+    (tmp_path / "d").mkdir()
+    t0 = time.perf_counter()
+    assert cli_main(["evaluate", "--tests", "5", "--json", str(tmp_path / "d")]) == 2
+    assert "is a folder" in _last_line(capsys.readouterr().err)
+    assert time.perf_counter() - t0 < 5 and not list(tmp_path.glob("d.tmp*"))
+
+
+@pytest.mark.parametrize(
+    "edit, words",
+    [
+        (lambda m: m.update(hidden=None), "'hidden'"),
+        (lambda m: m.update(scenario="env1"), "'scenario'"),
+        (lambda m: m.update(hidden=[64, "x"]), "'hidden'"),
+    ],
+)
+def test_malformed_policy_manifests_give_one_line(tmp_path, capsys, edit, words):
+    cfg = tiny("itd3")
+    actor = nets.init_actor(jax.random.PRNGKey(4), env.OBS_SIZE, cfg.hidden)
+    ckpt.save(tmp_path / "policy", actor, trainer.policy_manifest(cfg, load_scenario("env1"), 0))
+    m = json.loads((tmp_path / "policy.json").read_text())
+    edit(m)
+    (tmp_path / "policy.json").write_text(json.dumps(m))  # the checksum still matches the npz
+    assert cli_main(["evaluate", "--model", str(tmp_path / "policy"), "--tests", "5"]) == 2
+    assert words in _last_line(capsys.readouterr().err)
+
+
+def test_a_binary_config_file_is_named_in_its_error(tmp_path, capsys):
+    cfg = tmp_path / "bin.toml"
+    cfg.write_bytes(b"\x00\xff\xfe\x80binary")
+    assert cli_main(["train", "--config", str(cfg), "--out", str(tmp_path / "r")]) == 2
+    assert str(cfg) in _last_line(capsys.readouterr().err)
+
+
+def test_planners_are_matched_by_content_not_name(tmp_path, capsys):
+    moved = OPEN.replace('name = "open"', 'name = "env1"')  # another layout that calls itself env1
+    path = _scenario(tmp_path, moved, "env1.toml")
+    rc = cli_main(["plan", "--scenario", str(path), "--start", "100", "100", "--out", str(tmp_path / "o")])
+    assert rc == 2
+    assert "different scenario named 'env1'" in _last_line(capsys.readouterr().err)
+    with pytest.warns(UserWarning, match="different scenario named 'env1'"):
+        load_planner("itd3-env1", load_scenario(path))
+    # the [reward] table is a training choice: a different reward is the same world
+    same = load_scenario("env1")
+    reward = same.replace(reward={"kind": "paper"})
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        load_planner("itd3-env1", reward)
+
+
+# --- SIGTERM to reproduce / train --seeds ends its children ------------------------------------
+
+
+def test_sigterm_terminates_the_children(tmp_path):
+    script = (
+        "import sys, time\n"
+        "from parafoil_rl.app.processes import children_die_with_me, start_child\n"
+        "with children_die_with_me():\n"
+        "    p = start_child([sys.executable, '-c', 'import time; time.sleep(120)'])\n"
+        "    print(p.pid, flush=True)\n"
+        "    time.sleep(120)\n"
+    )
+    parent = subprocess.Popen(
+        [sys.executable, "-c", script],
+        env={**os.environ, "PYTHONPATH": str(REPO / "src")},
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    child = int(parent.stdout.readline())
+    parent.send_signal(signal.SIGTERM)
+    assert parent.wait(timeout=30) == 128 + signal.SIGTERM
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        try:
+            os.kill(child, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.05)
+    else:
+        os.kill(child, signal.SIGKILL)
+        pytest.fail("the child outlived its parent's SIGTERM")
