@@ -102,23 +102,32 @@ def finish(run: Path, scenario: Path, log: list[str]) -> None:
     raise RuntimeError(f"{run}: not finished after 5 tries: {log}")
 
 
-def kill_campaign(out: Path, n_random: int, seed: int) -> dict:
+def kill_campaign(out: Path, n_random: int, seed: int, n_training: int = 0, faults: bool = True) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     scenario = out / "open.toml"
     scenario.write_text(OPEN)
     ref = out / "reference"
     shutil.rmtree(ref, ignore_errors=True)
     t0 = time.perf_counter()
-    r = cli(["train", "--scenario", str(scenario), "--out", str(ref), *TRAIN])
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "parafoil_rl.app.cli", "train", "--scenario", str(scenario), "--out", str(ref), *TRAIN],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    while not (ref / "checkpoint" / "state.json").exists() and proc.poll() is None:
+        time.sleep(0.01)
+    t_first = time.perf_counter() - t0
+    if proc.wait() != 0:
+        raise RuntimeError(proc.stderr.read())
     ref_s = time.perf_counter() - t0
-    if r.returncode != 0:
-        raise RuntimeError(r.stderr)
     want = fingerprint(ref)
     rng = random.Random(seed)
     once = ("config.json", "train_summary.json")  # written once per process
-    cases = [("fault", p, 1 if p.endswith(once) else 1 + rng.randrange(12)) for p in POINTS] + [
-        ("random", None, rng.uniform(0.5, ref_s)) for _ in range(n_random)
-    ]
+    cases = [("fault", p, 1 if p.endswith(once) else 1 + rng.randrange(12)) for p in POINTS] if faults else []
+    # random instants: uniform over the whole process life, or (training) after its first checkpoint
+    cases += [("random", None, rng.uniform(0.5, ref_s)) for _ in range(n_random)]
+    cases += [("training", None, rng.uniform(0.0, ref_s - t_first)) for _ in range(n_training)]
     results = []
     for i, (kind, point, arg) in enumerate(cases):
         run = out / f"case{i:02d}"
@@ -131,6 +140,8 @@ def kill_campaign(out: Path, n_random: int, seed: int) -> dict:
             killed = p.returncode == -signal.SIGKILL
         else:
             proc = subprocess.Popen([*cmd, *TRAIN], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            while kind == "training" and not (run / "checkpoint" / "state.json").exists() and proc.poll() is None:
+                time.sleep(0.01)
             time.sleep(arg)
             killed = proc.poll() is None
             proc.send_signal(signal.SIGKILL)
@@ -148,6 +159,10 @@ def kill_campaign(out: Path, n_random: int, seed: int) -> dict:
         print(json.dumps(results[-1]), flush=True)
     summary = {
         "reference_wall_s": ref_s,
+        "reference_first_checkpoint_s": t_first,
+        "by_kind": {k: sum(r["kind"] == k for r in results) for k in ("fault", "random", "training")},
+        "resumed": sum(any(x.startswith("resume") for x in r["log"]) for r in results),
+        "restarted": sum(any(x.startswith("restart") for x in r["log"]) for r in results),
         "instants": len(results),
         "killed": sum(r["killed"] for r in results),
         "identical": sum(r["identical"] for r in results),
@@ -340,21 +355,163 @@ def inputs_campaign(out: Path, timeout: float = 30.0) -> dict:
     return summary
 
 
+def sizes(out: Path, steps: int) -> dict:
+    """Checkpoint sizes on env1 with the shipped ITD3 config (500,000-transition buffer), after
+    `steps` env steps: the old layout (whole buffer, uncompressed), the new mid-run checkpoint
+    (filled part, compressed), and the finished run's (buffer dropped)."""
+    import jax
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+    from parafoil_rl.learn import agents, trainer
+    from parafoil_rl.learn import checkpoint as ckpt
+    from parafoil_rl.learn.loop import make_train
+    from parafoil_rl.sim import env
+    from parafoil_rl.sim.scenario import load_scenario
+
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = agents.load_config("itd3", {"seed": 0})
+    scenario = load_scenario("env1")
+    init, run = make_train(cfg, env.make_params(scenario))
+    state = init(jax.random.PRNGKey(0))
+    while int(state.steps) < steps:
+        state, _ = run(state)
+    ckpt.save(out / "old" / "state", state, {"kind": "train_state"})
+    trainer.save_checkpoints(out / "mid", state, cfg, scenario, int(state.episodes), 0.0, keep_buffer=True)
+    trainer.save_checkpoints(out / "end", state, cfg, scenario, int(state.episodes), 0.0, keep_buffer=False)
+    return {
+        "steps": int(state.steps),
+        "episodes": int(state.episodes),
+        "buffer_filled": int(state.buffer.size),
+        "buffer_capacity": cfg.buffer_size,
+        "old_state_npz_bytes": (out / "old" / "state.npz").stat().st_size,
+        "mid_run_state_npz_bytes": (out / "mid" / "checkpoint" / "state.npz").stat().st_size,
+        "finished_state_npz_bytes": (out / "end" / "checkpoint" / "state.npz").stat().st_size,
+        "policy_npz_bytes": (out / "end" / "policy.npz").stat().st_size,
+    }
+
+
+def nan_campaign(tests: int, seed: int) -> dict:
+    """NaN / inf injected into weights, actions and states: flights reported as landed must be 0."""
+    import jax
+    import jax.numpy as jnp
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+    from parafoil_rl.evaluation import metrics, rollout
+    from parafoil_rl.planners import ocp
+    from parafoil_rl.planners.trained import load_planner
+    from parafoil_rl.sim import env
+    from parafoil_rl.sim.gym_env import ParafoilEnv
+    from parafoil_rl.sim.scenario import load_scenario
+
+    scenario = load_scenario("env1")
+    params = env.make_params(scenario)
+    planner = load_planner("itd3-env1", scenario)
+    starts = np.asarray(rollout.random_starts(jax.random.PRNGKey(seed), tests, params))
+    rows = []
+
+    def record(label, outcome, poisoned):
+        outcome, poisoned = np.asarray(outcome), np.asarray(poisoned, bool)
+        m = metrics.summarize(outcome, np.full(outcome.shape, np.nan))
+        rows.append(
+            {
+                "case": label,
+                "flights": int(outcome.size),
+                "poisoned": int(poisoned.sum()),
+                "poisoned_landed": int(np.sum(poisoned & (outcome == env.LANDED))),
+                "poisoned_invalid": int(np.sum(poisoned & (outcome == env.INVALID))),
+                "crash_rate": m["crash_rate"],
+            }
+        )
+        print(json.dumps(rows[-1]), flush=True)
+
+    clean = rollout.fly(planner.apply, planner.params, params, starts)
+    record("clean weights (reference)", clean.outcome, np.zeros(tests, bool))
+    leaves, treedef = jax.tree_util.tree_flatten(planner.params)
+    for label, value, where in (
+        ("NaN in every weight", np.nan, "all"),
+        ("one NaN weight (first layer)", np.nan, "one"),
+        ("one +inf weight (first layer)", np.inf, "one"),
+        ("one NaN bias (last layer)", np.nan, "last"),
+    ):
+        new = [np.array(x) for x in leaves]
+        if where == "all":
+            new = [np.full_like(x, value) for x in new]
+        elif where == "one":
+            new[0].flat[3] = value
+        else:
+            new[-1].flat[0] = value
+        poisoned = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(x) for x in new])
+        r = rollout.fly(planner.apply, poisoned, params, starts)
+        record(f"weights: {label}", r.outcome, np.ones(tests, bool))
+
+    def nan_late(p, obs):  # a NaN action once the glide distance falls below 150 m
+        a = planner.apply(p, obs)
+        return jnp.where(obs[9] * env.OBS_SCALE < 150.0, jnp.nan, a)
+
+    r = rollout.fly(nan_late, planner.params, params, starts)
+    got_nan = np.any(np.isnan(np.asarray(r.actions)) & np.asarray(r.alive), axis=0)
+    record("actions: NaN late in the flight", r.outcome, got_nan)
+    for label, col in (("x", 0), ("heading", 2)):
+        bad = starts.copy()
+        bad[::2, col] = np.nan  # every other start
+        r = rollout.fly(planner.apply, planner.params, params, bad)
+        record(f"states: NaN start {label} (every other flight)", r.outcome, np.isnan(bad[:, col]))
+    states = rollout.starts_to_states(starts, params)
+    states = states._replace(z=jnp.where(jnp.arange(tests) % 2 == 0, jnp.nan, states.z))
+    r = rollout.rollout(planner.apply, planner.params, params, states, env.max_steps(params))
+    record("states: NaN altitude (every other flight)", r.outcome, np.arange(tests) % 2 == 0)
+    # the OCP's simulator check: a plan with a NaN control
+    outcomes = []
+    for s0 in starts[:20]:
+        acts = np.zeros(env.max_steps(params), np.float32)
+        acts[10] = np.nan
+        outcomes.append(env.OUTCOMES.index(ocp.fly_actions(params, tuple(s0), acts)["outcome"]))
+    record("OCP check: NaN control at step 10", np.array(outcomes), np.ones(len(outcomes), bool))
+    # the Gymnasium face refuses a NaN action outright
+    genv = ParafoilEnv(scenario="env1")
+    genv.reset(seed=0)
+    try:
+        genv.step(np.array([np.nan], np.float32))
+        refused = False
+    except ValueError:
+        refused = True
+    summary = {
+        "tests": tests,
+        "seed": seed,
+        "poisoned_flights": sum(r["poisoned"] for r in rows),
+        "poisoned_landed": sum(r["poisoned_landed"] for r in rows),
+        "gymnasium_nan_action_refused": refused,
+    }
+    return {"summary": summary, "cases": rows}
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="what", required=True)
     k = sub.add_parser("kill")
     k.add_argument("--random", type=int, default=24)
     k.add_argument("--seed", type=int, default=0)
+    k.add_argument("--training", type=int, default=0, help="random kills after the first checkpoint")
+    k.add_argument("--no-faults", action="store_true")
     k.add_argument("--out", default="/tmp/parafoil-kill")
     i = sub.add_parser("inputs")
     i.add_argument("--out", default="/tmp/parafoil-inputs")
     i.add_argument("--timeout", type=float, default=30.0)
+    z = sub.add_parser("sizes")
+    z.add_argument("--out", default="/tmp/parafoil-sizes")
+    z.add_argument("--steps", type=int, default=20_000)
+    n = sub.add_parser("nan")
+    n.add_argument("--tests", type=int, default=1000)
+    n.add_argument("--seed", type=int, default=123)
     args = p.parse_args()
+    if args.what == "nan":
+        print(json.dumps(nan_campaign(args.tests, args.seed)["summary"]))
+    if args.what == "sizes":
+        print(json.dumps(sizes(Path(args.out), args.steps)))
     if args.what == "inputs":
         print(json.dumps(inputs_campaign(Path(args.out), args.timeout)))
     if args.what == "kill":
-        print(json.dumps(kill_campaign(Path(args.out), args.random, args.seed)))
+        print(json.dumps(kill_campaign(Path(args.out), args.random, args.seed, args.training, not args.no_faults)))
     return 0
 
 

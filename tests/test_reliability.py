@@ -135,45 +135,52 @@ def _same_run(a: Path, b: Path) -> None:
     assert strip(a / "episodes.csv") == strip(b / "episodes.csv")
 
 
-def test_sigkill_between_renames_and_at_a_random_instant_then_resume_is_bit_identical(tmp_path, open_toml):
-    cache = tmp_path / "jaxcache"
-    ref = tmp_path / "ref"
-    r = _cli(["train", "--scenario", str(open_toml), "--out", str(ref), *TRAIN_ARGS], cache=cache)
-    assert r.returncode == 0, r.stderr
-    # 1) killed by the fault hook between the two renames of the 3rd state checkpoint
+def test_a_kill_between_the_renames_of_a_checkpoint_resumes_bit_identically(finished_run, tmp_path, monkeypatch):
+    """The fault hook stops the run between the two renames of its 3rd state checkpoint (a kill
+    there); the resumed run ends exactly where the unbroken one did."""
+    seen = []
+
+    class Killed(BaseException):
+        pass
+
+    def fault(point):
+        seen.append(point)
+        if point == "after-rename:state.npz" and seen.count(point) == 3:
+            raise Killed(point)
+
+    monkeypatch.setattr(ckpt, "_fault", fault)
     run = tmp_path / "fault"
-    r = _cli(
-        ["train", "--scenario", str(open_toml), "--out", str(run), *TRAIN_ARGS],
-        {"PARAFOIL_FAULT_AT": "after-rename:state.npz@3"},
-        cache=cache,
-    )
-    assert r.returncode == -signal.SIGKILL
-    assert not (run / "train_summary.json").exists()
-    r = _cli(["train", "--resume", str(run), "--no-progress"], cache=cache)
-    assert r.returncode == 0, r.stderr
-    _same_run(ref, run)
-    # 2) SIGKILL at a random instant while it trains (or compiles); resumed or restarted
+    scenario = load_scenario(finished_run / "open.toml")
+    with pytest.raises(Killed):
+        trainer.train(tiny(), scenario, run, progress=False, chunk_steps=64, checkpoint_every=4, keep_buffer=True)
+    assert ckpt.read_manifest(run / "checkpoint" / "state")["episode"] > ckpt.read_manifest(run / "policy")["episode"]
+    monkeypatch.setattr(ckpt, "_fault", lambda point: None)
+    trainer.train(tiny(), scenario, run, resume=True, progress=False, chunk_steps=64, keep_buffer=True)
+    _same_run(finished_run / "run", run)
+
+
+def test_sigkill_at_a_random_instant_then_resume_is_bit_identical(finished_run, tmp_path):
+    cache = tmp_path / "jaxcache"
     run = tmp_path / "random"
     environ = {**os.environ, "PYTHONPATH": str(REPO / "src"), "JAX_COMPILATION_CACHE_DIR": str(cache)}
+    environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
+    args = ["--scenario", str(finished_run / "open.toml"), "--out", str(run), "--keep-buffer", *TRAIN_ARGS]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "parafoil_rl.app.cli", "train", "--scenario", str(open_toml), "--out", str(run)]
-        + TRAIN_ARGS,
+        [sys.executable, "-m", "parafoil_rl.app.cli", "train", *args],
         env=environ,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + 300
     while not (run / "checkpoint" / "state.json").exists() and time.monotonic() < deadline and proc.poll() is None:
-        time.sleep(0.05)
-    time.sleep(float(np.random.default_rng().uniform(0.0, 0.5)))
+        time.sleep(0.02)
+    time.sleep(float(np.random.default_rng().uniform(0.0, 0.3)))  # a random instant after the first checkpoint
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    resume = ["--resume", str(run), "--no-progress"]
-    r = _cli(
-        ["train", *resume] if trainer.has_checkpoint(run) else ["train", "--out", str(run), *TRAIN_ARGS], cache=cache
-    )
+    again = ["--resume", str(run), "--no-progress"] if trainer.has_checkpoint(run) else args
+    r = _cli(["train", *again], cache=cache)
     assert r.returncode == 0, r.stderr
-    _same_run(ref, run)
+    _same_run(finished_run / "run", run)
 
 
 # --- one writer per run folder -------------------------------------------------------------
@@ -303,6 +310,9 @@ def test_episodes_on_resume_extend_the_run(finished_run, tmp_path, capsys):
 
     run = tmp_path / "ext"
     shutil.copytree(finished_run / "run", run)
+    saved = json.loads((run / "config.json").read_text())
+    assert saved["keep_buffer"] is True
+    (run / "config.json").write_text(json.dumps({**saved, "keep_buffer": False}))  # as if started without
     assert cli_main(["train", "--resume", str(run), "--episodes", "28", "--no-progress"]) == 0
     assert json.loads((run / "train_summary.json").read_text())["episodes"] == 28
     assert len((run / "episodes.csv").read_text().splitlines()) == 29
@@ -480,3 +490,12 @@ def test_sigterm_terminates_the_children(tmp_path):
     else:
         os.kill(child, signal.SIGKILL)
         pytest.fail("the child outlived its parent's SIGTERM")
+
+
+def test_the_ocp_refuses_more_zones_than_it_can_solve_in_seconds():
+    from parafoil_rl.planners import ocp
+
+    zones = tuple({"x": 20.0 + 30 * i, "y": 30.0, "radius": 2.0} for i in range(ocp.MAX_OCP_ZONES + 1))
+    many = load_scenario("env1").replace(zones=zones)
+    with pytest.raises(ValueError, match=f"at most {ocp.MAX_OCP_ZONES} no-fly zones"):
+        ocp.problem_for(many)

@@ -393,7 +393,12 @@ def _train_locked(
         warning = check_budget(config, params, int(state.steps)) if config.episodes > int(state.episodes) else None
     if warning:
         warnings.warn(warning, stacklevel=3)
-    _write_config(out, config, scenario, command, chunk_steps, resume)
+    if resume:  # a run started with keep_buffer keeps it through its resumes
+        try:
+            keep_buffer = keep_buffer or bool(json.loads((out / "config.json").read_text()).get("keep_buffer"))
+        except (OSError, ValueError, AttributeError):
+            pass
+    _write_config(out, config, scenario, command, chunk_steps, resume, keep_buffer)
     episodes_done = int(state.episodes)
     last_ckpt = episodes_done if resume else None
 
@@ -549,7 +554,9 @@ def _append_eval(path: Path, row: dict) -> None:
         w.writerow(row)
 
 
-def _write_config(out: Path, config, scenario: Scenario, command: str, chunk_steps: int, resume: bool) -> None:
+def _write_config(
+    out: Path, config, scenario: Scenario, command: str, chunk_steps: int, resume: bool, keep_buffer: bool
+) -> None:
     """config.json: the run's settings, its scenario by content and its fingerprint (atomically)."""
     path = out / "config.json"
     previous = {}
@@ -565,6 +572,7 @@ def _write_config(out: Path, config, scenario: Scenario, command: str, chunk_ste
         "commit": git_commit(),
         "command": previous.get("command", command),
         "chunk_steps": chunk_steps,
+        "keep_buffer": keep_buffer,
         "fingerprint": run_fingerprint(config, scenario),
     }
     if resume:

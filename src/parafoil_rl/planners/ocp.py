@@ -127,6 +127,9 @@ class Problem:
         return bulge + dip + extra, bulge + extra
 
 
+MAX_OCP_ZONES = 10  # docs/reliability.md: 20 zones took minutes without converging
+
+
 def problem_for(scenario: Scenario | env.EnvParams | str | Path) -> tuple[Problem, env.EnvParams]:
     params = (
         scenario
@@ -135,6 +138,11 @@ def problem_for(scenario: Scenario | env.EnvParams | str | Path) -> tuple[Proble
     )
     v = params.vehicle
     zones = tuple((float(z[0]), float(z[1]), float(z[2])) for z in np.asarray(params.zones) if z[2] > 0)
+    if len(zones) > MAX_OCP_ZONES:
+        raise ValueError(
+            f"the OCP planner handles at most {MAX_OCP_ZONES} no-fly zones (its constraints grow with steps x zones), "
+            f"this scenario has {len(zones)}; use the learned planner"
+        )
     prob = Problem(
         airspeed=float(v.airspeed),
         sink_rate=float(v.sink_rate),
