@@ -159,6 +159,21 @@ def test_a_kill_between_the_renames_of_a_checkpoint_resumes_bit_identically(fini
     _same_run(finished_run / "run", run)
 
 
+def test_a_kill_between_the_last_state_and_policy_saves_still_gives_the_final_policy(
+    finished_run, tmp_path, monkeypatch
+):
+    """The state checkpoint is saved before the policy: a kill between them at the end of the run
+    leaves the policy one checkpoint behind, and the resume (with nothing left to train) catches up."""
+    import shutil
+
+    run = tmp_path / "lagging"
+    shutil.copytree(finished_run / "run", run)
+    stale = nets.init_actor(jax.random.PRNGKey(9), env.OBS_SIZE, tiny().hidden)
+    ckpt.save(run / "policy", stale, trainer.policy_manifest(tiny(), load_scenario(finished_run / "open.toml"), 20))
+    trainer.train(tiny(), load_scenario(finished_run / "open.toml"), run, resume=True, progress=False, chunk_steps=64)
+    _same_run(finished_run / "run", run)
+
+
 def test_sigkill_at_a_random_instant_then_resume_is_bit_identical(finished_run, tmp_path):
     cache = tmp_path / "jaxcache"
     run = tmp_path / "random"

@@ -386,6 +386,14 @@ def _train_locked(
                 f"--episodes {config.episodes} is fewer than the {manifest.get('episode')} episodes {out} has done"
             )
         stats = _EpisodeStats(manifest.get("log_carry"))
+        # a kill between the state and the policy save leaves the policy one checkpoint behind
+        try:
+            policy_episode = ckpt.read_manifest(out / "policy").get("episode")
+        except ckpt.CheckpointError:
+            policy_episode = None
+        if policy_episode != int(state.episodes):
+            policy = policy_manifest(config, scenario, int(state.episodes), {"commit": git_commit()})
+            ckpt.save(out / "policy", state.learner.actor, policy)
     else:
         warning = check_budget(config, params)  # before any compile: refuse early
         state, wall_offset = init(jax.random.PRNGKey(config.seed)), 0.0
