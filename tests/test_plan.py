@@ -58,7 +58,7 @@ def test_plan_writes_csv_json_png_consistent(policy_env1, tmp_path, capsys):
     for word in ("landing point", "landing error", "outcome", "plan time", "after a JIT warm-up"):
         assert word in stdout
     rows = list(csv.reader((out / "trajectory.csv").open()))
-    assert rows[0] == ["t", "x", "y", "z", "heading", "action"]
+    assert rows[0] == ["t", "x", "y", "z", "heading", "action", "overridden"]
     data = json.loads((out / "trajectory.json").read_text())
     for key in (
         "landing_point",
@@ -72,7 +72,7 @@ def test_plan_writes_csv_json_png_consistent(policy_env1, tmp_path, capsys):
         "trajectory",
     ):
         assert key in data
-    assert data["columns"] == ["t", "x", "y", "z", "heading", "action"]
+    assert data["columns"] == ["t", "x", "y", "z", "heading", "action", "overridden"]
     assert data["start"] == [150.0, 150.0] and data["heading_deg"] == 45.0
     assert data["outcome"] in env.OUTCOMES[1:]
     assert 0 < data["plan_time_s"] < 5
@@ -243,7 +243,7 @@ def test_plan_ocp_same_output(tmp_path, capsys):
     )
     assert rc == 0, err
     data = json.loads((out / "trajectory.json").read_text())
-    assert data["planner"] == "ocp" and data["columns"] == ["t", "x", "y", "z", "heading", "action"]
+    assert data["planner"] == "ocp" and data["columns"] == ["t", "x", "y", "z", "heading", "action", "overridden"]
     assert data["outcome"] == "landed" and data["landing_error_m"] < 1.0  # simulator-checked
     assert data["trajectory"][-1][1:3] == pytest.approx(data["landing_point"], abs=1e-4)
     assert data["trajectory"][0][4] == pytest.approx(45.0, abs=1e-3)  # degrees in the files for both planners

@@ -30,7 +30,9 @@ def test_reproduce_quick_runs(tmp_path, capsys):
             "td3-env1",
             "ddpg-env1",
             "--episodes",
-            "8",
+            "30",  # exploring-start episodes are short (200-800 steps for 30): enough for some updates
+            "--set",
+            "warmup_steps=256",
             "--tests",
             "30",
             "--runs",

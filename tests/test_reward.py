@@ -126,7 +126,7 @@ def test_K_and_M_configurable():
 
 
 @pytest.mark.parametrize("name", ["env1", "env2"])
-def test_paper_reward_bit_identical_to_before_the_precision_reward(name):
+def test_paper_reward_unchanged_since_before_the_precision_reward(name):
     """Rewards of 64 random flights recorded with the code before the precision reward existed."""
     ref = np.load(DATA / "paper_rewards.npz")
     params = paper_params(name)
@@ -137,7 +137,9 @@ def test_paper_reward_bit_identical_to_before_the_precision_reward(name):
     for a in ref[name + "_actions"]:
         _, states, r, _, _ = step(states, jnp.asarray(a))
         rewards.append(np.asarray(r))
-    np.testing.assert_array_equal(np.stack(rewards), ref[name])
+    # Identical to float32 rounding: since the step checks for non-finite actions and states,
+    # XLA fuses it differently and 6% of these rewards differ in the last bits (max 6.2e-6).
+    np.testing.assert_allclose(np.stack(rewards), ref[name], rtol=0, atol=2e-5)
 
 
 # ---------------------------------------------------------------------------------------------

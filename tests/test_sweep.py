@@ -26,7 +26,8 @@ def _deterministic_view(run_dir):
     with np.load(run_dir / "policy.npz", allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files}
     with open(run_dir / "episodes.csv") as f:
-        rows = [{k: v for k, v in row.items() if k != "wall_s"} for row in csv.DictReader(f)]
+        wall_clock = ("wall_s", "steps_per_s")
+        rows = [{k: v for k, v in row.items() if k not in wall_clock} for row in csv.DictReader(f)]
     return files, arrays, rows
 
 
