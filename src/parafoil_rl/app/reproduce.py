@@ -55,6 +55,8 @@ class Group:
 PAPER_RECIPE = {"start_altitude_min": 1.0, "start_reachable": False, "episodes": 3000}
 # TD3 with ITD3's linear decay to 10%: the start std, chosen by a small sweep (docs/results.md)
 TD3_DECAY_START_STD = 0.4
+# Robust planners (docs/robustness.md): domain randomization from calm to twice `moderate`
+ROBUST = {"disturbance": "moderate", "disturbance_level_min": 0.0, "disturbance_level_max": 2.0}
 
 
 def plan_groups(quick: bool) -> list[Group]:
@@ -101,6 +103,8 @@ def plan_groups(quick: bool) -> list[Group]:
                 reward="paper",
             )
         )
+    for sc in ("env1", "env2"):  # ITD3 under domain randomization (shipped as itd3-robust-SC)
+        groups.append(Group(f"itd3-robust-{sc}", "itd3", sc, n5, dict(ROBUST), label="ITD3, robust"))
     decay = {"exploration_std": TD3_DECAY_START_STD, "noise_final_scale": 0.1}
     groups += [
         Group("td3-decay-env1", "td3", "env1", n5, dict(decay), label="TD3 with ITD3's decay"),
@@ -126,7 +130,9 @@ def _check_same_config(run_dir: Path, wanted: agents.AgentConfig) -> None:
         saved = json.loads(path.read_text())["config"]
     except (json.JSONDecodeError, KeyError, TypeError):
         raise ValueError(f"{path}: not a run config; remove {run_dir} to retrain it") from None
-    diff = {k: (saved.get(k), v) for k, v in wanted.to_dict().items() if saved.get(k) != v}
+    # an option added after the run was trained counts as its default (the run did not use it)
+    defaults = agents.AgentConfig().to_dict()
+    diff = {k: (saved.get(k), v) for k, v in wanted.to_dict().items() if saved.get(k, defaults.get(k)) != v}
     if diff:
         shown = ", ".join(f"{k}: ran {a!r}, wanted {b!r}" for k, (a, b) in list(diff.items())[:4])
         raise ValueError(

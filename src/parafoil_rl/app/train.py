@@ -63,6 +63,20 @@ def configure_cli(p) -> None:
     p.add_argument(
         "--episodes", type=int, help="training episodes (default: the config's); with --resume, extends the run to N"
     )
+    p.add_argument(
+        "--disturbance",
+        metavar="NAME_OR_PATH",
+        help="train under a disturbance (calm, moderate, strong or a TOML file; docs/robustness.md): every "
+        "training flight draws its own unknown wind and vehicle error (sets the config's disturbance)",
+    )
+    p.add_argument(
+        "--disturbance-levels",
+        nargs=2,
+        type=float,
+        metavar=("LOW", "HIGH"),
+        help="domain randomization: scale each flight's disturbance by a level drawn in [LOW, HIGH] "
+        "(e.g. 0 2: calm to twice the file; default 1 1)",
+    )
     p.add_argument("--seed", type=int, default=None, help="training seed, 0..2^32-1 (default 0)")
     p.add_argument(
         "--seeds", type=int, nargs="+", help="train several seeds, in parallel processes; each goes to OUT/seed_N"
@@ -180,6 +194,10 @@ def run_cli(args) -> int:
     overrides = parse_overrides(args.overrides)
     if args.episodes is not None:
         overrides["episodes"] = args.episodes
+    if args.disturbance is not None:
+        overrides["disturbance"] = args.disturbance
+    if args.disturbance_levels is not None:
+        overrides["disturbance_level_min"], overrides["disturbance_level_max"] = args.disturbance_levels
     scenario = with_reward_kind(load_scenario(args.scenario or "env1"), args.reward)
     algo = args.algo or "itd3"
     base = agents.load_config(algo, overrides, path=args.config)

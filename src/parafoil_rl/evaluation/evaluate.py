@@ -8,6 +8,8 @@ hierarchical bootstrap (metrics.aggregate).
     parafoil-rl evaluate --model itd3-env1 --scenario env1 --tests 1000 --seed 123
     parafoil-rl evaluate --model runs/itd3-env1/seed_0 runs/itd3-env1/seed_1 --json out.json
     parafoil-rl evaluate --model td3-env1 --shield --compare-shield   # with the safety shield, and without
+    parafoil-rl evaluate --model itd3-env1 --disturbance moderate     # wind it does not know (docs/robustness.md)
+    parafoil-rl evaluate --model mpc --disturbance moderate --tests 200   # a baseline: guidance, ocp or mpc
 
 By default the planner flies unshielded (what the paper's tables measure); `--shield` flies
 every decision through the safety shield (evaluation/shield.py). The result always has
@@ -16,6 +18,18 @@ every decision through the safety shield (evaluation/shield.py). The result alwa
 one compiled decision for one vehicle, shield included when on, over `TIMED_DECISIONS`
 decisions drawn from the evaluated flights). `--compare-shield` also evaluates the other
 setting on the same starts, under `with_shield` or `without_shield`.
+
+With `--disturbance` every flight draws its own wind and vehicle error from a key derived from
+`--seed`, so every planner evaluated with the same seed meets the same starts AND the same
+disturbances. The planners see only the estimator's wind (sim/estimator.py). The result adds
+`disturbance` (the resolved parameters; {} for calm) and `cep50_m` / `cep90_m`. The crash
+labels (avoidable / unavoidable) are those of the nominal model.
+
+Besides trained planners, `--model` takes three baselines, each evaluated alone:
+`guidance` (planners/guidance.py), `ocp` (one optimal-control plan, flown open loop) and `mpc`
+(the OCP replanned every `--replan-every` s from the estimated state and wind,
+planners/mpc.py). For `ocp` and `mpc`, `decision_time_us` is the solver CPU time per decision
+(amortized over the flight, symbolic solver builds excluded) and `build_time_s` the builds.
 """
 
 from __future__ import annotations
@@ -34,10 +48,12 @@ from parafoil_rl.evaluation import metrics, rollout, shield
 from parafoil_rl.evaluation.feasibility import unavoidable
 from parafoil_rl.learn import checkpoint as ckpt
 from parafoil_rl.planners.trained import TrainedPlanner, default_planner_name, load_planner
+from parafoil_rl.sim import disturbance as disturbance_model
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import Scenario, load_scenario
 
 TIMED_DECISIONS = 200  # decisions timed per evaluation (batch of one each)
+BASELINES = ("guidance", "ocp", "mpc")  # planners that are not trained models (evaluated alone)
 
 MAX_TESTS = 1_000_000
 _random_starts = jax.jit(rollout.random_starts, static_argnums=1)  # one compile, not one per op
@@ -48,6 +64,14 @@ def test_starts(params: env.EnvParams, tests: int, seed: int) -> np.ndarray:
     return np.asarray(_random_starts(jax.random.PRNGKey(seed), tests, params))
 
 
+def test_disturbance_keys(params: env.EnvParams, tests: int, seed: int):
+    """The (tests, 2) disturbance keys of an evaluation (None without a disturbance): the same
+    for every planner given the seed, and independent of the starts' draw."""
+    if params.disturbance is None:
+        return None
+    return env.disturbance_keys(jax.random.PRNGKey(seed), tests)
+
+
 def run_tests(
     planner: TrainedPlanner,
     params: env.EnvParams,
@@ -55,11 +79,15 @@ def run_tests(
     labels: np.ndarray,
     use_shield: bool = False,
     timed: int = 0,
+    seed: int = 123,
 ) -> dict[str, np.ndarray]:
     """Fly `planner` from every start; per-test arrays for metrics.summarize / aggregate, and
     `overrides` / `decisions` (counts) and, with `timed` > 0, `decision_us` (CPU µs of that many
     single decisions drawn from these flights)."""
-    result = rollout.to_numpy(rollout.fly(planner.apply, planner.params, params, starts, shield=use_shield))
+    keys = test_disturbance_keys(params, len(starts), seed)
+    result = rollout.to_numpy(
+        rollout.fly(planner.apply, planner.params, params, starts, shield=use_shield, disturbance_keys=keys)
+    )
     out = {
         "outcome": result.outcome,
         "landing_error": result.landing_error,
@@ -90,28 +118,121 @@ def evaluate(
     seed: int = 123,
     use_shield: bool = False,
     compare_shield: bool = False,
+    disturbance=None,
+    replan_every: int | None = None,
 ) -> dict[str, Any]:
     """Evaluate one or more models on the same starts; returns the JSON-ready result.
 
     `use_shield` flies them through the safety shield; `compare_shield` adds the other setting
-    (same starts, same labels) under `with_shield` / `without_shield`."""
+    (same starts, same labels) under `with_shield` / `without_shield`. `disturbance` (a
+    `Disturbance`, a shipped name or a path) flies every model under it (module docstring).
+    A model named in BASELINES is a baseline planner, evaluated alone; `replan_every` sets the
+    MPC's replanning period (s)."""
     if tests < 1:
         raise ValueError(f"--tests must be >= 1, got {tests}")
-    planners = [load_planner(m, scenario) for m in expand_models(models)]
+    dist = disturbance_model.load_disturbance(disturbance)
     params = env.make_params(scenario)
     starts = test_starts(params, tests, seed)
     labels = unavoidable(starts, params)
-    result = _evaluate_on(planners, scenario, params, starts, labels, tests, seed, use_shield)
-    if compare_shield:
-        other = _evaluate_on(planners, scenario, params, starts, labels, tests, seed, not use_shield)
-        result["with_shield" if not use_shield else "without_shield"] = other
+    baselines = [m for m in models if m in BASELINES]
+    if baselines:
+        if len(models) > 1:
+            raise ValueError(
+                f"--model {baselines[0]}: a baseline planner is evaluated alone, not with {len(models) - 1} more"
+            )
+        if use_shield or compare_shield:
+            raise ValueError(f"--model {baselines[0]}: the shield applies to learned planners only")
+        result = _evaluate_baseline(baselines[0], scenario, params, dist, starts, labels, tests, seed, replan_every)
+    else:
+        planners = [load_planner(m, scenario) for m in expand_models(models)]
+        result = _evaluate_on(planners, scenario, dist, starts, labels, tests, seed, use_shield)
+        if compare_shield:
+            other = _evaluate_on(planners, scenario, dist, starts, labels, tests, seed, not use_shield)
+            result["with_shield" if not use_shield else "without_shield"] = other
     return result
 
 
-def _evaluate_on(planners, scenario, params, starts, labels, tests, seed, use_shield) -> dict[str, Any]:
+def _evaluate_baseline(name, scenario, params, dist, starts, labels, tests, seed, replan_every) -> dict[str, Any]:
+    """A baseline planner flown from every start, under the same disturbance draws as any model."""
+    from parafoil_rl.planners import mpc
+    from parafoil_rl.planners.guidance import guidance_policy
+
+    flown = env.with_disturbance(params, dist)
+    keys = test_disturbance_keys(flown, tests, seed)
+    extra: dict[str, Any] = {}
+    if name == "guidance":
+        r = rollout.to_numpy(rollout.fly(guidance_policy, None, flown, starts, disturbance_keys=keys))
+        outcome, error = r.outcome, r.landing_error
+        times = shield.decision_times_us(
+            guidance_policy, None, flown, shield.sample_decisions(r, TIMED_DECISIONS), False
+        )
+        decision_us, p99 = float(np.median(times)), float(np.percentile(times, 99))
+        extra = {"decision_time_note": f"median of {times.size} single decisions, batch of one"}
+    else:
+        every = None if name == "ocp" else (replan_every or mpc.REPLAN_EVERY)
+        flights = []
+        for i in _progress(range(tests), f"{name} flights"):
+            flights.append(mpc.fly(flown, starts[i], None if keys is None else keys[i], every))
+        outcome = np.array([f.outcome for f in flights])
+        error = np.array([f.landing_error for f in flights])
+        decisions = sum(f.decisions for f in flights)
+        per_flight_us = np.array([1e6 * f.cpu_s / max(f.decisions, 1) for f in flights])
+        decision_us = 1e6 * sum(f.cpu_s for f in flights) / max(decisions, 1)
+        p99 = float(np.percentile(per_flight_us, 99))
+        extra = {
+            "replan_every_s": every,
+            "solves": int(sum(f.solves for f in flights)),
+            "failed_solves": int(sum(f.failed_solves for f in flights)),
+            "build_time_s": float(sum(f.build_s for f in flights)),
+            "decision_time_note": "solver CPU per decision, amortized over each flight; p99 over flights",
+        }
+    per = {"outcome": outcome, "landing_error": error, "unavoidable": labels}
+    summary = metrics.summarize(**per)
+    agg = metrics.aggregate([per])
+    result: dict[str, Any] = {
+        "scenario": scenario.name,
+        "tests": tests,
+        "seed": seed,
+        "models": [name],
+        "planner": name,
+        "per_model": [summary],
+        "shield": False,
+        "shield_override_rate": 0.0,
+        "decision_time_us": decision_us,
+        "decision_time_p99_us": p99,
+        "disturbance": _disturbance_record(dist, flown),
+        **extra,
+    }
+    _add_aggregate(result, agg)
+    return result
+
+
+def _progress(it, desc: str):
+    """A progress bar on a terminal, nothing in a pipe."""
+    import sys
+
+    from tqdm import tqdm
+
+    return tqdm(it, desc=desc, disable=not sys.stderr.isatty(), leave=False)
+
+
+def _disturbance_record(dist, params: env.EnvParams) -> dict[str, Any]:
+    return {"name": dist.name, "source": dist.source, **disturbance_model.resolved(params.disturbance)}
+
+
+def _add_aggregate(result: dict[str, Any], agg: dict) -> None:
+    # Flat keys are the point estimates: the single model's value, or the mean over models.
+    names = [k for k in metrics.ALL_METRICS if k != "tests"]
+    result.update({k: agg[k]["mean"] for k in names})
+    result["ci95"] = {k: [agg[k]["lo"], agg[k]["hi"]] for k in names}
+    result["aggregate"] = {k: {"mean": agg[k]["mean"], "lo": agg[k]["lo"], "hi": agg[k]["hi"]} for k in names}
+
+
+def _evaluate_on(planners, scenario, dist, starts, labels, tests, seed, use_shield) -> dict[str, Any]:
+    flown = [env.with_disturbance(p.params_for(scenario), dist) for p in planners]
     per_model = [
-        run_tests(p, p.params_for(scenario), starts, labels, use_shield, timed=TIMED_DECISIONS if i == 0 else 0)
-        for i, p in enumerate(planners)
+        run_tests(p, q, starts, labels, use_shield, timed=TIMED_DECISIONS if i == 0 else 0, seed=seed)
+        for i, (p, q) in enumerate(zip(planners, flown))
     ]
     keys = ("outcome", "landing_error", "unavoidable")
     summaries = [metrics.summarize(**{k: r[k] for k in keys}) for r in per_model]
@@ -129,14 +250,9 @@ def _evaluate_on(planners, scenario, params, starts, labels, tests, seed, use_sh
         "decision_time_us": float(np.median(times)),
         "decision_time_p99_us": float(np.percentile(times, 99)),
         "timed_decisions": int(times.size),
+        "disturbance": _disturbance_record(dist, flown[0]),
     }
-    agg = metrics.aggregate([{k: r[k] for k in keys} for r in per_model])
-    # Flat keys are the point estimates: the single model's value, or the mean over models.
-    result.update({k: agg[k]["mean"] for k in metrics.METRICS if k != "tests"})
-    result["ci95"] = {k: [agg[k]["lo"], agg[k]["hi"]] for k in metrics.METRICS if k != "tests"}
-    result["aggregate"] = {
-        k: {"mean": agg[k]["mean"], "lo": agg[k]["lo"], "hi": agg[k]["hi"]} for k in metrics.METRICS if k != "tests"
-    }
+    _add_aggregate(result, metrics.aggregate([{k: r[k] for k in keys} for r in per_model]))
     return result
 
 
@@ -171,6 +287,20 @@ def configure_cli(p) -> None:
     p.add_argument(
         "--compare-shield", action="store_true", help="also evaluate the other shield setting on the same starts"
     )
+    p.add_argument(
+        "--disturbance",
+        default=None,
+        metavar="NAME_OR_PATH",
+        help="fly under wind and vehicle errors the planner does not know: calm, moderate, strong, or a TOML file "
+        "(docs/robustness.md); every planner with the same --seed meets the same draws (default: none)",
+    )
+    p.add_argument(
+        "--replan-every",
+        type=int,
+        default=None,
+        metavar="S",
+        help="with --model mpc: replan every S seconds (default: planners/mpc.REPLAN_EVERY)",
+    )
     p.add_argument("--json", help="also write the result to this JSON file")
 
 
@@ -195,17 +325,29 @@ def run_cli(args) -> int:
         raise ValueError(f"--tests must lie in 1..{MAX_TESTS}, got {args.tests}")
     if args.json:
         check_output_file(args.json, "--json")
+    if args.replan_every is not None and not 1 <= args.replan_every <= 1000:
+        raise ValueError(f"--replan-every must lie in 1..1000 seconds, got {args.replan_every}")
     scenario = load_scenario(args.scenario)
+    dist = disturbance_model.load_disturbance(args.disturbance)  # a bad file fails before any flight
     models = args.model or [default_planner_name(scenario)]
-    result = evaluate(models, scenario, args.tests, args.seed, args.shield, args.compare_shield)
+    result = evaluate(
+        models, scenario, args.tests, args.seed, args.shield, args.compare_shield, dist, args.replan_every
+    )
     label = models[0] if len(models) == 1 else f"{len(result['models'])} models"
-    print(f"{scenario.name}: {label}, {args.tests} tests (seed {args.seed}), 95% bootstrap CIs")
+    where = "" if args.disturbance is None else f", disturbance {dist.name}"
+    print(f"{scenario.name}: {label}, {args.tests} tests (seed {args.seed}{where}), 95% bootstrap CIs")
     rows = [(label + (" + shield" if result["shield"] else ""), result["aggregate"])]
     for key in ("with_shield", "without_shield"):
         if key in result:
             rows.append((label + (" + shield" if key == "with_shield" else ""), result[key]["aggregate"]))
     print(metrics.format_table(rows))
-    for r in [result] + [result[k] for k in ("with_shield", "without_shield") if k in result]:
+    agg = result["aggregate"]
+    print(f"CEP50 {metrics._fmt(agg['cep50_m'], False)}, CEP90 {metrics._fmt(agg['cep90_m'], False)} (landed flights)")
+    if "planner" in result:  # a baseline
+        print(f"one decision {result['decision_time_us']:.0f} µs CPU ({result['decision_time_note']})")
+    for r in (
+        [] if "planner" in result else [result] + [result[k] for k in ("with_shield", "without_shield") if k in result]
+    ):
         print(
             f"shield {'on ' if r['shield'] else 'off'}: overrode {100 * r['shield_override_rate']:.2f}% of decisions; "
             f"one decision {r['decision_time_us']:.0f} µs CPU median, {r['decision_time_p99_us']:.0f} µs p99 "

@@ -10,6 +10,9 @@ A *test* is one episode from a random start with a deterministic policy. Per tes
     unavoidable_crash_rate   crashed from a start labelled unavoidable
     unavoidable_share        starts labelled unavoidable (crashed or not)
     mean/median/p95_landing_error_m   over the tests that landed
+    cep50_m, cep90_m         circular error probable: the radius around the target holding
+                             50% / 90% of the landings (over the tests that landed; CEP50 is
+                             the median landing error)
 
 Without labels the avoidable/unavoidable entries are NaN.
 """
@@ -37,6 +40,9 @@ METRICS = (
     "median_landing_error_m",
     "p95_landing_error_m",
 )
+# the precision-airdrop radii, beside the paper's metrics (not in shipped manifests before them)
+CEP_METRICS = ("cep50_m", "cep90_m")
+ALL_METRICS = METRICS + CEP_METRICS
 RATES = ("lr10", "lr20", "lr50", "crash_rate", "avoidable_crash_rate", "unavoidable_crash_rate", "unavoidable_share")
 
 
@@ -84,9 +90,14 @@ def summarize(outcome, landing_error, unavoidable=None) -> dict:
             mean_landing_error_m=float(np.mean(le)),
             median_landing_error_m=float(np.median(le)),
             p95_landing_error_m=float(np.percentile(le, 95)),
+            cep50_m=float(np.median(le)),
+            cep90_m=float(np.percentile(le, 90)),
         )
     else:
-        out.update(mean_landing_error_m=math.nan, median_landing_error_m=math.nan, p95_landing_error_m=math.nan)
+        nan = math.nan
+        out.update(
+            mean_landing_error_m=nan, median_landing_error_m=nan, p95_landing_error_m=nan, cep50_m=nan, cep90_m=nan
+        )
     return out
 
 
@@ -119,8 +130,9 @@ def _resampled_metrics(outcome, err, unav, idx) -> dict[str, np.ndarray]:
     # the landed tests' order statistics, row by row (NaN: not landed; a row without landings gives NaN)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # "All-NaN slice": no landing in that replicate
-        median, p95 = np.nanquantile(en, [0.5, 0.95], axis=1)
+        median, p90, p95 = np.nanquantile(en, [0.5, 0.9, 0.95], axis=1)
     res["median_landing_error_m"], res["p95_landing_error_m"] = median, p95
+    res["cep50_m"], res["cep90_m"] = median, p90
     return res
 
 
@@ -148,7 +160,7 @@ def aggregate(results: Sequence[dict], n_boot: int = 2000, seed: int = 0, ci: fl
     per_model = [summarize(o, e, u) for o, e, u in data]
     m = len(data)
     rng = np.random.default_rng(seed)
-    names = [k for k in METRICS if k != "tests"]
+    names = [k for k in ALL_METRICS if k != "tests"]
     draws = rng.integers(0, m, size=(n_boot, m))  # which model fills slot j of replicate b
     boot = {k: np.empty((n_boot, m)) for k in names}
     for model in range(m):

@@ -38,10 +38,15 @@ class Rollout(NamedTuple):
 PolicyFn = Callable[[object, jax.Array], jax.Array]  # (policy_params, observation) -> action ()
 
 
-def starts_to_states(starts, params: env.EnvParams) -> env.EnvState:
-    """(N, 3) array of (x, y, heading_rad) -> batched EnvState."""
+def starts_to_states(starts, params: env.EnvParams, disturbance_keys=None) -> env.EnvState:
+    """(N, 3) array of (x, y, heading_rad) -> batched EnvState. Under a disturbance,
+    `disturbance_keys` (N, 2) draws each flight's wind and vehicle (env.disturbance_keys)."""
     starts = jnp.asarray(starts, jnp.float32)
-    return jax.vmap(lambda s: env.state_at(s[0], s[1], s[2], params))(starts)
+    if params.disturbance is None:
+        return jax.vmap(lambda s: env.state_at(s[0], s[1], s[2], params))(starts)
+    if disturbance_keys is None:
+        raise ValueError("these params fly a disturbance: pass disturbance_keys (env.disturbance_keys(key, n))")
+    return jax.vmap(lambda s, k: env.state_at(s[0], s[1], s[2], params, k))(starts, disturbance_keys)
 
 
 def random_starts(key, n: int, params: env.EnvParams):
@@ -93,11 +98,21 @@ def rollout(
     )
 
 
-def fly(policy: PolicyFn, policy_params, params: env.EnvParams, starts, shield: bool = False) -> Rollout:
+def fly(
+    policy: PolicyFn, policy_params, params: env.EnvParams, starts, shield: bool = False, disturbance_keys=None
+) -> Rollout:
     """Full flights of `policy` from (N, 3) starts (x, y, heading_rad); `shield=True` flies
-    every action through the safety shield (evaluation/shield.py)."""
+    every action through the safety shield (evaluation/shield.py). Under a disturbance,
+    `disturbance_keys` (N, 2) give each flight its draw: the same keys, the same wind for
+    every planner."""
+    if shield and params.disturbance is not None:
+        raise ValueError(
+            "the shield predicts with the simulator's own state, which under a disturbance holds the hidden "
+            "truth; shielded flights under a disturbance are not supported yet"
+        )
     cfg = config_for(params) if shield else None
-    return rollout(policy, policy_params, params, starts_to_states(starts, params), env.max_steps(params), cfg)
+    states = starts_to_states(starts, params, disturbance_keys)
+    return rollout(policy, policy_params, params, states, env.max_steps(params), cfg)
 
 
 def to_numpy(r: Rollout) -> Rollout:

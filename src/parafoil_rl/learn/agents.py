@@ -61,6 +61,11 @@ class AgentConfig:
     # Shielded exploration (docs/shield.md): every action flown in training, warm-up included,
     # goes through the safety shield; the buffer stores the action flown.
     shield: bool = False
+    # Domain randomization (docs/robustness.md): training flights fly this disturbance (a shipped
+    # name or a path; "" = none), each scaled by a level drawn in [level_min, level_max].
+    disturbance: str = ""
+    disturbance_level_min: float = 1.0
+    disturbance_level_max: float = 1.0
     seed: int = 0
 
     def validate(self) -> AgentConfig:
@@ -96,6 +101,18 @@ class AgentConfig:
                     problems.append(f"{f.name} must be <= {2**31 - 1}, got {value}")
         if any(int(h) > 4096 for h in self.hidden) or len(self.hidden) > 16:
             problems.append(f"hidden must be at most 16 layers of at most 4096 units, got {list(self.hidden)}")
+        if not 0.0 <= self.disturbance_level_min <= self.disturbance_level_max <= 10.0:
+            problems.append(
+                "disturbance levels must satisfy 0 <= disturbance_level_min <= disturbance_level_max <= 10, "
+                f"got {self.disturbance_level_min:g} and {self.disturbance_level_max:g}"
+            )
+        if self.disturbance:
+            from parafoil_rl.sim.disturbance import DisturbanceError, load_disturbance
+
+            try:
+                load_disturbance(self.disturbance)
+            except DisturbanceError as exc:
+                problems.append(f"disturbance: {exc}")
         if self.warmup_steps < self.batch_size:
             problems.append(f"warmup_steps ({self.warmup_steps}) must be >= batch_size ({self.batch_size})")
         if problems:

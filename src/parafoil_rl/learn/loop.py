@@ -69,12 +69,19 @@ def make_train(config: agents.AgentConfig, params, chunk_steps: int = CHUNK_STEP
     contract.check_env(env)
     if isinstance(params, parafoil_env.EnvParams):  # training starts only; evaluation flies full height
         params = parafoil_env.with_exploring_starts(params, config.start_altitude_min, config.start_reachable)
+        if config.disturbance:  # domain randomization: every training flight draws its own disturbance
+            levels = (config.disturbance_level_min, config.disturbance_level_max)
+            params = parafoil_env.with_disturbance(params, config.disturbance, levels)
     obs_size = contract.obs_size(env, params)
     preview = config.exploration == "reward_preview"
     shield_cfg = None
     if config.shield:
         if not isinstance(params, parafoil_env.EnvParams):
             raise ValueError("shield = true needs the parafoil environment")
+        if config.disturbance:
+            raise ValueError(
+                "shield = true with a disturbance is not supported (the shield would read the hidden truth)"
+            )
         from parafoil_rl.evaluation import shield as safety  # the shield flies env.step, like rollout
 
         shield_cfg = safety.config_for(params)

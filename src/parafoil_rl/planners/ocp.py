@@ -57,6 +57,7 @@ the symbolic build (reported as build_time_s), later plans only the IPOPT solve.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Sequence
@@ -190,11 +191,12 @@ def _sinc(t):
     return acc
 
 
-def _arc(x, y, phi, rate, h, prob: Problem, cos, sin):
+def _arc(x, y, phi, rate, h, prob: Problem, cos, sin, wind=None):
+    wx, wy = prob.wind if wind is None else wind  # the NLP passes its wind parameter
     theta = (rate + prob.yaw_rate_bias) * h
     chord = prob.airspeed * h * _sinc(0.5 * theta)
     mid = phi + 0.5 * theta
-    return (x + chord * cos(mid) + prob.wind[0] * h, y + chord * sin(mid) + prob.wind[1] * h, phi + theta)
+    return (x + chord * cos(mid) + wx * h, y + chord * sin(mid) + wy * h, phi + theta)
 
 
 def _lag_alpha(prob: Problem, h, exp):
@@ -286,6 +288,28 @@ def _guess_score(prob: Problem, nodes: np.ndarray) -> float:
 # The NLP, built once per (problem, T, options)
 
 _SOLVERS: dict[Any, dict[str, Any]] = {}
+N_FIXED_P = 7  # NLP parameters before the step durations: x0, y0, phi0, prev_action, rate0, wind_x, wind_y
+
+
+def _solver_key(prob: Problem) -> Problem:
+    """The part of a problem that shapes the NLP: the wind, the sink rate and the altitude are
+    parameters (the wind in p, the others through the step durations), so a replan with a new
+    wind estimate reuses the solver (model-predictive control, planners/mpc.py)."""
+    return dataclasses.replace(prob, wind=(0.0, 0.0), sink_rate=1.0, altitude=1.0)
+
+
+def _bounds(prob: Problem, n: int, n_sub: int, extra_margin: float, nx: int) -> tuple[np.ndarray, np.ndarray]:
+    """(lbg, ubg) of the NLP's constraints, in `_build`'s order; the margins depend on the wind."""
+    zone_margin, area_margin = prob.margins(n_sub, extra_margin)
+    ax0, ax1, ay0, ay1 = prob.area
+    lb, ub = [0.0] * nx, [0.0] * nx
+    for _ in range(n_sub):  # n_sub - 1 interior points and the node
+        for _zx, _zy, zr in prob.zones:
+            lb.append((zr + zone_margin) ** 2)
+            ub.append(math.inf)
+        lb += [ax0 + area_margin, ay0 + area_margin]
+        ub += [ax1 - area_margin, ay1 - area_margin]
+    return np.tile(np.array(lb, float), n), np.tile(np.array(ub, float), n)
 
 
 def _build(
@@ -309,12 +333,11 @@ def _build(
     nx = 4 if lag else 3
     A = ca.SX.sym("a", n)
     X = ca.SX.sym("X", nx, n)  # nodes 1..n
-    P = ca.SX.sym("p", 5 + n)  # x0, y0, phi0, prev_action, rate0, h_0..h_{n-1}
-    h = P[5:]
-    zone_margin, area_margin = prob.margins(n_sub, extra_margin)
-    ax0, ax1, ay0, ay1 = prob.area
+    P = ca.SX.sym("p", N_FIXED_P + n)  # x0, y0, phi0, prev_action, rate0, wind_x, wind_y, h_0..h_{n-1}
+    h = P[N_FIXED_P:]
+    wind = (P[5], P[6])
 
-    g, lbg, ubg = [], [], []
+    g = []
     cost_u = 0
     prev = ca.vertcat(P[0], P[1], P[2])
     rate_prev = P[4]
@@ -323,25 +346,18 @@ def _build(
         cmd = A[k] * prob.max_turn_rate
         rate = rate_prev + (1 - ca.exp(-h[k] / prob.actuator_lag)) * (cmd - rate_prev) if lag else cmd
         x, y, phi = prev[0], prev[1], prev[2]
-        nxt = _arc(x, y, phi, rate, h[k], prob, ca.cos, ca.sin)
+        nxt = _arc(x, y, phi, rate, h[k], prob, ca.cos, ca.sin, wind)
         g.append(X[0:3, k] - ca.vertcat(*nxt))
-        lbg += [0.0] * 3
-        ubg += [0.0] * 3
         if lag:
             g.append(X[3, k] - rate)
-            lbg.append(0.0)
-            ubg.append(0.0)
-        # checked points: interior sub-points of step k (from the exact arc) and node k+1
-        pts = [_arc(x, y, phi, rate, h[k] * j / n_sub, prob, ca.cos, ca.sin)[:2] for j in range(1, n_sub)]
+        # checked points: interior sub-points of step k (from the exact arc) and node k+1;
+        # their bounds (with the wind-dependent margins) come from `_bounds`, in this order
+        pts = [_arc(x, y, phi, rate, h[k] * j / n_sub, prob, ca.cos, ca.sin, wind)[:2] for j in range(1, n_sub)]
         pts.append((X[0, k], X[1, k]))
         for px, py in pts:
-            for zx, zy, zr in prob.zones:
+            for zx, zy, _zr in prob.zones:
                 g.append((px - zx) ** 2 + (py - zy) ** 2)
-                lbg.append((zr + zone_margin) ** 2)
-                ubg.append(ca.inf)
             g.append(ca.vertcat(px, py))
-            lbg += [ax0 + area_margin, ay0 + area_margin]
-            ubg += [ax1 - area_margin, ay1 - area_margin]
         cost_u = cost_u + (h[k] / prob.dt) * (A[k] ** 2 + (A[k] - a_prev) ** 2)
         a_prev = A[k]
         prev = X[0:3, k]
@@ -379,8 +395,6 @@ def _build(
     ubw = np.concatenate([np.ones(n), np.full(nx * n, np.inf)])
     entry = {
         "solver": solver,
-        "lbg": np.array(lbg, float),
-        "ubg": np.array(ubg, float),
         "lbw": lbw,
         "ubw": ubw,
         "nx": nx,
@@ -487,7 +501,7 @@ def plan(
     guess_time, guess_cpu = time.perf_counter() - t_guess, time.process_time() - c_guess
 
     use_warm = warm is not None and len(warm.get("lam_x", [])) == (1 + (4 if prob.actuator_lag > 0 else 3)) * n
-    key = (prob, n, n_sub, extra_margin, effort_weight, objective, max_iter, tol, use_warm)
+    key = (_solver_key(prob), n, n_sub, extra_margin, effort_weight, objective, max_iter, tol, use_warm)
     cached = key in _SOLVERS
     s = _build(*key)
     build_time = 0.0 if cached else s["build_time_s"]
@@ -501,9 +515,10 @@ def plan(
     else:
         X0 = nodes[1:].T
     w0 = np.concatenate([a0, X0.reshape(-1, order="F")])
-    p = np.concatenate([[x, y, phi, prev_action, turn_rate], h])
-    kwargs = dict(x0=w0, p=p, lbx=s["lbw"], ubx=s["ubw"], lbg=s["lbg"], ubg=s["ubg"])
-    if use_warm and len(warm.get("lam_g", [])) == len(s["lbg"]):
+    p = np.concatenate([[x, y, phi, prev_action, turn_rate, *prob.wind], h])
+    lbg, ubg = _bounds(prob, n, n_sub, extra_margin, s["nx"])
+    kwargs = dict(x0=w0, p=p, lbx=s["lbw"], ubx=s["ubw"], lbg=lbg, ubg=ubg)
+    if use_warm and len(warm.get("lam_g", [])) == len(lbg):
         kwargs.update(lam_g0=warm["lam_g"], lam_x0=warm["lam_x"])
     t0, c0 = time.perf_counter(), time.process_time()
     sol = s["solver"](**kwargs)

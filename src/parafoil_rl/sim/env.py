@@ -21,6 +21,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from parafoil_rl.sim import disturbance as disturbance_model
+from parafoil_rl.sim import estimator
 from parafoil_rl.sim.dynamics import (
     VehicleParams,
     applied_turn_rate,
@@ -94,6 +96,8 @@ class EnvParams(NamedTuple):
     # with exploring starts, raise a start's altitude to at least what a still-air glide to the
     # target needs (capped at `altitude`), so low starts are landings the policy can still make
     start_reachable: jax.Array  # bool
+    # the disturbance flown (sim/disturbance.py); None: the nominal model, exactly
+    disturbance: disturbance_model.DisturbanceParams | None = None
 
 
 class RewardParams(NamedTuple):
@@ -118,10 +122,16 @@ class EnvState(NamedTuple):
     done: jax.Array  # bool
     outcome: jax.Array  # int32, one of the outcome codes
     landing_error: jax.Array  # m; NaN until landed
+    # with a disturbance (None without): the flight's hidden truth, and what the planner estimates
+    disturbance: disturbance_model.FlightDisturbance | None = None
+    estimate: estimator.Estimate | None = None
 
 
-def make_params(scenario: Scenario | str) -> EnvParams:
-    """Turn a `Scenario` (or a scenario name / path) into `EnvParams`."""
+def make_params(scenario: Scenario | str, disturbance=None, levels=(1.0, 1.0)) -> EnvParams:
+    """Turn a `Scenario` (or a scenario name / path) into `EnvParams`, optionally with a
+    `disturbance` (a `Disturbance`, or a shipped name / path; see `with_disturbance`)."""
+    if disturbance is not None:
+        return with_disturbance(make_params(scenario), disturbance, levels)
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
     v = scenario.vehicle
@@ -170,9 +180,21 @@ def with_exploring_starts(params: EnvParams, low_fraction, reachable: bool = Tru
     )
 
 
+def with_disturbance(params: EnvParams, disturbance, levels=(1.0, 1.0)) -> EnvParams:
+    """`params` that fly `disturbance` (a `Disturbance`, a shipped name or a path; None or calm:
+    the nominal model). `levels` = (low, high): each flight scales the disturbance by a level
+    drawn uniformly in that range (domain randomization; (1, 1) flies it as written)."""
+    d = disturbance_model.load_disturbance(disturbance)
+    if d.is_calm or float(levels[1]) == 0.0:
+        return params._replace(disturbance=None)
+    return params._replace(disturbance=disturbance_model.to_params(d, float(params.altitude), levels))
+
+
 def max_steps(params: EnvParams) -> int:
-    """Number of steps of a full flight (the last one cut at landing). Needs concrete params."""
-    return int(np.ceil(float(params.altitude) / float(params.vehicle.sink_rate) / float(params.vehicle.dt) - 1e-6))
+    """Number of steps of a full flight (the last one cut at landing), for the slowest sink rate
+    the disturbance can draw. Needs concrete params."""
+    sink = float(params.vehicle.sink_rate) * disturbance_model.slowest_sink_scale(params.disturbance)
+    return int(np.ceil(float(params.altitude) / sink / float(params.vehicle.dt) - 1e-6))
 
 
 def observation_space(params: EnvParams) -> gymnasium.spaces.Box:
@@ -200,9 +222,20 @@ def __getattr__(name: str):
 # Reset
 
 
-def state_at(x, y, heading, params: EnvParams) -> EnvState:
-    """The state at the start of a flight from (x, y) with `heading` (rad), at the scenario altitude."""
+def state_at(x, y, heading, params: EnvParams, disturbance_key=None) -> EnvState:
+    """The state at the start of a flight from (x, y) with `heading` (rad), at the scenario altitude.
+
+    With a disturbance, `disturbance_key` (a PRNG key) draws the flight's wind and vehicle: the
+    same key gives the same disturbance to every planner."""
     f = jnp.float32
+    extra = {}
+    if params.disturbance is not None:
+        if disturbance_key is None:
+            raise ValueError("these params fly a disturbance: state_at needs a disturbance_key (a PRNG key)")
+        extra = {
+            "disturbance": disturbance_model.draw(disturbance_key, params.disturbance),
+            "estimate": estimator.initial(params.wind, params.vehicle.sink_rate),
+        }
     return EnvState(
         x=f(x),
         y=f(y),
@@ -214,7 +247,13 @@ def state_at(x, y, heading, params: EnvParams) -> EnvState:
         done=jnp.bool_(False),
         outcome=jnp.int32(FLYING),
         landing_error=f(jnp.nan),
+        **extra,
     )
+
+
+def disturbance_keys(key, n: int):
+    """(n, 2) PRNG keys, one per flight, for the disturbance draws of a batch of starts."""
+    return jax.random.split(jax.random.fold_in(key, 0xD15), n)
 
 
 def in_zone(x, y, params: EnvParams):
@@ -247,7 +286,7 @@ def sample_start(key, params: EnvParams):
 
 def reset(key, params: EnvParams):
     """Start a flight from a random start (docs/model.md, "Scenarios"). Returns (obs, state)."""
-    state = state_at(*sample_start(key, params), params)
+    state = state_at(*sample_start(key, params), params, jax.random.fold_in(key, 11))
     # exploring starts; the altitude key is folded in, so the (x, y, heading) draw is unchanged
     z0 = jax.random.uniform(jax.random.fold_in(key, 7), minval=params.start_altitude_low, maxval=params.altitude)
     reach = distance_to_target(state.x, state.y, params.target) * params.vehicle.sink_rate / params.vehicle.airspeed
@@ -260,10 +299,12 @@ def reset(key, params: EnvParams):
 # Step
 
 
-def _mismatch(x, y, z, params: EnvParams):
-    return glide_mismatch(
-        x, y, z, params.target, params.wind, params.vehicle.airspeed, params.vehicle.sink_rate, params.wind_aware
-    )
+def _mismatch(x, y, z, params: EnvParams, wind=None, sink_rate=None):
+    """Glide mismatch for the scenario's wind and the nominal vehicle (the reward's), or for a
+    believed `wind` and `sink_rate` (the observation's, under a disturbance)."""
+    wind = params.wind if wind is None else wind
+    sink_rate = params.vehicle.sink_rate if sink_rate is None else sink_rate
+    return glide_mismatch(x, y, z, params.target, wind, params.vehicle.airspeed, sink_rate, params.wind_aware)
 
 
 def step(key, state: EnvState, action, params: EnvParams):
@@ -273,7 +314,12 @@ def step(key, state: EnvState, action, params: EnvParams):
     that is already done stays as it is, with reward 0, so fixed-length scans are safe.
     """
     del key
-    vehicle = params.vehicle
+    dp = params.disturbance
+    if dp is None:  # the nominal model: the vehicle flies as modelled, in the scenario's wind
+        vehicle, wind = params.vehicle, params.wind
+    else:  # the flight's hidden truth (sim/disturbance.py), held over the step
+        vehicle = disturbance_model.true_vehicle(params.vehicle, state.disturbance, dp)
+        wind = disturbance_model.true_wind(params.wind, state.z, state.disturbance, dp)
     raw = jnp.reshape(action, ()).astype(jnp.float32)
     a = jnp.clip(raw, -1.0, 1.0)
     h = step_duration(state.z, vehicle)
@@ -281,12 +327,12 @@ def step(key, state: EnvState, action, params: EnvParams):
     landed = state.z <= vehicle.sink_rate * vehicle.dt * (1.0 + 1e-6) + 1e-3
     rate = applied_turn_rate(a, state.turn_rate, h, vehicle)
 
-    x1, y1, z1, phi1 = propagate(state.x, state.y, state.z, state.heading, rate, h, params.wind, vehicle)
+    x1, y1, z1, phi1 = propagate(state.x, state.y, state.z, state.heading, rate, h, wind, vehicle)
     z1 = jnp.where(landed, 0.0, z1)
     # Same test as segments_hit_circles / points_leave_area on path_points(..., N_SUBSTEPS),
     # unrolled for speed (see model.path_crash_check).
     hit_zone, left_area = path_crash_check(
-        state.x, state.y, state.heading, rate, h, params.wind, vehicle, params.zones, params.area, N_SUBSTEPS
+        state.x, state.y, state.heading, rate, h, wind, vehicle, params.zones, params.area, N_SUBSTEPS
     )
     crashed = hit_zone | left_area
 
@@ -324,6 +370,13 @@ def step(key, state: EnvState, action, params: EnvParams):
         outcome=outcome.astype(jnp.int32),
         landing_error=jnp.where(outcome == LANDED, error, jnp.nan),
     )
+    if dp is not None:  # the gust moves on; the planner's estimate learns from the measured step
+        moved = moved._replace(
+            disturbance=disturbance_model.advance(state.disturbance, h, dp),
+            estimate=estimator.update(
+                state.estimate, state.x, state.y, state.z, state.heading, x1, y1, z1, phi1, h, params.vehicle.airspeed
+            ),
+        )
     next_state = jax.tree_util.tree_map(lambda old, new: jnp.where(state.done, old, new), state, moved)
     reward = jnp.where(state.done, 0.0, reward)
     return observation(next_state, params), next_state, reward, next_state.done, info(next_state)
@@ -403,13 +456,20 @@ def _nearest_zones(x, y, c, s, zones_xyr, passthrough=()):
 
 
 def observation(state: EnvState, params: EnvParams):
-    """The policy's input (OBS_SIZE floats; docs/design.md lists each with its scaling)."""
+    """The policy's input (OBS_SIZE floats; docs/design.md lists each with its scaling).
+
+    Under a disturbance the wind and sink rate in it are the estimator's (sim/estimator.py),
+    never the flight's true ones (`state.disturbance` is not read here)."""
     L = OBS_SCALE
     v = params.vehicle
+    if state.estimate is None:
+        wind, sink = params.wind, None
+    else:
+        wind, sink = state.estimate.wind, state.estimate.sink_rate
     c, s = jnp.cos(state.heading), jnp.sin(state.heading)
     dx, dy = params.target[0] - state.x, params.target[1] - state.y
     dist = jnp.sqrt(dx**2 + dy**2)
-    mismatch = _mismatch(state.x, state.y, state.z, params)
+    mismatch = _mismatch(state.x, state.y, state.z, params, wind, sink)
     zones, c, s, (dist, mismatch) = _nearest_zones(state.x, state.y, c, s, params.zones, (dist, mismatch))
     fwd, left = dx * c + dy * s, -dx * s + dy * c
     glide = mismatch + dist
@@ -433,7 +493,7 @@ def observation(state: EnvState, params: EnvParams):
         s,
         state.prev_action,
         state.turn_rate / v.max_turn_rate,
-        params.wind[0] / v.airspeed,
-        params.wind[1] / v.airspeed,
+        wind[0] / v.airspeed,
+        wind[1] / v.airspeed,
     ]
     return jnp.stack([jnp.asarray(f, jnp.float32) * jnp.ones_like(state.x) for f in head + zones + edges])

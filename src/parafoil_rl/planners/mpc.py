@@ -1,0 +1,115 @@
+"""Model-predictive control: the optimal-control planner replanned every N seconds in flight.
+
+Each replan solves the OCP (planners/ocp.py) from the current measured state (position,
+altitude, heading, previous action, turn rate) with the wind and sink rate the online estimator
+believes (sim/estimator.py), never the flight's true ones. It is warm-started with the previous
+plan and its multipliers shifted by the steps flown (`ocp.shifted`). Between replans the plan's
+actions are flown one per step. Because the wind, the sink rate and the altitude are parameters
+of the NLP, a replan with a new estimate reuses the solver built for that horizon.
+
+`replan_every=None` flies the OCP open loop: one plan from the start, under the scenario's wind
+and the nominal vehicle, then its actions to the ground (0 once they run out).
+
+A failed replan (IPOPT did not converge) keeps the rest of the previous plan; a failed first
+plan falls back to the OCP's geometric guess (`ocp.geometric_guess`), as a user's autopilot
+would fly its guidance law.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import numpy as np
+
+from parafoil_rl.planners import ocp
+from parafoil_rl.sim import env
+
+REPLAN_EVERY = 2  # s; docs/robustness.md measures 2, 5 and 10 s
+MAX_ITER = 300  # IPOPT iterations per plan, the OCP's default (warm-started replans take a few)
+MARGIN = 5.0  # m of extra clearance to zones and edges: what an unknown wind moves the vehicle between replans
+
+
+class MPCFlight(NamedTuple):
+    outcome: int  # env outcome code
+    landing_error: float  # m, NaN unless landed
+    landing_point: tuple[float, float]
+    decisions: int  # steps flown
+    solves: int  # OCP solves (1 for open loop)
+    failed_solves: int
+    cpu_s: float  # process CPU time of all solves (guess + IPOPT; solver builds excluded, see build_s)
+    build_s: float  # symbolic solver builds paid during this flight (once per horizon, then cached)
+
+
+_step = jax.jit(env.step)
+
+
+def _belief_params(params: env.EnvParams, state: env.EnvState) -> env.EnvParams:
+    """The nominal model under the planner's belief: the estimated wind and sink rate."""
+    nominal = params._replace(disturbance=None)
+    if state.estimate is None:
+        return nominal
+    vehicle = nominal.vehicle._replace(sink_rate=float(state.estimate.sink_rate))
+    return nominal._replace(wind=np.asarray(state.estimate.wind, np.float32), vehicle=vehicle)
+
+
+def fly(
+    params: env.EnvParams,
+    start,
+    disturbance_key=None,
+    replan_every: int | None = REPLAN_EVERY,
+    max_iter: int = MAX_ITER,
+    margin: float = MARGIN,
+) -> MPCFlight:
+    """One flight from `start` = (x, y, heading_rad): MPC every `replan_every` steps (None: open loop)."""
+    state = env.state_at(start[0], start[1], start[2], params, disturbance_key)
+    plan: np.ndarray = np.zeros(0)  # the actions of the plan being flown, from its start
+    result = None  # the OCP result behind `plan` (for the warm start); None for a fallback plan
+    since = 0  # steps flown since `plan` was made
+    last_solve, solves, failed, cpu, build, flown = 0, 0, 0, 0.0, 0.0, 0
+    for k in range(env.max_steps(params)):
+        if bool(state.done):
+            break
+        if k == 0 or (replan_every is not None and k - last_solve >= replan_every):
+            belief = _belief_params(params, state)
+            guess, warm = ("geometric", None) if result is None else ocp.shifted(result, since)
+            try:
+                new = ocp.plan(
+                    belief,
+                    (float(state.x), float(state.y), float(state.heading)),
+                    guess=guess,
+                    warm=warm,
+                    altitude=float(state.z),
+                    prev_action=float(state.prev_action),
+                    turn_rate=float(state.turn_rate),
+                    max_iter=max_iter,
+                    extra_margin=margin,
+                    raise_on_failure=False,
+                )
+                cpu, build = cpu + new.cpu_time_s, build + new.build_time_s
+            except ocp.OCPError:  # e.g. the belief puts the vehicle where the OCP cannot start
+                new = None
+            solves, last_solve = solves + 1, k
+            if new is not None and new.success:
+                result, plan, since = new, new.actions, 0
+            else:
+                failed += 1
+                if k == 0:  # no plan yet: fly the guidance guess the OCP starts from
+                    prob, _ = ocp.problem_for(belief)
+                    x, y, phi, z = (float(v) for v in (state.x, state.y, state.heading, state.z))
+                    plan, since = ocp.geometric_guess(prob, x, y, phi, z), 0
+                # otherwise keep flying the rest of the previous plan
+        action = float(plan[since]) if since < len(plan) else 0.0
+        _, state, _, _, _ = _step(None, state, np.float32(action), params)
+        since, flown = since + 1, flown + 1
+    err = float(state.landing_error)
+    return MPCFlight(
+        outcome=int(state.outcome),
+        landing_error=err,
+        landing_point=(float(state.x), float(state.y)),
+        decisions=flown,
+        solves=solves,
+        failed_solves=failed,
+        cpu_s=cpu,
+        build_s=build,
+    )
