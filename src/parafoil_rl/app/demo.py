@@ -42,6 +42,7 @@ from parafoil_rl.app import paper_cases, plots, report
 from parafoil_rl.evaluation import rollout
 from parafoil_rl.planners import trained
 from parafoil_rl.sim import env
+from parafoil_rl.sim.disturbance import load_disturbance
 from parafoil_rl.sim.scenario import Scenario, load_scenario
 
 SCENARIOS = ("env1", "env2")
@@ -132,14 +133,16 @@ def evaluate_planners(
     seed: int,
     extra_starts=(),
     shield: bool = False,
+    disturbance=None,
 ):
     """Fly every planner from the same `tests` random starts (then `extra_starts`, in the same batch,
-    so one compile serves both), through the safety shield with `shield`.
+    so one compile serves both), through the safety shield with `shield`, under `disturbance`
+    (the same draws for every planner).
 
     Returns (starts, labels, per-planner numpy rollouts of all starts, per-planner metrics of the
     tests in metrics.aggregate form, the table as Markdown)."""
     from parafoil_rl.evaluation import metrics
-    from parafoil_rl.evaluation.evaluate import test_starts
+    from parafoil_rl.evaluation.evaluate import test_disturbance_keys, test_starts
     from parafoil_rl.evaluation.feasibility import unavoidable
 
     params = env.make_params(scenario)
@@ -148,8 +151,10 @@ def evaluate_planners(
     batch = np.concatenate([starts, np.asarray(extra_starts, np.float32).reshape(-1, 3)]).astype(np.float32)
     flown, rows = {}, []
     for name, pl in named:
+        flown_params = env.with_disturbance(trained.flight_params(pl, scenario), disturbance)
+        keys = test_disturbance_keys(flown_params, len(batch), seed)
         r = rollout.to_numpy(
-            rollout.fly(pl.apply, pl.params, trained.flight_params(pl, scenario), batch, shield=shield)
+            rollout.fly(pl.apply, pl.params, flown_params, batch, shield=shield, disturbance_keys=keys)
         )
         flown[name] = r
         per_test = {"outcome": r.outcome[:tests], "landing_error": r.landing_error[:tests], "unavoidable": labels}
@@ -162,14 +167,19 @@ def evaluate_planners(
 # One scenario
 
 
-def _fly_padded(planner, params, starts: list, label: str, shield: bool = False) -> list[paper_cases.Flight]:
+def _fly_padded(
+    planner, params, starts: list, label: str, shield: bool = False, seed: int = 0
+) -> list[paper_cases.Flight]:
     """Fly starts in batches of CASE_BATCH (padding with the first start) so the compile is shared."""
     out = []
     for i in range(0, len(starts), CASE_BATCH):
         chunk = list(starts[i : i + CASE_BATCH])
         n = len(chunk)
         chunk += [chunk[0]] * (CASE_BATCH - n)
-        out += paper_cases.fly_starts(planner.apply, planner.params, params, chunk, label, shield)[:n]
+        keys = None
+        if params.disturbance is not None:
+            keys = env.disturbance_keys(jax.random.fold_in(jax.random.PRNGKey(seed), i), CASE_BATCH)
+        out += paper_cases.fly_starts(planner.apply, planner.params, params, chunk, label, shield, keys)[:n]
     return out
 
 
@@ -191,8 +201,9 @@ def run_scenario(
     log: Progress,
     ocp: bool = False,
     shield: bool = True,
+    disturbance=None,
 ) -> dict[str, Any]:
-    params = env.make_params(scenario)
+    params = env.with_disturbance(env.make_params(scenario), disturbance)
     default_name, default = named[0]
     cases = paper_cases.paper_cases(scenario)
     starts = [c.start for c in cases]
@@ -203,7 +214,7 @@ def run_scenario(
         f"{', '.join(n for n, _ in named)}" + (" through the safety shield" if shield else "")
     )
     padded = starts + [starts[0]] * (-len(starts) % CASE_BATCH)  # same batch shape for every scenario
-    tstarts, labels, flown, rows, table = evaluate_planners(named, scenario, tests, seed, padded, shield)
+    tstarts, labels, flown, rows, table = evaluate_planners(named, scenario, tests, seed, padded, shield, disturbance)
     flights = {
         name: paper_cases.flights_from_rollout(_take(flown[name], slice(tests, tests + len(starts))), name)
         for name, _ in named
@@ -211,16 +222,19 @@ def run_scenario(
     g = _guidance_baseline()
     if g is not None:
         try:
-            flights["guidance"] = _fly_padded(g, params, starts, "guidance", shield)
+            flights["guidance"] = _fly_padded(g, params, starts, "guidance", shield, seed)
         except Exception as exc:  # another engineer's module: never let it sink the demo
             log(f"{scenario.name}: guidance baseline skipped ({type(exc).__name__}: {exc})")
     if ocp:
-        from parafoil_rl.app.plan import plan_ocp
+        from parafoil_rl.app.plan import plan_mpc, plan_ocp
 
         ocp_flights = []
         for c in cases:
             try:
-                ocp_flights.append(plan_ocp(scenario, c.start)[0])
+                if params.disturbance is None:
+                    ocp_flights.append(plan_ocp(scenario, c.start)[0])
+                else:  # the one plan, flown open loop in the disturbance
+                    ocp_flights.append(plan_mpc(scenario, c.start, disturbance, seed, None)[0])
             except ValueError as exc:
                 log(f"{scenario.name}: OCP failed on {c.label}: {exc}")
                 ocp_flights.append(None)
@@ -252,6 +266,8 @@ def run_scenario(
         if labels is not None
         else "95% bootstrap CIs (metrics.aggregate); no avoidable/unavoidable split (feasibility unavailable)"
     ) + ("; every planner flown through the safety shield (--no-shield: without)" if shield else "; no safety shield")
+    if params.disturbance is not None:
+        how += f"; under the disturbance '{disturbance.name}' (the same draws for every planner; docs/robustness.md)"
 
     # Failure case among the same tests, for the default planner.
     r = flown[default_name]
@@ -411,12 +427,13 @@ def run_scenario(
         "figures": figures,
         "replay_html": replay_html,
         "shield": bool(shield),
+        "disturbance": None if params.disturbance is None else disturbance.name,
     }
 
 
 def _take(r: rollout.Rollout, i: slice) -> rollout.Rollout:
     """The flights `i` (a slice) of a numpy rollout."""
-    states = env.EnvState(*[np.asarray(v)[:, i] for v in r.states])
+    states = jax.tree_util.tree_map(lambda v: np.asarray(v)[:, i], r.states)
     return rollout.Rollout(
         states=states,
         actions=r.actions[:, i],
@@ -445,10 +462,15 @@ def run_demo(
     command: str = "parafoil-rl demo",
     compile_cache: str | None = None,
     shield: bool = True,
+    disturbance=None,
 ) -> Path:
     if tests < 1:
         raise ValueError(f"--tests must be >= 1, got {tests}")
+    disturbance = load_disturbance(disturbance)
     log = Progress(quiet)
+    if shield and not disturbance.is_calm:
+        log(f"disturbance {disturbance.name}: the safety shield is off (it would read the hidden truth)")
+        shield = False
     scens = [load_scenario(s) for s in (scenarios or SCENARIOS)]
     available = discover(planners_dir)
     where = str(planners_dir) if planners_dir else f"the package's {trained.SHIPPED_DIR}/ folder"
@@ -462,7 +484,7 @@ def run_demo(
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
     try:
-        sections = [run_scenario(s, per[s.name], tmp, tests, seed, log, ocp, shield) for s in scens]
+        sections = [run_scenario(s, per[s.name], tmp, tests, seed, log, ocp, shield, disturbance) for s in scens]
         rep = {
             "title": "parafoil-rl demo: the shipped planners on the paper's cases and random tests",
             "command": command,
@@ -550,6 +572,12 @@ def configure_cli(p) -> None:
     p.add_argument("--ocp", action="store_true", help="also plan each case start with the OCP (slower)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument(
+        "--disturbance",
+        metavar="NAME_OR_PATH",
+        help="fly every planner under wind and vehicle errors it does not know: calm, moderate, strong or a TOML "
+        "file (docs/robustness.md); the draws come from --seed and the shield is off (default: none)",
+    )
+    p.add_argument(
         "--shield",
         action=argparse.BooleanOptionalAction,
         default=True,
@@ -578,6 +606,16 @@ def run_cli(args) -> int:
     cache = enable_compile_cache()
     cmd = "parafoil-rl " + " ".join(sys.argv[1:]) if sys.argv and "demo" in sys.argv else "parafoil-rl demo"
     run_demo(
-        args.out, args.tests, args.seed, args.planners, args.scenario, args.ocp, args.quiet, cmd, cache, args.shield
+        args.out,
+        args.tests,
+        args.seed,
+        args.planners,
+        args.scenario,
+        args.ocp,
+        args.quiet,
+        cmd,
+        cache,
+        args.shield,
+        args.disturbance,
     )
     return 0

@@ -213,12 +213,19 @@ def flights_from_rollout(r: rollout.Rollout, label: str = "") -> list[Flight]:
 
 
 def fly_starts(
-    policy_apply, policy_params, params: env.EnvParams, starts, label: str = "", shield: bool = False
+    policy_apply,
+    policy_params,
+    params: env.EnvParams,
+    starts,
+    label: str = "",
+    shield: bool = False,
+    disturbance_keys=None,
 ) -> list[Flight]:
     """Fly a policy (e.g. a `TrainedPlanner`'s apply/params) from (N, 3) starts (x, y, heading_rad),
-    through the safety shield with `shield`."""
+    through the safety shield with `shield`; under a disturbance, `disturbance_keys` (N, 2) draw it."""
     starts = np.asarray(starts, np.float32).reshape(-1, 3)
-    return flights_from_rollout(rollout.fly(policy_apply, policy_params, params, starts, shield=shield), label)
+    r = rollout.fly(policy_apply, policy_params, params, starts, shield=shield, disturbance_keys=disturbance_keys)
+    return flights_from_rollout(r, label)
 
 
 def fly_cases(planner, params: env.EnvParams, cases: Sequence[Case], label: str = "") -> list[Flight]:

@@ -43,6 +43,8 @@ import numpy as np
 from parafoil_rl.app.paper_cases import Flight, flights_from_rollout, heading_toward
 from parafoil_rl.evaluation import rollout
 from parafoil_rl.planners.trained import default_planner_name, flight_params, load_planner, scenario_mismatch
+from parafoil_rl.sim import env
+from parafoil_rl.sim.disturbance import load_disturbance
 from parafoil_rl.sim.scenario import Scenario, load_scenario
 
 COLUMNS = ("t", "x", "y", "z", "heading", "action", "overridden")
@@ -78,16 +80,23 @@ def load_for(model: str, scenario: Scenario, any_scenario: bool = False):
     return planner
 
 
-def plan_policy(planner, scenario: Scenario, start, use_shield: bool = False) -> tuple[Flight, dict[str, Any]]:
+def plan_policy(
+    planner, scenario: Scenario, start, use_shield: bool = False, disturbance=None, seed: int = 0
+) -> tuple[Flight, dict[str, Any]]:
     """Fly `planner` from `start` = (x, y, heading_rad), through the safety shield with
-    `use_shield`; returns the flight and its timings."""
-    params = flight_params(planner, scenario)
+    `use_shield`, under `disturbance` (drawn from `seed`); returns the flight and its timings."""
+    params = env.with_disturbance(flight_params(planner, scenario), disturbance)
+    keys = None if params.disturbance is None else env.disturbance_keys(jax.random.PRNGKey(seed), 1)
     starts = np.asarray([start], np.float32)
+
+    def fly():
+        return rollout.fly(planner.apply, planner.params, params, starts, shield=use_shield, disturbance_keys=keys)
+
     t0 = time.perf_counter()
-    jax.block_until_ready(rollout.fly(planner.apply, planner.params, params, starts, shield=use_shield))  # compile
+    jax.block_until_ready(fly())  # compile
     compile_s = time.perf_counter() - t0
     t0, c0 = time.perf_counter(), time.process_time()
-    result = jax.block_until_ready(rollout.fly(planner.apply, planner.params, params, starts, shield=use_shield))
+    result = jax.block_until_ready(fly())
     plan_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
     flight = flights_from_rollout(result)[0]
     n = len(flight.t) - 1
@@ -133,6 +142,34 @@ def plan_ocp(scenario: Scenario, start, guess: str = "geometric", planner=None) 
         "predicted_landing_error_m": res.get("predicted_landing_error_m"),
         "timed": "OCP initial guess + IPOPT solve (symbolic build included on the first plan of a scenario: "
         "build_time_s); the plan is then flown in the simulator (not timed)",
+    }
+    return flight, timing
+
+
+def plan_mpc(
+    scenario: Scenario, start, disturbance=None, seed: int = 0, replan_every: int | None = None
+) -> tuple[Flight, dict[str, Any]]:
+    """Fly the OCP replanned every `replan_every` s (None: one plan, open loop) under `disturbance`."""
+    from parafoil_rl.planners import mpc
+
+    params = env.make_params(scenario, disturbance)
+    key = None if params.disturbance is None else env.disturbance_keys(jax.random.PRNGKey(seed), 1)[0]
+    t0 = time.perf_counter()
+    f = mpc.fly(params, start, key, replan_every)
+    wall = time.perf_counter() - t0
+    outcome = env.OUTCOMES[f.outcome]
+    err = f.landing_error if outcome == "landed" else float("nan")
+    label = "mpc" if replan_every else "ocp"
+    flight = Flight.from_rows(f.trajectory, outcome, list(f.landing_point), err, label=label, heading_unit="rad")
+    timing = {
+        "plan_time_s": wall,
+        "cpu_time_s": f.cpu_s,
+        "build_time_s": f.build_s,
+        "solves": f.solves,
+        "failed_solves": f.failed_solves,
+        "replan_every_s": replan_every,
+        "timed": f"the whole flight: {f.solves} OCP solve(s) and the simulator steps between them; cpu_time_s counts "
+        "the solves only",
     }
     return flight, timing
 
@@ -228,10 +265,19 @@ def configure_cli(p) -> None:
     )
     p.add_argument(
         "--planner",
-        choices=("policy", "ocp"),
+        choices=("policy", "ocp", "mpc"),
         default="policy",
-        help="policy: the trained policy (default); ocp: optimal control (CasADi/IPOPT)",
+        help="policy: the trained policy (default); ocp: optimal control (CasADi/IPOPT), one plan; mpc: the OCP "
+        "replanned every --replan-every s from the estimated state and wind",
     )
+    p.add_argument(
+        "--disturbance",
+        metavar="NAME_OR_PATH",
+        help="fly under wind and vehicle errors the planner does not know: calm, moderate, strong or a TOML file "
+        "(docs/robustness.md); the draw comes from --seed. The shield is off under a disturbance",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the disturbance draw (default 0)")
+    p.add_argument("--replan-every", type=int, default=None, metavar="S", help="with --planner mpc (default 2 s)")
     p.add_argument(
         "--ocp-guess",
         choices=("geometric", "policy"),
@@ -267,9 +313,16 @@ def run_cli(args) -> int:
         replay.check_animation_path(args.animate)
     if args.html and Path(args.html).suffix.lower() not in (".html", ".htm"):
         raise ValueError(f"--html {args.html}: the file must end in .html")
-    if args.shield and args.planner == "ocp":
+    if args.shield and args.planner != "policy":
         raise ValueError("--shield works with --planner policy only (the OCP flies an open-loop plan); drop --shield")
-    use_shield = args.planner == "policy" and args.shield is not False
+    if args.shield and args.disturbance:
+        raise ValueError("--shield with --disturbance: not supported (the shield would read the hidden truth)")
+    if not 0 <= args.seed <= 2**32 - 1:
+        raise ValueError(f"--seed must lie in 0..{2**32 - 1}, got {args.seed}")
+    if args.replan_every is not None and not 1 <= args.replan_every <= 1000:
+        raise ValueError(f"--replan-every must lie in 1..1000 seconds, got {args.replan_every}")
+    disturbance = load_disturbance(args.disturbance)  # a bad file fails before any flight
+    use_shield = args.planner == "policy" and args.shield is not False and disturbance.is_calm
     scenario = load_scenario(args.scenario)
     x, y = args.start
     check_start(scenario, x, y, 0.0 if args.heading is None else args.heading)
@@ -282,16 +335,27 @@ def run_cli(args) -> int:
     if args.planner == "policy" or args.ocp_guess == "policy":
         planner = load_for(model, scenario, args.any_scenario)
     if args.planner == "policy":
-        flight, timing = plan_policy(planner, scenario, start, use_shield)
+        flight, timing = plan_policy(planner, scenario, start, use_shield, disturbance, args.seed)
         label, source = _short(model) + (" + shield" if use_shield else ""), planner.source
+    elif args.planner == "mpc" or not disturbance.is_calm:  # under a disturbance the OCP plan is flown in it
+        from parafoil_rl.planners import mpc
+
+        every = (args.replan_every or mpc.REPLAN_EVERY) if args.planner == "mpc" else None
+        flight, timing = plan_mpc(scenario, start, disturbance, args.seed, every)
+        label, source = (
+            args.planner,
+            f"parafoil_rl.planners.mpc (replan every {every} s)" if every else "ocp, open loop",
+        )
     else:
         flight, timing = plan_ocp(scenario, start, args.ocp_guess, planner)
         label, source = "ocp", f"parafoil_rl.planners.ocp (guess: {timing.get('guess')})"
     result = result_dict(
-        flight, scenario, model if args.planner == "policy" else "ocp", args.planner, heading, timing, source
+        flight, scenario, model if args.planner == "policy" else args.planner, args.planner, heading, timing, source
     )
+    result["disturbance"] = {"name": disturbance.name, "source": disturbance.source, "seed": args.seed}
     how = "" if args.heading is not None else " (toward the target)"
-    title = f"{scenario.name}: start ({x:g}, {y:g}), heading {heading:g}°{how}, planner {label}"
+    where = "" if disturbance.is_calm else f", disturbance {disturbance.name} (seed {args.seed})"
+    title = f"{scenario.name}: start ({x:g}, {y:g}), heading {heading:g}°{how}, planner {label}{where}"
     paths = write_outputs(args.out, flight, result, scenario, title)
     flight.label = label
     if args.animate:

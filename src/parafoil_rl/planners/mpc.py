@@ -39,6 +39,7 @@ class MPCFlight(NamedTuple):
     failed_solves: int
     cpu_s: float  # process CPU time of all solves (guess + IPOPT; solver builds excluded, see build_s)
     build_s: float  # symbolic solver builds paid during this flight (once per horizon, then cached)
+    trajectory: list  # rows (t, x, y, z, heading_rad, action) of the flight; action NaN on the last row
 
 
 _step = jax.jit(env.step)
@@ -67,6 +68,7 @@ def fly(
     result = None  # the OCP result behind `plan` (for the warm start); None for a fallback plan
     since = 0  # steps flown since `plan` was made
     last_solve, solves, failed, cpu, build, flown = 0, 0, 0, 0.0, 0.0, 0
+    rows = []
     for k in range(env.max_steps(params)):
         if bool(state.done):
             break
@@ -100,9 +102,11 @@ def fly(
                     plan, since = ocp.geometric_guess(prob, x, y, phi, z), 0
                 # otherwise keep flying the rest of the previous plan
         action = float(plan[since]) if since < len(plan) else 0.0
+        rows.append([float(v) for v in (state.time, state.x, state.y, state.z, state.heading)] + [action])
         _, state, _, _, _ = _step(None, state, np.float32(action), params)
         since, flown = since + 1, flown + 1
     err = float(state.landing_error)
+    rows.append([float(v) for v in (state.time, state.x, state.y, state.z, state.heading)] + [float("nan")])
     return MPCFlight(
         outcome=int(state.outcome),
         landing_error=err,
@@ -112,4 +116,5 @@ def fly(
         failed_solves=failed,
         cpu_s=cpu,
         build_s=build,
+        trajectory=rows,
     )

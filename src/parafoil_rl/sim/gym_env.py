@@ -37,25 +37,56 @@ from gymnasium.envs.functional_jax_env import FunctionalJaxEnv, FunctionalJaxVec
 from gymnasium.experimental.functional import FuncEnv
 from gymnasium.vector import AutoresetMode
 
-from parafoil_rl.sim import env
+from parafoil_rl.sim import disturbance as disturbance_model
+from parafoil_rl.sim import env, estimator
 from parafoil_rl.sim.scenario import Scenario, load_scenario
 
-_STATE_FIELDS = env.EnvState._fields  # x, y, z, heading, prev_action, turn_rate, time, done, outcome, landing_error
+# x, y, z, heading, prev_action, turn_rate, time, done, outcome, landing_error
+_STATE_FIELDS = tuple(f for f in env.EnvState._fields if f not in ("disturbance", "estimate"))
 _N_STATE = len(_STATE_FIELDS)
-_OUT_STATE = slice(0, _N_STATE)
-_OUT_OBS = slice(_N_STATE, _N_STATE + env.OBS_SIZE)
-_OUT_REWARD = _N_STATE + env.OBS_SIZE
+# under a disturbance the packed state goes on with the flight's draw and the estimate:
+# key (as four 16-bit halves, exact in float32), step, level, wind_bias (2), gust (2),
+# airspeed_scale, sink_scale, yaw_rate_bias, estimated wind (2), estimated sink rate
+_N_DISTURBED = 4 + 11 + 1
 _DONE, _OUTCOME, _ERROR = (_STATE_FIELDS.index(f) for f in ("done", "outcome", "landing_error"))
 
 
 def _pack(state: env.EnvState) -> jax.Array:
-    return jnp.stack([jnp.asarray(getattr(state, f), jnp.float32) for f in _STATE_FIELDS])
+    base = jnp.stack([jnp.asarray(getattr(state, f), jnp.float32) for f in _STATE_FIELDS])
+    if state.disturbance is None:
+        return base
+    d, e = state.disturbance, state.estimate
+    key = jnp.asarray(d.key, jnp.uint32)
+    halves = jnp.concatenate([key >> 16, key & 0xFFFF]).astype(jnp.float32)
+    scalars = jnp.stack([d.step, d.level]).astype(jnp.float32)
+    rest = [
+        d.wind_bias,
+        d.gust,
+        jnp.stack([d.airspeed_scale, d.sink_scale, d.yaw_rate_bias]),
+        e.wind,
+        e.sink_rate[None],
+    ]
+    return jnp.concatenate([base, halves, scalars] + [jnp.asarray(v, jnp.float32) for v in rest])
 
 
 def _unpack(vec: jax.Array) -> env.EnvState:
-    fields = dict(zip(_STATE_FIELDS, vec))
+    fields = dict(zip(_STATE_FIELDS, vec[:_N_STATE]))
     fields["done"] = fields["done"] > 0.5
     fields["outcome"] = fields["outcome"].astype(jnp.int32)
+    if vec.shape[-1] > _N_STATE:  # static: a disturbed env's packed state
+        x = vec[_N_STATE:]
+        h = x[:4].astype(jnp.uint32)
+        fields["disturbance"] = disturbance_model.FlightDisturbance(
+            key=(h[:2] << 16) | h[2:],
+            step=x[4].astype(jnp.int32),
+            level=x[5],
+            wind_bias=x[6:8],
+            gust=x[8:10],
+            airspeed_scale=x[10],
+            sink_scale=x[11],
+            yaw_rate_bias=x[12],
+        )
+        fields["estimate"] = estimator.Estimate(wind=x[13:15], sink_rate=x[15])
     return env.EnvState(**fields)
 
 
@@ -65,12 +96,16 @@ class ParafoilFuncEnv(FuncEnv):
     The state is one packed float32 vector (the fields of `env.EnvState`, in order), so that
     Gymnasium's vector machinery can index and batch it. Every method only unpacks and calls
     env.py; the scenario's `EnvParams` are closed over as constants. `params` arguments are
-    accepted for the FuncEnv signature and ignored. Pickles as its scenario.
+    accepted for the FuncEnv signature and ignored. Pickles as its scenario and disturbance.
+    `disturbance` (a shipped name, a path or a `Disturbance`; docs/robustness.md): each flight
+    draws its own unknown wind and vehicle error, and the observation holds the estimator's wind.
     """
 
-    def __init__(self, scenario: str | Path | Scenario = "env1"):
+    def __init__(self, scenario: str | Path | Scenario = "env1", disturbance=None):
         self.scenario = _resolve(scenario)
-        self.params = env.make_params(self.scenario)
+        self.disturbance = disturbance_model.load_disturbance(disturbance)
+        self.params = env.make_params(self.scenario, self.disturbance)
+        self.state_size = _N_STATE + (0 if self.params.disturbance is None else _N_DISTURBED)
         self.observation_space = env.observation_space(self.params)
         self.action_space = env.action_space(self.params)
         self.max_episode_steps = env.max_steps(self.params)
@@ -80,19 +115,22 @@ class ParafoilFuncEnv(FuncEnv):
         return None
 
     def __getstate__(self):
-        return {"scenario": self.scenario}
+        return {"scenario": self.scenario, "disturbance": self.disturbance}
 
     def __setstate__(self, state):
-        self.__init__(state["scenario"])
+        self.__init__(state["scenario"], state.get("disturbance"))
 
     # -- the functional API (rng unused except by `initial`: the model is deterministic) --------
 
     def initial(self, rng, params=None):
-        return _pack(env.state_at(*env.sample_start(rng, self.params), self.params))
+        return _pack(env.state_at(*env.sample_start(rng, self.params), self.params, jax.random.fold_in(rng, 11)))
 
-    def start(self, x, y, heading):
-        """The packed state at the start of a flight from (x, y) with `heading` (rad)."""
-        return _pack(env.state_at(x, y, heading, self.params))
+    def start(self, x, y, heading, key=None):
+        """The packed state at the start of a flight from (x, y) with `heading` (rad); under a
+        disturbance, `key` draws the flight's disturbance (PRNGKey(0) when not given)."""
+        if key is None and self.params.disturbance is not None:
+            key = jax.random.PRNGKey(0)
+        return _pack(env.state_at(x, y, heading, self.params, key))
 
     def transition(self, state, action, rng=None, params=None):
         return _pack(env.step(None, _unpack(state), action, self.params)[1])
@@ -118,7 +156,7 @@ class ParafoilFuncEnv(FuncEnv):
         return _Canvas(self.scenario)
 
     def render_image(self, state, render_state, params=None):
-        xy = np.asarray(state, np.float64).reshape(-1, _N_STATE)[:, :2]
+        xy = np.asarray(state, np.float64).reshape(-1, self.state_size)[:, :2]
         return render_state, render_state.draw(paths=[], points=xy)
 
     def render_close(self, render_state, params=None):
@@ -158,8 +196,8 @@ class _Canvas:
 class _Compiled:
     """The jitted functions of one scenario, built on the FuncEnv's methods."""
 
-    def __init__(self, scenario: Scenario):
-        fe = ParafoilFuncEnv(scenario)
+    def __init__(self, scenario: Scenario, disturbance: disturbance_model.Disturbance):
+        fe = ParafoilFuncEnv(scenario, disturbance)
         self.func_env, self.params = fe, fe.params
 
         @jax.jit
@@ -171,8 +209,8 @@ class _Compiled:
             )
 
         @jax.jit
-        def start(x, y, heading):
-            packed = fe.start(x, y, heading)
+        def start(x, y, heading, key):
+            packed = fe.start(x, y, heading, key)
             return jnp.concatenate([packed, fe.observation(packed)])
 
         @jax.jit
@@ -187,8 +225,8 @@ class _Compiled:
 
 
 @lru_cache(maxsize=32)
-def _compiled(scenario: Scenario) -> _Compiled:
-    return _Compiled(scenario)
+def _compiled(scenario: Scenario, disturbance: disturbance_model.Disturbance) -> _Compiled:
+    return _Compiled(scenario, disturbance)
 
 
 def _resolve(scenario: str | Path | Scenario) -> Scenario:
@@ -240,11 +278,12 @@ class ParafoilEnv(FunctionalJaxEnv):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10, "jax": False}
 
-    def __init__(self, scenario: str | Path | Scenario = "env1", render_mode: str | None = None):
+    def __init__(self, scenario: str | Path | Scenario = "env1", render_mode: str | None = None, disturbance=None):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.scenario = _resolve(scenario)
-        self._fn = _compiled(self.scenario)
+        self.disturbance = disturbance_model.load_disturbance(disturbance)
+        self._fn = _compiled(self.scenario, self.disturbance)
         self.params = self._fn.params
         super().__init__(self._fn.func_env, metadata=dict(type(self).metadata), render_mode=render_mode)
         # observation_space / action_space come from the FuncEnv; FunctionalJaxEnv's `rng` is unused
@@ -262,7 +301,7 @@ class ParafoilEnv(FunctionalJaxEnv):
 
     def __setstate__(self, state):
         self.__dict__.update(state)
-        self._fn = _compiled(self.scenario)
+        self._fn = _compiled(self.scenario, self.disturbance)
         self.func_env, self.params = self._fn.func_env, self._fn.params
         self.rng = jax.random.PRNGKey(0)
         self._packed = None if self._state_np is None else jnp.asarray(self._state_np)
@@ -321,11 +360,15 @@ class ParafoilEnv(FunctionalJaxEnv):
         else:
             key = jax.random.PRNGKey(int(self.np_random.integers(0, 2**31 - 1)))
             x, y, heading = (float(v) for v in np.asarray(self._fn.sample(key)))
-        out = np.asarray(self._fn.start(np.float32(x), np.float32(y), np.float32(heading)))
-        self._packed = jnp.asarray(out[_OUT_STATE])
-        self._state_np = out[_OUT_STATE]
+        dkey = jax.random.PRNGKey(0)
+        if self.params.disturbance is not None:  # the flight's disturbance draw, from the seeded np_random
+            dkey = jax.random.PRNGKey(int(self.np_random.integers(0, 2**31 - 1)))
+        out = np.asarray(self._fn.start(np.float32(x), np.float32(y), np.float32(heading), dkey))
+        n = self.func_env.state_size
+        self._packed = jnp.asarray(out[:n])
+        self._state_np = out[:n]
         self._path = [(float(out[0]), float(out[1]))]
-        return out[_OUT_OBS].copy(), self._info(self._state_np)
+        return out[n : n + env.OBS_SIZE].copy(), self._info(self._state_np)
 
     def step(self, action):
         if self._packed is None:
@@ -334,11 +377,13 @@ class ParafoilEnv(FunctionalJaxEnv):
             raise RuntimeError("the episode has ended (terminated=True); call reset()")
         a = self._action(action)
         out = np.asarray(self._fn.step(self._packed, a))
-        self._state_np = out[_OUT_STATE]
+        n = self.func_env.state_size
+        self._state_np = out[:n]
         self._packed = jnp.asarray(self._state_np)
         self._path.append((float(out[0]), float(out[1])))
         terminated = bool(out[7] > 0.5)
-        return out[_OUT_OBS].copy(), float(out[_OUT_REWARD]), terminated, False, self._info(self._state_np)
+        obs, reward = out[n : n + env.OBS_SIZE].copy(), float(out[n + env.OBS_SIZE])
+        return obs, reward, terminated, False, self._info(self._state_np)
 
     def preview_reward(self, action) -> float:
         """Reward `action` would earn from the current state; the state is not changed."""
@@ -389,19 +434,21 @@ class ParafoilVectorEnv(FunctionalJaxVectorEnv):
         scenario: str | Path | Scenario = "env1",
         render_mode: str | None = None,
         max_episode_steps: int | None = None,
+        disturbance=None,
     ):
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.scenario = _resolve(scenario)
-        fe = ParafoilFuncEnv(self.scenario)
+        self.disturbance = disturbance_model.load_disturbance(disturbance)
+        fe = ParafoilFuncEnv(self.scenario, self.disturbance)
         limit = fe.max_episode_steps if max_episode_steps is None else int(max_episode_steps)
         # FunctionalJaxVectorEnv vmaps the FuncEnv's methods in place: give it its own instance
         super().__init__(
             fe, int(num_envs), max_episode_steps=limit, metadata=dict(type(self).metadata), render_mode=render_mode
         )
-        self._scalar = ParafoilFuncEnv(self.scenario)
+        self._scalar = ParafoilFuncEnv(self.scenario, self.disturbance)
         self._build()
 
     def _build(self) -> None:
@@ -433,9 +480,14 @@ class ParafoilVectorEnv(FunctionalJaxVectorEnv):
             return v_obs(state), state, rng
 
         @jax.jit
-        def reset_at(starts):
-            state = jax.vmap(fe.start)(starts[:, 0], starts[:, 1], starts[:, 2])
-            return v_obs(state), state
+        def reset_at(starts, rng):
+            if fe.params.disturbance is None:  # nothing to draw: the random stream stays as it is
+                keys = jnp.zeros((n, 2), jnp.uint32)
+            else:  # the flights' disturbance draws
+                rng, sub = jax.random.split(rng)
+                keys = jax.random.split(sub, n)
+            state = jax.vmap(fe.start)(starts[:, 0], starts[:, 1], starts[:, 2], keys)
+            return v_obs(state), state, rng
 
         self._step, self._reset_random, self._reset_at = step, reset_random, reset_at
 
@@ -447,9 +499,9 @@ class ParafoilVectorEnv(FunctionalJaxVectorEnv):
 
     def __setstate__(self, state):
         self.__dict__.update({k: (jnp.asarray(v) if isinstance(v, np.ndarray) else v) for k, v in state.items()})
-        self.func_env = ParafoilFuncEnv(self.scenario)
+        self.func_env = ParafoilFuncEnv(self.scenario, self.disturbance)
         self.func_env.transform(jax.vmap)
-        self._scalar = ParafoilFuncEnv(self.scenario)
+        self._scalar = ParafoilFuncEnv(self.scenario, self.disturbance)
         self.render_state = self.func_env.render_init() if self.render_mode == "rgb_array" else None
         self._build()
 
@@ -475,7 +527,7 @@ class ParafoilVectorEnv(FunctionalJaxVectorEnv):
                 problem = self.scenario.start_problem(float(x), float(y))
                 if problem:
                     raise ValueError(f"env {i}: {problem}")
-            obs, self.state = self._reset_at(jnp.asarray(starts, jnp.float32))
+            obs, self.state, self.rng = self._reset_at(jnp.asarray(starts, jnp.float32), self.rng)
         else:
             obs, self.state, self.rng = self._reset_random(self.rng)
         self.steps = jnp.zeros(self.num_envs, jnp.int32)
