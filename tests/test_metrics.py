@@ -117,3 +117,15 @@ def test_wilson_and_t_quantiles_match_the_textbook_values():
         assert wilson(k, n) == pytest.approx((centre - half, centre + half), abs=1e-6)
     assert t95(1) == pytest.approx(12.706, abs=1e-3) and t95(4) == pytest.approx(2.776, abs=1e-3)
     assert t95(30) == pytest.approx(2.042, abs=1e-3)
+
+
+def test_cep_radii_are_the_landed_flights_quantiles():
+    """CEP50 / CEP90: the radii holding 50% / 90% of the landings, over landed flights only."""
+    m = metrics
+    errors = np.arange(1.0, 11.0)  # ten landings at 1 .. 10 m
+    outcome = np.r_[np.full(10, LANDED), np.full(5, NO_FLY_ZONE)]
+    err = np.r_[errors, np.full(5, np.nan)]
+    s = m.summarize(outcome, err)
+    assert s["cep50_m"] == pytest.approx(5.5) and s["cep90_m"] == pytest.approx(9.1)
+    agg = m.aggregate([{"outcome": outcome, "landing_error": err}], n_boot=200)
+    assert agg["cep90_m"]["lo"] <= 9.1 <= agg["cep90_m"]["hi"]

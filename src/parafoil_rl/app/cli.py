@@ -22,6 +22,7 @@ COMMANDS = {
     "reproduce": ("parafoil_rl.app.reproduce", "regenerate the paper comparison: training, tables, figures"),
     "export": ("parafoil_rl.app.export", "write a trained planner as ONNX, checked with onnxruntime"),
     "simulate": ("parafoil_rl.app.simulate", "fly a simple geometric guidance law from a few starts and plot it"),
+    "scenarios": ("parafoil_rl.app.scenarios", "sample scenarios from the generalist's distribution, or draw one"),
 }
 
 

@@ -94,6 +94,7 @@ def run_tests(
         "unavoidable": labels,
         "overrides": int(result.overridden.sum()),
         "decisions": int(result.alive.sum()),
+        "landing_point": np.where((result.outcome == env.LANDED)[:, None], result.landing_point, np.nan),
     }
     if timed:
         states = shield.sample_decisions(result, timed, seed=0)
@@ -120,6 +121,7 @@ def evaluate(
     compare_shield: bool = False,
     disturbance=None,
     replan_every: int | None = None,
+    points: bool = False,
 ) -> dict[str, Any]:
     """Evaluate one or more models on the same starts; returns the JSON-ready result.
 
@@ -127,7 +129,8 @@ def evaluate(
     (same starts, same labels) under `with_shield` / `without_shield`. `disturbance` (a
     `Disturbance`, a shipped name or a path) flies every model under it (module docstring).
     A model named in BASELINES is a baseline planner, evaluated alone; `replan_every` sets the
-    MPC's replanning period (s)."""
+    MPC's replanning period (s). `points=True` adds `landing_points`: per model, the (tests, 2)
+    landing points (NaN where the flight did not land), for scatter plots."""
     if tests < 1:
         raise ValueError(f"--tests must be >= 1, got {tests}")
     dist = disturbance_model.load_disturbance(disturbance)
@@ -142,17 +145,21 @@ def evaluate(
             )
         if use_shield or compare_shield:
             raise ValueError(f"--model {baselines[0]}: the shield applies to learned planners only")
-        result = _evaluate_baseline(baselines[0], scenario, params, dist, starts, labels, tests, seed, replan_every)
+        result = _evaluate_baseline(
+            baselines[0], scenario, params, dist, starts, labels, tests, seed, replan_every, points
+        )
     else:
         planners = [load_planner(m, scenario) for m in expand_models(models)]
-        result = _evaluate_on(planners, scenario, dist, starts, labels, tests, seed, use_shield)
+        result = _evaluate_on(planners, scenario, dist, starts, labels, tests, seed, use_shield, points)
         if compare_shield:
             other = _evaluate_on(planners, scenario, dist, starts, labels, tests, seed, not use_shield)
             result["with_shield" if not use_shield else "without_shield"] = other
     return result
 
 
-def _evaluate_baseline(name, scenario, params, dist, starts, labels, tests, seed, replan_every) -> dict[str, Any]:
+def _evaluate_baseline(
+    name, scenario, params, dist, starts, labels, tests, seed, replan_every, points=False
+) -> dict[str, Any]:
     """A baseline planner flown from every start, under the same disturbance draws as any model."""
     from parafoil_rl.planners import mpc
     from parafoil_rl.planners.guidance import guidance_policy
@@ -163,6 +170,7 @@ def _evaluate_baseline(name, scenario, params, dist, starts, labels, tests, seed
     if name == "guidance":
         r = rollout.to_numpy(rollout.fly(guidance_policy, None, flown, starts, disturbance_keys=keys))
         outcome, error = r.outcome, r.landing_error
+        landing = np.where((outcome == env.LANDED)[:, None], r.landing_point, np.nan)
         times = shield.decision_times_us(
             guidance_policy, None, flown, shield.sample_decisions(r, TIMED_DECISIONS), False
         )
@@ -175,6 +183,7 @@ def _evaluate_baseline(name, scenario, params, dist, starts, labels, tests, seed
             flights.append(mpc.fly(flown, starts[i], None if keys is None else keys[i], every))
         outcome = np.array([f.outcome for f in flights])
         error = np.array([f.landing_error for f in flights])
+        landing = np.array([f.landing_point if f.outcome == env.LANDED else (np.nan, np.nan) for f in flights])
         decisions = sum(f.decisions for f in flights)
         per_flight_us = np.array([1e6 * f.cpu_s / max(f.decisions, 1) for f in flights])
         decision_us = 1e6 * sum(f.cpu_s for f in flights) / max(decisions, 1)
@@ -203,6 +212,8 @@ def _evaluate_baseline(name, scenario, params, dist, starts, labels, tests, seed
         "disturbance": _disturbance_record(dist, flown),
         **extra,
     }
+    if points:
+        result["landing_points"] = [landing.tolist()]
     _add_aggregate(result, agg)
     return result
 
@@ -228,7 +239,7 @@ def _add_aggregate(result: dict[str, Any], agg: dict) -> None:
     result["aggregate"] = {k: {"mean": agg[k]["mean"], "lo": agg[k]["lo"], "hi": agg[k]["hi"]} for k in names}
 
 
-def _evaluate_on(planners, scenario, dist, starts, labels, tests, seed, use_shield) -> dict[str, Any]:
+def _evaluate_on(planners, scenario, dist, starts, labels, tests, seed, use_shield, points=False) -> dict[str, Any]:
     flown = [env.with_disturbance(p.params_for(scenario), dist) for p in planners]
     per_model = [
         run_tests(p, q, starts, labels, use_shield, timed=TIMED_DECISIONS if i == 0 else 0, seed=seed)
@@ -252,6 +263,8 @@ def _evaluate_on(planners, scenario, dist, starts, labels, tests, seed, use_shie
         "timed_decisions": int(times.size),
         "disturbance": _disturbance_record(dist, flown[0]),
     }
+    if points:
+        result["landing_points"] = [r["landing_point"].tolist() for r in per_model]
     _add_aggregate(result, metrics.aggregate([{k: r[k] for k in keys} for r in per_model]))
     return result
 
