@@ -34,7 +34,12 @@ def test_10000_draws_respect_every_range_and_constraint():
     assert radii.min() >= 20 and radii.max() <= 80
     gap = np.linalg.norm(zones[:, :, :2] - target[:, None], axis=-1) - zones[:, :, 2]
     assert gap[active].min() >= 20 - 1e-3
-    inside = (zones[:, :, 0] >= 0) & (zones[:, :, 0] <= sides[:, :1]) & (zones[:, :, 1] >= 0) & (zones[:, :, 1] <= sides[:, 1:])
+    inside = (
+        (zones[:, :, 0] >= 0)
+        & (zones[:, :, 0] <= sides[:, :1])
+        & (zones[:, :, 1] >= 0)
+        & (zones[:, :, 1] <= sides[:, 1:])
+    )
     assert inside[active].all()
     alt, wind = np.asarray(p.altitude), np.linalg.norm(np.asarray(p.wind), axis=1)
     assert alt.min() >= 300 and alt.max() <= 700 and wind.min() >= 0 and wind.max() <= 3 + 1e-5
@@ -107,7 +112,10 @@ def test_scenarios_cli_samples_shows_and_warns_outside_the_ranges(tmp_path, caps
     capsys.readouterr()
     assert cli_main(["scenarios", "check", str(wide)]) == 0
     err = capsys.readouterr().err
-    assert "warning: scenario 'wide' is outside the generalist's training ranges: area x extent 2000 m outside [400, 800] m" in err
+    assert (
+        "warning: scenario 'wide' is outside the generalist's training ranges: area x extent 2000 m outside [400, 800] m"
+        in err
+    )
 
 
 def test_bad_ranges_files_are_refused(tmp_path):
@@ -116,3 +124,64 @@ def test_bad_ranges_files_are_refused(tmp_path):
         path.write_text(text)
         with pytest.raises(ScenarioError, match=f"field '{field}'"):
             sampler.load_ranges(path)
+
+
+def test_a_generalist_trains_on_new_scenarios_and_plans_any_valid_one(tmp_path, capsys):
+    """Training with scenario_ranges draws a new scenario per episode; the policy it writes flies a
+    scenario file the suite writes without --any-scenario, and warns for one outside the ranges."""
+    run = tmp_path / "gen"
+    argv = ["train", "--scenario", "env1", "--episodes", "12", "--out", str(run), "--no-progress"]
+    argv += ["--set", "scenario_ranges=default", "--set", "warmup_steps=64", "--set", "batch_size=64"]
+    assert cli_main(argv) == 0
+    import csv
+
+    rows = list(csv.DictReader(open(run / "episodes.csv")))
+    starts = np.array([[float(r["start_x"]), float(r["start_y"])] for r in rows])
+    assert len(rows) == 12 and (starts.max(0) > 500).any()  # env1 is 500 x 500: these came from other areas
+    s = sampler.sample_scenarios(1, 77, sampler.load_ranges())[0]
+    path = sampler.write_scenario(s, tmp_path / "new.toml")
+    x, y = (s.area[1] * 0.5, s.area[3] * 0.9)
+    if s.start_problem(x, y):
+        x, y = s.target[0], s.target[1]
+    capsys.readouterr()
+    assert (
+        cli_main(
+            [
+                "plan",
+                "--model",
+                str(run),
+                "--scenario",
+                str(path),
+                "--start",
+                f"{x}",
+                f"{y}",
+                "--out",
+                str(tmp_path / "p"),
+            ]
+        )
+        == 0
+    )
+    assert "warning" not in capsys.readouterr().err
+    wide = tmp_path / "wide.toml"
+    wide.write_text(
+        "[area]\nx_min = 0.0\nx_max = 2000.0\ny_min = 0.0\ny_max = 500.0\n[start]\naltitude = 500.0\n"
+        "[target]\nx = 400.0\ny = 400.0\n"
+    )
+    assert (
+        cli_main(
+            [
+                "plan",
+                "--model",
+                str(run),
+                "--scenario",
+                str(wide),
+                "--start",
+                "300",
+                "100",
+                "--out",
+                str(tmp_path / "q"),
+            ]
+        )
+        == 0
+    )
+    assert "outside the planner's training ranges: area x extent 2000 m" in capsys.readouterr().err

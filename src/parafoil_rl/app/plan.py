@@ -42,7 +42,13 @@ import numpy as np
 
 from parafoil_rl.app.paper_cases import Flight, flights_from_rollout, heading_toward
 from parafoil_rl.evaluation import rollout
-from parafoil_rl.planners.trained import default_planner_name, flight_params, load_planner, scenario_mismatch
+from parafoil_rl.planners.trained import (
+    default_planner_name,
+    flight_params,
+    load_planner,
+    outside_ranges,
+    scenario_mismatch,
+)
 from parafoil_rl.sim import env
 from parafoil_rl.sim.disturbance import load_disturbance
 from parafoil_rl.sim.scenario import Scenario, load_scenario
@@ -77,6 +83,8 @@ def load_for(model: str, scenario: Scenario, any_scenario: bool = False):
     problem = scenario_mismatch(planner.manifest, scenario, model)
     if problem and not any_scenario:
         raise ValueError(f"{problem} (pass --any-scenario to fly it anyway)")
+    for line in outside_ranges(planner.manifest, scenario):  # a generalist off its training ranges
+        warnings.warn(line, stacklevel=2)
     return planner
 
 

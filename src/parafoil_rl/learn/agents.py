@@ -66,6 +66,9 @@ class AgentConfig:
     disturbance: str = ""
     disturbance_level_min: float = 1.0
     disturbance_level_max: float = 1.0
+    # One planner for any scenario (docs/generalist.md): "" trains on the given scenario; "default"
+    # (the shipped sim/scenario_ranges.toml) or a ranges file draws a new scenario every episode.
+    scenario_ranges: str = ""
     seed: int = 0
 
     def validate(self) -> AgentConfig:
@@ -113,6 +116,14 @@ class AgentConfig:
                 load_disturbance(self.disturbance)
             except DisturbanceError as exc:
                 problems.append(f"disturbance: {exc}")
+        if self.scenario_ranges:
+            from parafoil_rl.sim.sampler import load_ranges
+            from parafoil_rl.sim.scenario import ScenarioError
+
+            try:
+                load_ranges(self.scenario_ranges)
+            except ScenarioError as exc:
+                problems.append(f"scenario_ranges: {exc}")
         if self.warmup_steps < self.batch_size:
             problems.append(f"warmup_steps ({self.warmup_steps}) must be >= batch_size ({self.batch_size})")
         if problems:

@@ -33,6 +33,9 @@ class TrainState(NamedTuple):
     ep_length: jax.Array
     ep_sigma: jax.Array  # sum of sigma over the episode, for the log
     ep_start: jax.Array  # (3,) x, y, heading at the episode's start, for the log (Fig. 8)
+    # with a scenario distribution (config.scenario_ranges): the current episode's scenario;
+    # None for one fixed scenario (so a fixed-scenario checkpoint keeps its layout)
+    env_params: parafoil_env.EnvParams | None = None
 
 
 class StepLog(NamedTuple):
@@ -82,13 +85,35 @@ def make_train(config: agents.AgentConfig, params, chunk_steps: int = CHUNK_STEP
             raise ValueError(
                 "shield = true with a disturbance is not supported (the shield would read the hidden truth)"
             )
+        if config.scenario_ranges:
+            raise ValueError(
+                "shield = true with a scenario distribution is not supported (its settings are per scenario)"
+            )
         from parafoil_rl.evaluation import shield as safety  # the shield flies env.step, like rollout
 
         shield_cfg = safety.config_for(params)
 
+    params_fixed = params
+    draw = None
+    if config.scenario_ranges:  # one planner for any scenario: a new scenario every episode
+        if not isinstance(params, parafoil_env.EnvParams):
+            raise ValueError("scenario_ranges needs the parafoil environment")
+        from parafoil_rl.sim import sampler
+
+        ranges = sampler.load_ranges(config.scenario_ranges)
+        template = params
+
+        def draw(k):
+            p = sampler.sample_params(k, ranges, template)
+            p = p._replace(start_altitude_low=p.altitude * (template.start_altitude_low / template.altitude))
+            if p.disturbance is not None:  # the shear law's reference height is the start altitude
+                p = p._replace(disturbance=p.disturbance._replace(shear_altitude=p.altitude))
+            return p
+
     def init(key):
         k_learner, k_env, k_run = jax.random.split(key, 3)
-        obs, env_state = env.reset(k_env, params)
+        first = None if draw is None else draw(jax.random.fold_in(k_env, 1))
+        obs, env_state = env.reset(k_env, params if first is None else first)
         f0 = jnp.float32(0.0)
         return TrainState(
             learner=agents.init_learner(k_learner, config, obs_size),
@@ -102,10 +127,12 @@ def make_train(config: agents.AgentConfig, params, chunk_steps: int = CHUNK_STEP
             ep_length=jnp.int32(0),
             ep_sigma=f0,
             ep_start=_start_of(env_state),
+            env_params=first,
         )
 
     def live_step(ts: TrainState):
         key, k_act, k_rand, k_update, k_reset = jax.random.split(ts.key, 5)
+        params = ts.env_params if draw is not None else params_fixed
         mean_action = nets.actor(ts.learner.actor, ts.obs)
         r_predict = env.preview_reward(ts.env_state, mean_action, params) if preview else jnp.float32(0.0)
         noisy, sigma = agents.explore(k_act, config, mean_action, r_predict, ts.episodes)
@@ -153,7 +180,10 @@ def make_train(config: agents.AgentConfig, params, chunk_steps: int = CHUNK_STEP
             actor_updated=upd.actor_updated,
             nonfinite=nonfinite,
         )
-        reset_obs, reset_state = env.reset(k_reset, params)
+        new_params = params  # a new scenario only when the episode ends (a real branch: no draw per step)
+        if draw is not None:
+            new_params = jax.lax.cond(done, lambda: draw(jax.random.fold_in(k_reset, 1)), lambda: params)
+        reset_obs, reset_state = env.reset(k_reset, new_params)
         pick = lambda fresh, cur: jnp.where(done, fresh, cur)  # noqa: E731
         zero = jnp.zeros_like
         ts = TrainState(
@@ -168,6 +198,7 @@ def make_train(config: agents.AgentConfig, params, chunk_steps: int = CHUNK_STEP
             ep_length=pick(zero(ep_length), ep_length),
             ep_sigma=pick(zero(ep_sigma), ep_sigma),
             ep_start=pick(_start_of(reset_state), ts.ep_start),
+            env_params=None if draw is None else jax.tree_util.tree_map(pick, new_params, params),
         )
         return ts, log
 

@@ -143,7 +143,10 @@ def scenario_mismatch(manifest: dict, scenario: Scenario, label: str) -> str | N
     """Why the policy's training scenario differs from `scenario` by content (area, target,
     altitude, wind, zones, vehicle; never the [reward] table or the name alone), or None.
 
-    A manifest without a scenario is compared by nothing and passes."""
+    A manifest without a scenario is compared by nothing and passes, and so does a generalist
+    (trained on a scenario distribution): `outside_ranges` says where a scenario leaves its ranges."""
+    if generalist_ranges(manifest):
+        return None
     trained = manifest.get("scenario")
     if not isinstance(trained, dict) or "area" not in trained:
         return None
@@ -156,11 +159,33 @@ def scenario_mismatch(manifest: dict, scenario: Scenario, label: str) -> str | N
     return f"model {label} was trained on scenario '{name}', not '{scenario.name}' ({diff} differ)"
 
 
+def generalist_ranges(manifest: dict) -> str:
+    """The scenario ranges a generalist planner was trained on ("" for a one-scenario planner)."""
+    return str((manifest.get("config") or {}).get("scenario_ranges") or "")
+
+
+def outside_ranges(manifest: dict, scenario: Scenario) -> list[str]:
+    """Where `scenario` lies outside a generalist planner's training ranges (one line per field)."""
+    ranges = generalist_ranges(manifest)
+    if not ranges:
+        return []
+    from parafoil_rl.sim import sampler
+
+    try:
+        r = sampler.load_ranges(ranges)
+    except ValueError:  # a user's ranges file that is not here any more: the shipped ones
+        r = sampler.load_ranges()
+    return [f"scenario '{scenario.name}' is outside the planner's training ranges: {p}" for p in r.problems(scenario)]
+
+
 def check_scenario(manifest: dict, scenario: Scenario, label: str) -> None:
     """A policy flies any scenario with its observation size (checked by `load_planner`); warn
-    when it was trained on a scenario of other content, whatever the names say."""
+    when it was trained on a scenario of other content, whatever the names say, or (a generalist)
+    when the scenario lies outside its training ranges."""
+    import warnings
+
     problem = scenario_mismatch(manifest, scenario, label)
     if problem:
-        import warnings
-
         warnings.warn(problem, stacklevel=3)
+    for line in outside_ranges(manifest, scenario):
+        warnings.warn(line, stacklevel=3)
