@@ -157,6 +157,7 @@ def test_a_generalist_trains_on_new_scenarios_and_plans_any_valid_one(tmp_path, 
                 f"{y}",
                 "--out",
                 str(tmp_path / "p"),
+                "--no-shield",
             ]
         )
         == 0
@@ -180,6 +181,7 @@ def test_a_generalist_trains_on_new_scenarios_and_plans_any_valid_one(tmp_path, 
                 "100",
                 "--out",
                 str(tmp_path / "q"),
+                "--no-shield",
             ]
         )
         == 0
