@@ -100,6 +100,7 @@ def test_demo_missing_planners_clear_error(tmp_path, capsys, monkeypatch):
 @pytest.mark.skipif(not {"itd3-env1", "itd3-env2"} <= set(trained.shipped_names()), reason="no shipped planners yet")
 def test_demo_on_shipped_planners(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("PARAFOIL_NO_JAX_CACHE", "1")
-    rc = cli.main(["demo", "--tests", "50", "--out", str(tmp_path / "r"), "--quiet"])
+    # env2 (wind, three zones) with the default safety shield; env1 flies in test_demo_end_to_end
+    rc = cli.main(["demo", "--tests", "50", "--scenario", "env2", "--out", str(tmp_path / "r"), "--quiet"])
     assert rc == 0, capsys.readouterr().err
     assert (tmp_path / "r" / "report.md").is_file()

@@ -76,9 +76,10 @@ def test_a_zero_disturbance_on_the_disturbed_path_flies_the_nominal_dynamics():
     actions = jnp.asarray(np.random.default_rng(0).uniform(-1, 1, 40), jnp.float32)
     s0 = env.state_at(150.0, 150.0, 0.3, nominal)
     s1 = env.state_at(150.0, 150.0, 0.3, forced, jax.random.PRNGKey(0))
+    step = jax.jit(env.step)
     for a in actions:
-        _, s0, r0, _, _ = env.step(None, s0, a, nominal)
-        _, s1, r1, _, _ = env.step(None, s1, a, forced)
+        _, s0, r0, _, _ = step(None, s0, a, nominal)
+        _, s1, r1, _, _ = step(None, s1, a, forced)
     for f in ("x", "y", "z", "heading"):
         assert float(getattr(s1, f)) == pytest.approx(float(getattr(s0, f)), abs=1e-4)
     np.testing.assert_allclose(np.asarray(s1.estimate.wind), np.asarray(nominal.wind), atol=1e-3)
@@ -95,8 +96,9 @@ def test_the_estimator_converges_to_a_constant_wind():
     truth = np.array([2.0, -1.5])
     e0 = np.linalg.norm(np.asarray(s.estimate.wind) - truth)
     errors = []
+    step = jax.jit(env.step)
     for t in range(40):
-        _, s, _, _, _ = env.step(None, s, jnp.float32(0.6 * math.sin(t / 4)), p)
+        _, s, _, _, _ = step(None, s, jnp.float32(0.6 * math.sin(t / 4)), p)
         errors.append(np.linalg.norm(np.asarray(s.estimate.wind) - truth))
     assert e0 == pytest.approx(2.5)
     assert errors[14] / e0 < 0.055 and errors[14] / e0 > 0.045  # exp(-3) = 0.0498

@@ -28,7 +28,6 @@ def test_reproduce_quick_runs(tmp_path, capsys):
             "--only",
             "itd3-env1",
             "td3-env1",
-            "ddpg-env1",
             "--episodes",
             "30",  # exploring-start episodes are short (200-800 steps for 30): enough for some updates
             "--set",

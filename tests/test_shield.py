@@ -106,8 +106,8 @@ def test_flights_without_override_are_bit_identical():
     starts = [WEST_EDGE, *OPEN_AIR]
     a, b = _fly_const(1.0, starts, False), _fly_const(1.0, starts, True)
     assert not b.overridden[:, 1:].any()
-    for f in env.EnvState._fields:
-        np.testing.assert_array_equal(getattr(a.states, f)[:, 1:], getattr(b.states, f)[:, 1:])
+    for x, y in zip(jax.tree_util.tree_leaves(a.states), jax.tree_util.tree_leaves(b.states)):
+        np.testing.assert_array_equal(x[:, 1:], y[:, 1:])
     np.testing.assert_array_equal(a.actions[:, 1:], b.actions[:, 1:])
 
 
