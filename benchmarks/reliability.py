@@ -29,18 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-OPEN = """name = "open"
-[area]
-x_min = 0.0
-x_max = 400.0
-y_min = 0.0
-y_max = 400.0
-[start]
-altitude = 120.0
-[target]
-x = 200.0
-y = 200.0
-"""
+OPEN = (Path(__file__).resolve().parents[1] / "tests" / "data" / "open.toml").read_text()  # shared with the tests
 TRAIN = [
     "--algo", "td3", "--episodes", "48", "--seed", "3", "--set", "warmup_steps=200", "--set", "buffer_size=4000",
     "--set", "batch_size=32", "--set", "hidden=[16,16]", "--checkpoint-every", "4", "--chunk-steps", "64",

@@ -19,27 +19,6 @@ from parafoil_rl.planners.trained import load_planner
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import load_scenario
 
-OPEN_SCENARIO = """
-name = "open"
-[area]
-x_min = 0.0
-x_max = 400.0
-y_min = 0.0
-y_max = 400.0
-[start]
-altitude = 120.0
-[target]
-x = 200.0
-y = 200.0
-"""
-
-
-@pytest.fixture(scope="module")
-def open_scenario(tmp_path_factory):
-    path = tmp_path_factory.mktemp("sc") / "open.toml"
-    path.write_text(OPEN_SCENARIO)
-    return load_scenario(path)
-
 
 def tiny_config(algo="itd3", **kw):
     base = {"episodes": 12, "warmup_steps": 300, "buffer_size": 4000, "batch_size": 64}

@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import OPEN_TOML
 
 from parafoil_rl.app.cli import main as cli_main
 from parafoil_rl.evaluation import rollout
@@ -27,31 +28,13 @@ from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import ScenarioError, load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
-OPEN = """name = "open"
-[area]
-x_min = 0.0
-x_max = 400.0
-y_min = 0.0
-y_max = 400.0
-[start]
-altitude = 120.0
-[target]
-x = 200.0
-y = 200.0
-"""
+OPEN = OPEN_TOML.read_text()  # tests/data/open.toml, shared with tests/conftest.py
 TINY = {"warmup_steps": 200, "buffer_size": 4000, "batch_size": 32, "hidden": [16, 16]}
 TRAIN_ARGS = [
     "--algo", "td3", "--episodes", "24", "--seed", "3", "--set", "warmup_steps=200", "--set", "buffer_size=4000",
     "--set", "batch_size=32", "--set", "hidden=[16,16]", "--checkpoint-every", "4", "--chunk-steps", "64",
     "--eval-every", "0", "--no-progress",
 ]  # fmt: skip
-
-
-@pytest.fixture(scope="module")
-def open_toml(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("sc") / "open.toml"
-    path.write_text(OPEN)
-    return path
 
 
 def tiny(algo="td3", **kw) -> agents.AgentConfig:

@@ -1,0 +1,25 @@
+"""Fixtures shared by the test modules."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from parafoil_rl.sim.scenario import load_scenario
+
+OPEN_TOML = Path(__file__).parent / "data" / "open.toml"  # also read by benchmarks/reliability.py
+
+
+@pytest.fixture(scope="session")
+def open_toml(tmp_path_factory) -> Path:
+    """A copy of tests/data/open.toml: 400 x 400 m, no zones, no wind, 120 m (33-step flights)."""
+    path = tmp_path_factory.mktemp("sc") / "open.toml"
+    shutil.copy(OPEN_TOML, path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def open_scenario(open_toml):
+    return load_scenario(open_toml)
