@@ -577,15 +577,9 @@ def configure_cli(p) -> None:
     p.add_argument("--episodes", type=int, default=None, help="override the training budget of every group")
     p.add_argument("--workers", type=int, default=None, help="parallel training processes (default: cores)")
     p.add_argument("--seeds", nargs="+", type=int, metavar="SEED", help="only these seeds of each group (default: all)")
-    p.add_argument(
-        "--ray",
-        nargs="?",
-        const="",
-        default=None,
-        metavar="ADDRESS",
-        help="run the training runs as Ray tasks: without ADDRESS on a local Ray instance (or RAY_ADDRESS), else on "
-        "the cluster at ADDRESS (e.g. auto). --runs must be on storage shared with the workers. Needs the ray extra",
-    )
+    from parafoil_rl.app.train import add_ray_argument
+
+    add_ray_argument(p, "run the training runs as Ray tasks", "--runs")
     p.add_argument("--only", nargs="+", metavar="GROUP", help="only these groups (e.g. itd3-env1 td3-std0.4-env1)")
     p.add_argument(
         "--set",

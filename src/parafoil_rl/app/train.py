@@ -51,6 +51,19 @@ ONE_THREAD_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false"  # XLA CPU: run each
 SEED_MAX = 2**32 - 1
 
 
+def add_ray_argument(p, what: str, folders: str) -> None:
+    """The --ray [ADDRESS] option of `train` and `reproduce` (one definition, one help text)."""
+    p.add_argument(
+        "--ray",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="ADDRESS",
+        help=f"{what}; without ADDRESS on a local Ray instance (or RAY_ADDRESS), else on the cluster at ADDRESS "
+        f"(e.g. auto, ray://head:10001). {folders} must be on storage shared with the workers. Needs the ray extra",
+    )
+
+
 def configure_cli(p) -> None:
     p.add_argument("--algo", choices=agents.ALGOS, default=None, help="learner configuration (default itd3)")
     p.add_argument("--scenario", default=None, help="scenario name (env1, env2) or TOML path (default env1)")
@@ -82,16 +95,7 @@ def configure_cli(p) -> None:
         "--seeds", type=int, nargs="+", help="train several seeds, in parallel processes; each goes to OUT/seed_N"
     )
     p.add_argument("--workers", type=int, default=None, help="parallel processes for --seeds (default: cores)")
-    p.add_argument(
-        "--ray",
-        nargs="?",
-        const="",
-        default=None,
-        metavar="ADDRESS",
-        help="with --seeds: run each seed as a Ray task; without ADDRESS on a local Ray instance (or RAY_ADDRESS), "
-        "else on the cluster at ADDRESS (e.g. auto, ray://head:10001). Run folders must be on storage shared with "
-        "the workers. Needs the ray extra",
-    )
+    add_ray_argument(p, "with --seeds: run each seed as a Ray task", "Run folders")
     p.add_argument("--config", help="a training config TOML to start from instead of configs/ALGO.toml")
     p.add_argument(
         "--set",
