@@ -97,7 +97,7 @@ def main(argv=None) -> int:
     r["zero_shot"] = zero_shot
     r["command"] = "python benchmarks/generalist.py " + " ".join(sys.argv[1:])
     (OUT / "generalist.json").write_text(json.dumps(_clean(r), indent=1))
-    rows = [("held-out (%d x %d)" % (args.scenarios, args.starts), r["aggregate"])]
+    rows = [(f"held-out ({args.scenarios} x {args.starts})", r["aggregate"])]
     for sc, z in zero_shot.items():
         rows += [
             (f"{sc}: generalist", z["generalist"]["aggregate"]),
