@@ -24,14 +24,13 @@ os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_t
 
 import argparse  # noqa: E402
 import platform  # noqa: E402
-import re  # noqa: E402
-import subprocess  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+from _common import machine  # noqa: E402
 
 from parafoil_rl.evaluation import rollout  # noqa: E402
 from parafoil_rl.sim import env  # noqa: E402
@@ -86,21 +85,6 @@ def gym_step_cost(scenario="env1", episodes=20):
             total_cpu += time.process_time() - c0
             n += 1
     return total / n * 1e6, total_cpu / n * 1e6, n
-
-
-def machine():
-    model, cores = platform.processor() or "unknown", os.cpu_count()
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-        m = re.search(r"Model name:\s*(.+)", out)
-        model = m.group(1).strip() if m else model
-    except (OSError, subprocess.CalledProcessError):
-        pass
-    try:
-        affinity = len(os.sched_getaffinity(0))
-    except AttributeError:
-        affinity = cores
-    return model, cores, affinity
 
 
 def main(argv=None):

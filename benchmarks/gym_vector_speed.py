@@ -32,7 +32,7 @@ import numpy as np  # noqa: E402
 import parafoil_rl  # noqa: E402,F401  (registers the ids)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from env_speed import machine  # noqa: E402
+from _common import machine  # noqa: E402
 
 
 def timed(venv, actions, steps, to_numpy=False, repeats=3):

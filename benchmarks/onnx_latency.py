@@ -25,7 +25,7 @@ from parafoil_rl.planners.trained import load_planner
 from parafoil_rl.sim import env
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from env_speed import machine  # noqa: E402
+from _common import machine  # noqa: E402
 
 
 def main(argv=None):

@@ -23,31 +23,18 @@ import argparse
 import json
 import math
 import os
-import platform
 import sys
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from _common import machine_line
 
 from parafoil_rl.evaluation import rollout
 from parafoil_rl.planners import ocp
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import load_scenario
-
-
-def machine() -> str:
-    cpu = platform.processor() or "cpu"
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return f"{cpu}, {os.cpu_count()} cores visible, {platform.system()} {platform.release()}, jax {jax.__version__} on {jax.default_backend()}"
 
 
 def pursuit_policy(_, obs):
@@ -336,7 +323,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None, help="write all results here")
     args = ap.parse_args(argv)
 
-    report = {"machine": machine(), "args": vars(args), "scenarios": {}, "loadavg_start": os.getloadavg()}
+    report = {"machine": machine_line(), "args": vars(args), "scenarios": {}, "loadavg_start": os.getloadavg()}
     for name in args.scenario:
         print(f"== {name}", file=sys.stderr, flush=True)
         sc = load_scenario(name)
