@@ -191,6 +191,39 @@ def _scatter(cells: dict, sc: str, args) -> None:
     plt.close(fig)
 
 
+def ship(cells: dict, dest: Path) -> list[str]:
+    """Ship each scenario's validation-picked robust seed as DEST/itd3-robust-SC (reproduce.ship,
+    with its nominal test metrics from results/eval/itd3-robust-SC.json, and the moderate ones)."""
+    from parafoil_rl.app import reproduce
+    from parafoil_rl.learn.trainer import git_commit
+
+    shipped = []
+    for sc in SCENARIOS:
+        best = cells.get((sc, "robust_best"))
+        if not best:
+            continue
+        r = json.loads(Path(f"results/eval/itd3-robust-{sc}.json").read_text())
+        seed = int(Path(best).name.split("_")[1])
+        r = {**r, "best_model": best, "best_seed": seed}
+        command = "python benchmarks/robustness.py " + " ".join(sys.argv[1:])
+        name = reproduce.ship({f"itd3-robust-{sc}": r}, dest, command, git_commit())[0]
+        manifest_path = dest / name / "policy.json"
+        manifest = json.loads(manifest_path.read_text())
+        moderate = cells[(sc, "moderate", "itd3-robust", args_tests(cells, sc))]
+        manifest["selected_on"] = (
+            f"validation flights seed {VALIDATION_SEED}, {VALIDATION_TESTS} flights, under moderate"
+        )
+        manifest["metrics_moderate"] = {k: moderate["per_model"][0][k] for k in metrics.ALL_METRICS}
+        manifest_path.write_text(json.dumps(manifest, indent=2))
+        shipped.append(name)
+    return shipped
+
+
+def args_tests(cells: dict, sc: str) -> int:
+    """The largest flight count of the robust planner's moderate cells."""
+    return max(k[3] for k in cells if len(k) == 4 and k[0] == sc and k[1] == "moderate" and k[2] == "itd3-robust")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--tests", type=int, default=1000, help="flights per cell, learned planners and guidance")
@@ -199,11 +232,14 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=123)
     p.add_argument("--robust-root", default="results/policies", help="folder holding itd3-robust-SC/seed_N")
     p.add_argument("--report-only", action="store_true")
+    p.add_argument("--ship", metavar="DIR", help="also ship the picked robust seeds as DIR/itd3-robust-SC")
     args = p.parse_args(argv)
     global REPORT_ONLY
     REPORT_ONLY = args.report_only
     cells = {k: v for k, v in run(args).items() if v is not None}
     print(f"[report] {report(cells, args)}")
+    if args.ship:
+        print(f"[ship] {ship(cells, Path(args.ship))} -> {args.ship}")
     return 0
 
 
