@@ -3,6 +3,7 @@ budgets, bounds on inputs, and one-line errors for malformed files."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
@@ -488,6 +489,41 @@ def test_sigterm_terminates_the_children(tmp_path):
     else:
         os.kill(child, signal.SIGKILL)
         pytest.fail("the child outlived its parent's SIGTERM")
+
+
+def test_sigterm_starts_no_queued_child(tmp_path):
+    """A pool of one worker with three queued jobs (as `reproduce` runs them): after SIGTERM the
+    running child ends and the two queued ones never start."""
+    log = tmp_path / "started.txt"
+    script = (
+        "import sys, time\n"
+        "from concurrent.futures import ThreadPoolExecutor\n"
+        "from parafoil_rl.app.processes import children_die_with_me, start_child\n"
+        "def job(i):\n"
+        "    p = start_child([sys.executable, '-c', 'import time; time.sleep(120)'])\n"
+        f"    open({str(log)!r}, 'a').write(f'{{p.pid}}\\n')\n"
+        "    print('started', flush=True)\n"
+        "    return p.wait()\n"
+        "with children_die_with_me():\n"
+        "    with ThreadPoolExecutor(max_workers=1) as pool:\n"
+        "        futures = [pool.submit(job, i) for i in range(3)]\n"
+        "        while True:\n"
+        "            time.sleep(0.1)\n"
+    )
+    parent = subprocess.Popen(
+        [sys.executable, "-c", script],
+        env={**os.environ, "PYTHONPATH": str(REPO / "src")},
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert parent.stdout.readline().strip() == "started"
+    parent.send_signal(signal.SIGTERM)
+    assert parent.wait(timeout=60) == 128 + signal.SIGTERM
+    pids = [int(x) for x in log.read_text().split()]
+    for pid in pids:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+    assert len(pids) == 1, f"{len(pids)} children started; the queued jobs ran after SIGTERM"
 
 
 def test_the_ocp_refuses_more_zones_than_it_can_solve_in_seconds():

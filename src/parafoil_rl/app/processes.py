@@ -15,10 +15,16 @@ import subprocess
 import time
 
 _children: list[subprocess.Popen] = []
+_stopping = False  # set by the signal handler: no new child may start (queued jobs fail at once)
 
 
 def start_child(cmd: list[str], **kwargs) -> subprocess.Popen:
-    """`subprocess.Popen(cmd, **kwargs)` in a new process group, registered for `terminate_children`."""
+    """`subprocess.Popen(cmd, **kwargs)` in a new process group, registered for `terminate_children`.
+
+    Refused once a SIGTERM / SIGINT has stopped this process: a thread pool that is shutting down
+    would otherwise start its queued jobs after the running ones were terminated."""
+    if _stopping:
+        raise RuntimeError("not starting a child: this process is stopping (SIGTERM or SIGINT)")
     proc = subprocess.Popen(cmd, start_new_session=True, **kwargs)
     _children.append(proc)
     return proc
@@ -47,6 +53,8 @@ def children_die_with_me():
     """On SIGTERM or SIGINT inside this block: terminate the children, then exit 128 + signum."""
 
     def handler(signum, frame):
+        global _stopping
+        _stopping = True
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         terminate_children()
