@@ -98,9 +98,14 @@ def _sort_key(name: str) -> tuple:
     return (ALGO_ORDER.index(algo) if algo in ALGO_ORDER else len(ALGO_ORDER), name)
 
 
-def planners_for(scenario: Scenario, available: dict[str, Path]) -> list[tuple[str, trained.TrainedPlanner]]:
-    """The planners named ALGO-<scenario name>, default (ITD3) first."""
-    names = sorted((n for n in available if n.endswith(f"-{scenario.name}")), key=_sort_key)
+def planners_for(
+    scenario: Scenario, available: dict[str, Path], robust: bool = False
+) -> list[tuple[str, trained.TrainedPlanner]]:
+    """The planners named ALGO-<scenario name>, default (ITD3) first. The robust ones
+    (ALGO-robust-<scenario>, trained under disturbances) only with `robust` (demo --disturbance)."""
+    names = sorted(
+        (n for n in available if n.endswith(f"-{scenario.name}") and (robust or "-robust-" not in n)), key=_sort_key
+    )
     out = []
     for n in names:
         with warnings.catch_warnings():
@@ -475,7 +480,7 @@ def run_demo(
     available = discover(planners_dir)
     where = str(planners_dir) if planners_dir else f"the package's {trained.SHIPPED_DIR}/ folder"
     check_required(available, scens, where)
-    per = {s.name: planners_for(s, available) for s in scens}
+    per = {s.name: planners_for(s, available, robust=not disturbance.is_calm) for s in scens}
     log(f"loaded {sum(len(v) for v in per.values())} planner(s): " + ", ".join(n for v in per.values() for n, _ in v))
 
     out = Path(out)
@@ -575,7 +580,8 @@ def configure_cli(p) -> None:
         "--disturbance",
         metavar="NAME_OR_PATH",
         help="fly every planner under wind and vehicle errors it does not know: calm, moderate, strong or a TOML "
-        "file (docs/robustness.md); the draws come from --seed and the shield is off (default: none)",
+        "file (docs/robustness.md); the draws come from --seed, the shield is off, and the robust planners "
+        "(itd3-robust-SC) fly too (default: none)",
     )
     p.add_argument(
         "--shield",
