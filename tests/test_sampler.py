@@ -187,3 +187,19 @@ def test_a_generalist_trains_on_new_scenarios_and_plans_any_valid_one(tmp_path, 
         == 0
     )
     assert "outside the planner's training ranges: area x extent 2000 m" in capsys.readouterr().err
+
+
+def test_default_params_first_built_under_jit_stay_concrete():
+    """env.default_params built lazily inside a jit trace (the sampler's template) must not leak
+    tracers: a fresh process samples first, then needs concrete params."""
+    import subprocess
+    import sys
+
+    code = (
+        "from parafoil_rl.sim import env, sampler\n"
+        "sampler.sample_scenarios(2, 0, sampler.load_ranges())\n"
+        "print(env.max_steps(env.default_params), sampler.max_steps(sampler.load_ranges()))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-500:]
+    assert r.stdout.split() == ["136", "190"]

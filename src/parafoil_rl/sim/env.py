@@ -213,7 +213,8 @@ def __getattr__(name: str):
     """`default_params`: the parameters of the paper's environment 1, built on first use."""
     if name == "default_params":
         global default_params
-        default_params = make_params("env1")
+        with jax.ensure_compile_time_eval():  # concrete arrays, even when first asked for under jit
+            default_params = make_params("env1")
         return default_params
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
