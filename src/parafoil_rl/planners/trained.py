@@ -161,7 +161,9 @@ def scenario_mismatch(manifest: dict, scenario: Scenario, label: str) -> str | N
 
 def generalist_ranges(manifest: dict) -> str:
     """The scenario ranges a generalist planner was trained on ("" for a one-scenario planner)."""
-    return str((manifest.get("config") or {}).get("scenario_ranges") or "")
+    config = manifest.get("config") if isinstance(manifest, dict) else None
+    ranges = config.get("scenario_ranges") if isinstance(config, dict) else None
+    return ranges if isinstance(ranges, str) else ""
 
 
 def outside_ranges(manifest: dict, scenario: Scenario) -> list[str]:
