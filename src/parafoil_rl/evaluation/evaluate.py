@@ -39,6 +39,7 @@ import json
 import math
 import os
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import jax
@@ -168,12 +169,9 @@ def _evaluate_baseline(
     keys = test_disturbance_keys(flown, tests, seed)
     extra: dict[str, Any] = {}
     if name == "guidance":
-        r = rollout.to_numpy(rollout.fly(guidance_policy, None, flown, starts, disturbance_keys=keys))
-        outcome, error = r.outcome, r.landing_error
-        landing = np.where((outcome == env.LANDED)[:, None], r.landing_point, np.nan)
-        times = shield.decision_times_us(
-            guidance_policy, None, flown, shield.sample_decisions(r, TIMED_DECISIONS), False
-        )
+        law = SimpleNamespace(apply=guidance_policy, params=None)  # flown like a trained planner
+        r = run_tests(law, flown, starts, labels, timed=TIMED_DECISIONS, seed=seed)
+        outcome, error, landing, times = r["outcome"], r["landing_error"], r["landing_point"], r["decision_us"]
         decision_us, p99 = float(np.median(times)), float(np.percentile(times, 99))
         extra = {"decision_time_note": f"median of {times.size} single decisions, batch of one"}
     else:

@@ -27,7 +27,6 @@ A disturbance with every field 0 (`calm`) is the nominal model: `make_params` th
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import asdict, dataclass, fields, replace
 from importlib import resources
 from pathlib import Path
@@ -36,7 +35,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from parafoil_rl.sim.scenario import MAX_FILE_BYTES, ScenarioError, _fail, _number, _within
+from parafoil_rl.sim.scenario import ScenarioError, _fail, _number, _within, read_toml
 
 SHIPPED = ("calm", "moderate", "strong")
 TRUNCATE = 3.0  # per-flight relative errors are clipped to +- TRUNCATE std
@@ -104,14 +103,7 @@ def load_disturbance(name_or_path: str | Path | Disturbance | None) -> Disturban
     if name_or_path is None:
         return Disturbance()
     path = disturbance_path(name_or_path)
-    try:
-        if path.stat().st_size > MAX_FILE_BYTES:
-            raise DisturbanceError(f"{path}: larger than {MAX_FILE_BYTES // 1000} kB; not a disturbance file")
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise DisturbanceError(f"{path}: not valid TOML: {exc}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DisturbanceError(f"{path}: cannot be read: {exc}") from None
+    data = read_toml(path, "disturbance", DisturbanceError)
     return disturbance_from_dict(data, str(path), default_name=path.stem)
 
 

@@ -19,7 +19,6 @@ a scenario TOML file that `load_scenario` reads back to the identical `EnvParams
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
@@ -29,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from parafoil_rl.sim import env
-from parafoil_rl.sim.scenario import MAX_FILE_BYTES, Scenario, ScenarioError, Zone, _fail, _number, scenario_from_dict
+from parafoil_rl.sim.scenario import Scenario, ScenarioError, Zone, _fail, _number, read_toml, scenario_from_dict
 
 MAX_ZONES = 6  # zone slots of a sampled scenario: the largest zones_max a ranges file may ask for
 ZONE_TRIES = 64  # rejection draws per zone centre (a centre too near the target is drawn again)
@@ -100,14 +99,7 @@ def load_ranges(name_or_path: str | Path | None = None) -> Ranges:
     """The shipped ranges (None or "default") or a user's TOML file. Raises `ScenarioError`."""
     path = ranges_path(name_or_path)
     src = str(path)
-    try:
-        if path.stat().st_size > MAX_FILE_BYTES:
-            raise ScenarioError(f"{path}: larger than {MAX_FILE_BYTES // 1000} kB; not a ranges file")
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{path}: cannot be read: {exc}") from None
+    data = read_toml(path, "ranges")
     allowed = {f.name for f in fields(Ranges)} - {"source"}
     values = {}
     for key, value in data.items():

@@ -136,21 +136,26 @@ def scenario_path(name_or_path: str | Path) -> Path:
     return path
 
 
-def load_scenario(name_or_path: str | Path) -> Scenario:
-    """Load and validate a scenario by shipped name or path. Raises `ScenarioError`."""
-    path = scenario_path(name_or_path)
+def read_toml(path: Path, kind: str, error: type[ScenarioError] = ScenarioError, hint: str = "") -> dict:
+    """A TOML file of at most MAX_FILE_BYTES, parsed; every failure is one `error` line naming the
+    file (scenario, disturbance and ranges files share this)."""
     try:
         size = path.stat().st_size
         if size > MAX_FILE_BYTES:
-            raise ScenarioError(
-                f"{path}: {size / 1e6:.1f} MB; a scenario file may hold at most {MAX_FILE_BYTES // 1000} kB "
-                f"(at most {MAX_ZONES} zones)"
+            raise error(
+                f"{path}: {size / 1e6:.1f} MB; a {kind} file may hold at most {MAX_FILE_BYTES // 1000} kB{hint}"
             )
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+        raise error(f"{path}: not valid TOML: {exc}") from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{path}: cannot be read: {exc}") from None
+        raise error(f"{path}: cannot be read: {exc}") from None
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load and validate a scenario by shipped name or path. Raises `ScenarioError`."""
+    path = scenario_path(name_or_path)
+    data = read_toml(path, "scenario", hint=f" (at most {MAX_ZONES} zones)")
     # The on-disk layout nests start altitude and zones; flatten it to the dataclass layout.
     flat = _from_file_layout(data, path)
     return _build(flat, str(path), default_name=path.stem)
