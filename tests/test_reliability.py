@@ -289,6 +289,28 @@ def test_resume_refuses_a_checkpoint_of_another_algorithm(finished_run, tmp_path
     assert "was written with" in _last_line(capsys.readouterr().err)
 
 
+def test_resume_takes_an_option_the_checkpoint_predates_as_its_default(finished_run, tmp_path, capsys):
+    import shutil
+
+    run = tmp_path / "older"
+    shutil.copytree(finished_run / "run", run)
+    added = ("disturbance", "disturbance_level_min", "disturbance_level_max", "scenario_ranges")
+    for path in (run / "config.json", run / "checkpoint" / "state.json"):  # as written before these options
+        saved = json.loads(path.read_text())
+        saved["config"] = {k: v for k, v in saved["config"].items() if k not in added}
+        path.write_text(json.dumps(saved))
+    assert cli_main(["train", "--resume", str(run), "--episodes", "28", "--no-progress"]) == 0
+    assert json.loads((run / "train_summary.json").read_text())["episodes"] == 28
+    # a changed value is still refused
+    state = run / "checkpoint" / "state.json"
+    saved = json.loads(state.read_text())
+    saved["config"]["tau"] = 0.5
+    state.write_text(json.dumps(saved))
+    capsys.readouterr()
+    assert cli_main(["train", "--resume", str(run), "--episodes", "32"]) == 2
+    assert "was written with tau=0.5" in _last_line(capsys.readouterr().err)
+
+
 def test_resume_warns_when_the_scenario_file_was_edited(finished_run, tmp_path, capsys):
     import shutil
 

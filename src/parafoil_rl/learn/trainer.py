@@ -367,6 +367,9 @@ def _train_locked(
         state, manifest = load_train_state(out, config, params)
         wall_offset = float(manifest.get("wall_s", 0.0))
         saved_cfg = manifest.get("config")
+        if isinstance(saved_cfg, dict):
+            # an option added after the checkpoint was written counts as its default (the run did not use it)
+            saved_cfg = {**agents.AgentConfig().to_dict(), **saved_cfg}
         if isinstance(saved_cfg, dict) and _config_key(saved_cfg) != _config_key(config.to_dict()):
             diff = [k for k in _config_key(config.to_dict()) if saved_cfg.get(k) != getattr(config, k, None)]
             diff = [k for k in diff if not (k == "hidden" and list(saved_cfg.get(k, [])) == list(config.hidden))]
