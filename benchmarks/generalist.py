@@ -1,13 +1,26 @@
 """A generalist planner on scenarios it has never seen (docs/generalist.md).
 
-    python benchmarks/generalist.py --model runs/general/seed_0 --scenarios 200 --starts 100
+    python benchmarks/generalist.py --model results/policies/itd3-general --ship src/parafoil_rl/zoo
 
-Samples `--scenarios` held-out scenarios from the shipped ranges with `--seed` (2027: never a
-training seed; training draws its scenarios from the training key stream), flies the planner
-from `--starts` random starts in each (the same starts `evaluate` would draw), labels the
-unavoidable starts, and aggregates over scenarios with the hierarchical bootstrap (scenarios,
-then starts). Also flies env1 and env2 zero-shot against their specialists on 1000 starts, and
-draws the worst 10 scenarios. Writes results/generalist/.
+`--model` is one policy or a folder of `seed_N` policies (every seed is scored). For each seed:
+
+- **held-out**: `--scenarios` scenarios sampled from the shipped ranges with `--seed` (2027:
+  never a training seed; training draws its scenarios from the training key stream), each
+  flown from `--starts` random starts (scenario i's starts from key fold_in(seed, i)), with
+  the unavoidable starts labelled; aggregated with the hierarchical bootstrap (scenarios, then
+  starts);
+- **zero-shot**: env1 and env2, 1000 starts (seed 123), against the specialists `itd3-env1`,
+  `itd3-env2`;
+- **validation**: `--val-scenarios` other scenarios (seed 7) x `--val-starts` starts, on which
+  the seed to ship is picked (LR10 minus twice the avoidable crash rate, then the error, as
+  `reproduce` picks), never on the held-out scenarios.
+
+For the picked seed it also flies **the OCP** (one plan, open loop, as `evaluate --model ocp`)
+on the first `--ocp-starts` starts of the first `--ocp-scenarios` held-out scenarios, beside
+the generalist on the same starts; times `--timed` single decisions of the generalist (batch
+of one, compiled, CPU time; pin the process with `taskset -c 0` for the number to quote);
+draws the worst 10 held-out scenarios; and, with `--ship DIR`, ships it as DIR/itd3-general.
+Writes results/generalist/ (or `--out`).
 """
 
 from __future__ import annotations
@@ -15,100 +28,279 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
+import jax
 import numpy as np
 
-from parafoil_rl.evaluation import metrics, rollout
-from parafoil_rl.evaluation.evaluate import _clean, evaluate, test_starts
+from parafoil_rl.evaluation import metrics, rollout, shield
+from parafoil_rl.evaluation.evaluate import _clean, evaluate, expand_models
 from parafoil_rl.evaluation.feasibility import unavoidable
 from parafoil_rl.planners.trained import load_planner
 from parafoil_rl.sim import env, sampler
+from parafoil_rl.sim.scenario import load_scenario
 
 OUT = Path("results/generalist")
+_random_starts = jax.jit(rollout.random_starts, static_argnums=1)
 
 
-def held_out(model: str, n: int, starts: int, seed: int) -> dict:
+def scenario_starts(params: env.EnvParams, n: int, seed: int, index: int) -> np.ndarray:
+    """The (n, 3) starts of scenario `index` of a sampled set: independent across scenarios."""
+    return np.asarray(_random_starts(jax.random.fold_in(jax.random.PRNGKey(seed), index), n, params))
+
+
+def held_out(model: str, n: int, starts: int, seed: int, prefix: str = "heldout") -> dict:
+    """Fly `model` on `n` sampled scenarios x `starts` starts; per-scenario arrays and summaries."""
     planner = load_planner(model)
     ranges = sampler.load_ranges()
-    scenarios = sampler.sample_scenarios(n, seed, ranges, prefix="heldout")
+    scenarios = sampler.sample_scenarios(n, seed, ranges, prefix=prefix)
     n_steps = sampler.max_steps(ranges)
-    per, names = [], []
-    for s in scenarios:
+    per = []
+    for i, s in enumerate(scenarios):
         params = planner.params_for(s)
-        st = test_starts(params, starts, seed)
+        st = scenario_starts(params, starts, seed, i)
         # one rollout length for every scenario (the longest flight of the ranges), so one compile
         states = rollout.starts_to_states(st, params)
         r = rollout.to_numpy(rollout.rollout(planner.apply, planner.params, params, states, n_steps))
         per.append({"outcome": r.outcome, "landing_error": r.landing_error, "unavoidable": unavoidable(st, params)})
-        names.append(s.name)
-    agg = metrics.aggregate(per)
-    rows = [{"scenario": nm, **metrics.summarize(**p)} for nm, p in zip(names, per)]
+    return {"scenarios": scenarios, "per": per}
+
+
+def _lr10_of_avoidable(per: list[dict]) -> float:
     avoidable = np.concatenate([~p["unavoidable"] for p in per])
-    lr10_all = np.concatenate(
+    lr10 = np.concatenate(
         [(p["outcome"] == env.LANDED) & (np.nan_to_num(p["landing_error"], nan=1e9) < 10) for p in per]
     )
+    return float(lr10[avoidable].mean())
+
+
+def summary(run: dict) -> dict:
+    """JSON-ready: the aggregate over scenarios, LR10 of the avoidable starts, per-scenario rows."""
+    agg = metrics.aggregate(run["per"])
+    rows = [
+        {"scenario": s.name, "zones": len(s.zones), **metrics.summarize(**p)}
+        for s, p in zip(run["scenarios"], run["per"])
+    ]
     return {
-        "model": model,
-        "seed": seed,
-        "scenarios": n,
-        "starts": starts,
         "aggregate": {k: v for k, v in agg.items() if isinstance(v, dict)},
-        "lr10_of_avoidable_starts": float(lr10_all[avoidable].mean()),
+        "lr10_of_avoidable_starts": _lr10_of_avoidable(run["per"]),
         "per_scenario": rows,
-        "worst": sorted(rows, key=lambda r: r["lr10"])[:10],
-        "_scenarios": scenarios,
     }
 
 
-def draw_worst(result: dict) -> list[Path]:
+def pick(validation: list[dict]) -> int:
+    """Index of the seed to ship: validation LR10 minus twice the avoidable crash rate, then the
+    lower mean error (reproduce's rule)."""
+
+    def score(v):
+        m = metrics.summarize(
+            np.concatenate([p["outcome"] for p in v["per"]]),
+            np.concatenate([p["landing_error"] for p in v["per"]]),
+            np.concatenate([p["unavoidable"] for p in v["per"]]),
+        )
+        return (m["lr10"] - 2.0 * m["avoidable_crash_rate"], -np.nan_to_num(m["mean_landing_error_m"], nan=1e9))
+
+    scores = [score(v) for v in validation]
+    return max(range(len(validation)), key=lambda i: scores[i])
+
+
+def ocp_on(run: dict, n_scenarios: int, n_starts: int, seed: int) -> dict:
+    """The OCP (open loop, as `evaluate --model ocp`) on the first starts of the first scenarios,
+    and the generalist's own flights from exactly those starts."""
+    from parafoil_rl.planners import mpc
+
+    ocp_per, gen_per, cpu, build, failed = [], [], 0.0, 0.0, 0
+    for i, s in enumerate(run["scenarios"][:n_scenarios]):
+        params = env.make_params(s)
+        st = scenario_starts(params, n_starts, seed, i)  # the first n_starts of the generalist's starts
+        flights = [mpc.fly(params, st[j], None, None) for j in range(n_starts)]
+        cpu += sum(f.cpu_s for f in flights)
+        build += sum(f.build_s for f in flights)
+        failed += sum(f.failed_solves for f in flights)
+        labels = run["per"][i]["unavoidable"][:n_starts]
+        ocp_per.append(
+            {
+                "outcome": np.array([f.outcome for f in flights]),
+                "landing_error": np.array([f.landing_error for f in flights]),
+                "unavoidable": labels,
+            }
+        )
+        g = run["per"][i]
+        gen_per.append({k: g[k][:n_starts] for k in ("outcome", "landing_error", "unavoidable")})
+        print(f"  OCP scenario {i + 1}/{n_scenarios}", file=sys.stderr, flush=True)
+    flights = n_scenarios * n_starts
+    return {
+        "scenarios": n_scenarios,
+        "starts": n_starts,
+        "ocp": {k: v for k, v in metrics.aggregate(ocp_per).items() if isinstance(v, dict)},
+        "generalist": {k: v for k, v in metrics.aggregate(gen_per).items() if isinstance(v, dict)},
+        "ocp_lr10_of_avoidable_starts": _lr10_of_avoidable(ocp_per),
+        "generalist_lr10_of_avoidable_starts": _lr10_of_avoidable(gen_per),
+        "ocp_solver_cpu_s_per_flight": cpu / flights,
+        "ocp_build_s_per_flight": build / flights,
+        "ocp_failed_solves": failed,
+    }
+
+
+def decision_times(model: str, run: dict, n_scenarios: int, per_scenario: int, seed: int) -> dict:
+    """CPU µs of single decisions (observation + policy, compiled, batch of one), drawn from the
+    generalist's flights in the first held-out scenarios."""
+    planner = load_planner(model)
+    times = []
+    for i, s in enumerate(run["scenarios"][:n_scenarios]):
+        params = planner.params_for(s)
+        st = scenario_starts(params, 20, seed, i)
+        r = rollout.to_numpy(rollout.fly(planner.apply, planner.params, params, st))
+        states = shield.sample_decisions(r, per_scenario, seed=i)
+        times.append(shield.decision_times_us(planner.apply, planner.params, params, states, False))
+    t = np.concatenate(times)
+    return {"decisions": int(t.size), "median_us": float(np.median(t)), "p99_us": float(np.percentile(t, 99))}
+
+
+def draw_worst(run: dict, rows: list[dict]) -> list[Path]:
     from parafoil_rl.app.scenarios import _draw
 
-    by_name = {s.name: s for s in result["_scenarios"]}
+    by_name = {s.name: s for s in run["scenarios"]}
+    for old in (OUT / "worst").glob("*"):
+        old.unlink()
     paths = []
-    for r in result["worst"]:
+    for r in rows:
         s = by_name[r["scenario"]]
         sampler.write_scenario(s, OUT / "worst" / f"{s.name}.toml")
         paths.append(_draw(s, OUT / "worst" / f"{s.name}.png"))
     return paths
 
 
+def ship(model: str, seed: int, result: dict, dest_root: Path) -> Path:
+    """Copy the picked seed to DEST/itd3-general with reproduce's manifest fields."""
+    from parafoil_rl.app.reproduce import _check_case
+    from parafoil_rl.learn import checkpoint as ckpt
+    from parafoil_rl.learn.trainer import git_commit
+
+    planner = load_planner(model)
+    manifest = {k: v for k, v in planner.manifest.items() if k not in ("arrays", "sha256")}
+    agg = result["held_out"][str(seed)]["aggregate"]
+    manifest.update(
+        {
+            "shipped_name": "itd3-general",
+            "command": result["command"],
+            "commit": git_commit(),
+            "trained_by": f"parafoil-rl train --algo itd3 --set scenario_ranges={manifest['config']['scenario_ranges']} "
+            f"--episodes {manifest['config']['episodes']} --seed {seed}",
+            "reward_kind": (manifest.get("scenario") or {}).get("reward", {}).get("kind", "precision"),
+            "selected_on": f"validation scenarios seed {result['validation']['seed']}, "
+            f"{result['validation']['scenarios']} x {result['validation']['starts']} starts",
+            "metrics": {k: agg[k]["mean"] for k in metrics.METRICS if k in agg},
+            "metrics_tests": result["scenarios"] * result["starts"],
+            "metrics_seed": result["seed"],
+            "metrics_note": f"held-out sampled scenarios: {result['scenarios']} x {result['starts']} starts",
+        }
+    )
+    manifest["check_case"] = _check_case(Path(model) / "policy", "env1")
+    dest = dest_root / "itd3-general"
+    dest.mkdir(parents=True, exist_ok=True)
+    return ckpt.save(dest / "policy", planner.params, manifest)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--model", required=True)
+    p.add_argument("--model", required=True, help="a policy, or a folder of seed_N policies")
     p.add_argument("--scenarios", type=int, default=200)
     p.add_argument("--starts", type=int, default=100)
     p.add_argument("--seed", type=int, default=2027)
     p.add_argument("--tests", type=int, default=1000, help="starts for the env1 / env2 zero-shot comparison")
+    p.add_argument("--val-scenarios", type=int, default=50)
+    p.add_argument("--val-starts", type=int, default=20)
+    p.add_argument("--ocp-scenarios", type=int, default=50)
+    p.add_argument("--ocp-starts", type=int, default=4)
+    p.add_argument("--timed", type=int, default=300, help="single decisions to time (10 scenarios)")
+    p.add_argument("--ship", metavar="DIR", help="ship the picked seed as DIR/itd3-general")
+    p.add_argument("--out", default="results/generalist", help="where the results go (default results/generalist)")
     args = p.parse_args(argv)
+    global OUT
+    OUT = Path(args.out)
     OUT.mkdir(parents=True, exist_ok=True)
-    r = held_out(args.model, args.scenarios, args.starts, args.seed)
-    draw_worst(r)
+    models = expand_models([args.model])
+    seeds = [int(Path(m).name.split("_")[1]) if Path(m).name.startswith("seed_") else 0 for m in models]
+    t0 = time.time()
+    runs = {s: held_out(m, args.scenarios, args.starts, args.seed) for s, m in zip(seeds, models)}
+    val = [held_out(m, args.val_scenarios, args.val_starts, 7, prefix="validation") for m in models]
+    best = pick(val)
+    best_seed, best_model = seeds[best], models[best]
+    result: dict = {
+        "models": models,
+        "seed": args.seed,
+        "scenarios": args.scenarios,
+        "starts": args.starts,
+        "held_out": {str(s): summary(r) for s, r in runs.items()},
+        "validation": {
+            "seed": 7,
+            "scenarios": args.val_scenarios,
+            "starts": args.val_starts,
+            "per_seed": {str(s): summary(v)["aggregate"] for s, v in zip(seeds, val)},
+        },
+        "best_seed": best_seed,
+        "command": "python benchmarks/generalist.py " + " ".join(sys.argv[1:] if argv is None else argv),
+    }
+    # over seeds: every seed's per-scenario results pooled, the bootstrap over (seed, scenario)
+    pooled = [p for r in runs.values() for p in r["per"]]
+    result["over_seeds"] = {k: v for k, v in metrics.aggregate(pooled).items() if isinstance(v, dict)}
+    result["over_seeds_lr10_of_avoidable_starts"] = _lr10_of_avoidable(pooled)
     zero_shot = {}
     for sc in ("env1", "env2"):
-        from parafoil_rl.sim.scenario import load_scenario
-
         scenario = load_scenario(sc)
         zero_shot[sc] = {
-            "generalist": evaluate([args.model], scenario, args.tests, 123),
+            "generalist": evaluate(models, scenario, args.tests, 123),
+            "shipped_generalist": evaluate([best_model], scenario, args.tests, 123),
             "specialist": evaluate([f"itd3-{sc}"], scenario, args.tests, 123),
         }
-    r.pop("_scenarios")
-    r["zero_shot"] = zero_shot
-    r["command"] = "python benchmarks/generalist.py " + " ".join(sys.argv[1:])
-    (OUT / "generalist.json").write_text(json.dumps(_clean(r), indent=1))
-    rows = [(f"held-out ({args.scenarios} x {args.starts})", r["aggregate"])]
+    result["zero_shot"] = zero_shot
+    worst = sorted(result["held_out"][str(best_seed)]["per_scenario"], key=lambda r: r["lr10"])[:10]
+    result["worst"] = worst
+    draw_worst(runs[best_seed], worst)
+    if args.ocp_scenarios > 0:
+        result["ocp"] = ocp_on(runs[best_seed], args.ocp_scenarios, args.ocp_starts, args.seed)
+    if args.timed > 0:
+        result["decision_time"] = decision_times(best_model, runs[best_seed], 10, max(1, args.timed // 10), args.seed)
+    result["wall_s"] = time.time() - t0
+    (OUT / "generalist.json").write_text(json.dumps(_clean(result), indent=1))
+    rows = [(f"held-out, seed {s}", result["held_out"][str(s)]["aggregate"]) for s in seeds]
+    rows.append((f"held-out, {len(seeds)} seeds pooled", result["over_seeds"]))
     for sc, z in zero_shot.items():
         rows += [
-            (f"{sc}: generalist", z["generalist"]["aggregate"]),
+            (f"{sc}: generalist, {len(seeds)} seeds", z["generalist"]["aggregate"]),
+            (f"{sc}: generalist seed {best_seed} (shipped)", z["shipped_generalist"]["aggregate"]),
             (f"{sc}: itd3-{sc}", z["specialist"]["aggregate"]),
         ]
-    table = metrics.format_table(rows)
-    (OUT / "table.md").write_text(
-        table + f"\n\nLR10 of the avoidable held-out starts: {r['lr10_of_avoidable_starts']:.1%}\n"
-    )
-    print(table)
-    print(f"LR10 of the avoidable held-out starts: {r['lr10_of_avoidable_starts']:.1%}")
+    if "ocp" in result:
+        o = result["ocp"]
+        rows += [
+            (f"OCP, {o['scenarios']} held-out x {o['starts']} starts", o["ocp"]),
+            (f"generalist seed {best_seed}, same starts", o["generalist"]),
+        ]
+    lines = [metrics.format_table(rows), ""]
+    for s in seeds:
+        lines.append(
+            f"LR10 of the avoidable held-out starts, seed {s}: {result['held_out'][str(s)]['lr10_of_avoidable_starts']:.1%}"
+        )
+    lines.append(f"Picked on validation (seed 7): seed {best_seed}")
+    if "ocp" in result:
+        o = result["ocp"]
+        lines.append(
+            f"OCP: LR10 of the avoidable starts {o['ocp_lr10_of_avoidable_starts']:.1%} (generalist "
+            f"{o['generalist_lr10_of_avoidable_starts']:.1%}); {o['ocp_solver_cpu_s_per_flight']:.2f} s solver CPU "
+            f"+ {o['ocp_build_s_per_flight']:.2f} s build per flight; {o['ocp_failed_solves']} failed solves"
+        )
+    if "decision_time" in result:
+        d = result["decision_time"]
+        lines.append(
+            f"Generalist decision: median {d['median_us']:.0f} µs, p99 {d['p99_us']:.0f} µs ({d['decisions']} decisions)"
+        )
+    (OUT / "table.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    if args.ship:
+        print(f"shipped {ship(best_model, best_seed, result, Path(args.ship))}")
     return 0
 
 
