@@ -15,9 +15,9 @@ from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import load_scenario
 
 
-def make_policy(stem, scenario_name, seed=0, algo="itd3"):
+def make_policy(stem, scenario_name, seed=0, algo="itd3", **config_overrides):
     scenario = load_scenario(scenario_name)
-    config = agents.load_config(algo, {"episodes": 20, "warmup_steps": 1000, "buffer_size": 5000})
+    config = agents.load_config(algo, {"episodes": 20, "warmup_steps": 1000, "buffer_size": 5000, **config_overrides})
     actor = networks.init_actor(jax.random.PRNGKey(seed), env.OBS_SIZE, tuple(config.hidden))
     checkpoint.save(stem, actor, trainer.policy_manifest(config, scenario, 0))
 
@@ -36,6 +36,8 @@ def test_demo_end_to_end(tmp_path, capsys, monkeypatch):
     planners = tmp_path / "planners"
     make_policy(planners / "itd3-env1" / "policy", "env1", 0)
     make_policy(planners / "td3-env1" / "policy", "env1", 1, "td3")
+    make_policy(planners / "itd3-general" / "policy", "env1", 2, scenario_ranges="default")  # flies any scenario
+    make_policy(planners / "td3-env2" / "policy", "env2", 3, "td3")  # another scenario's: not flown here
     out = tmp_path / "report"
     rc = cli.main(
         ["demo", "--planners", str(planners), "--tests", "50", "--seed", "7", "--scenario", "env1", "--out", str(out)]
@@ -44,6 +46,7 @@ def test_demo_end_to_end(tmp_path, capsys, monkeypatch):
     assert rc == 0, cap.err
     assert f"report: {out / 'report.md'}" in cap.out  # names the folder at the end
     assert "| itd3-env1 |" in cap.out and "| td3-env1 |" in cap.out  # the table was printed
+    assert "| itd3-general |" in cap.out and "td3-env2" not in cap.out
     assert "[" in cap.out and "s]" in cap.out  # progress lines
     md = (out / "report.md").read_text()
     for word in (
@@ -60,7 +63,7 @@ def test_demo_end_to_end(tmp_path, capsys, monkeypatch):
         assert word in md, word
     rep = json.loads((out / "report.json").read_text())
     sec = rep["scenarios"][0]
-    assert sec["tests"] == 50 and len(sec["evaluation"]) == 2
+    assert sec["tests"] == 50 and len(sec["evaluation"]) == 3
     assert {c["planner"] for c in sec["cases"]} >= {"itd3-env1", "td3-env1"}
     assert len([c for c in sec["cases"] if c["planner"] == "itd3-env1"]) == 9  # Figs 10-13, Table 5, Figs 23-24
     pngs = sorted(out.glob("*.png"))

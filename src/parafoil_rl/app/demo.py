@@ -101,16 +101,18 @@ def _sort_key(name: str) -> tuple:
 def planners_for(
     scenario: Scenario, available: dict[str, Path], robust: bool = False
 ) -> list[tuple[str, trained.TrainedPlanner]]:
-    """The planners named ALGO-<scenario name>, default (ITD3) first. The robust ones
+    """The planners named ALGO-<scenario name>, default (ITD3) first, then the generalists
+    (trained on a scenario distribution: they fly any scenario). The robust ones
     (ALGO-robust-<scenario>, trained under disturbances) only with `robust` (demo --disturbance)."""
-    names = sorted(
-        (n for n in available if n.endswith(f"-{scenario.name}") and (robust or "-robust-" not in n)), key=_sort_key
-    )
     out = []
-    for n in names:
+    for n in sorted(available, key=_sort_key):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            out.append((n, trained.load_planner(available[n], scenario)))
+            specialist = n.endswith(f"-{scenario.name}") and (robust or "-robust-" not in n)
+            if specialist:
+                out.append((n, trained.load_planner(available[n], scenario)))
+            elif trained.generalist_ranges(trained.load_planner(available[n]).manifest):
+                out.append((n, trained.load_planner(available[n], scenario)))
     return out
 
 
