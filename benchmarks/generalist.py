@@ -191,7 +191,10 @@ def ship(model: str, seed: int, result: dict, dest_root: Path) -> Path:
             "reward_kind": (manifest.get("scenario") or {}).get("reward", {}).get("kind", "precision"),
             "selected_on": f"validation scenarios seed {result['validation']['seed']}, "
             f"{result['validation']['scenarios']} x {result['validation']['starts']} starts",
-            "metrics": {k: agg[k]["mean"] for k in metrics.METRICS if k in agg},
+            "metrics": {
+                **{k: agg[k]["mean"] for k in metrics.METRICS if k in agg},
+                "tests": result["scenarios"] * result["starts"],
+            },
             "metrics_tests": result["scenarios"] * result["starts"],
             "metrics_seed": result["seed"],
             "metrics_note": f"held-out sampled scenarios: {result['scenarios']} x {result['starts']} starts",

@@ -13,7 +13,7 @@ import pytest
 
 from parafoil_rl.app import paper_cases
 from parafoil_rl.evaluation import metrics
-from parafoil_rl.planners.trained import default_planner_name, load_planner, shipped_names
+from parafoil_rl.planners.trained import default_planner_name, generalist_ranges, load_planner, shipped_names
 from parafoil_rl.sim.scenario import load_scenario
 
 REQUIRED = ("itd3-env1", "itd3-env2")
@@ -35,7 +35,11 @@ def test_shipped_planner_matches_manifest_and_lands_its_case(name):
     for key in ("command", "commit", "seed", "trained_by", "metrics", "package_version", "episode"):
         assert key in manifest, key
     assert manifest["episode"] == manifest["config"]["episodes"]  # the final policy of its run
-    scenario_name = name.split("-")[-1]
+    if generalist_ranges(manifest):  # ALGO-general: trained on a scenario distribution, checked on its base scenario
+        assert name.endswith("-general")
+        scenario_name = manifest["scenario"]["name"]
+    else:
+        scenario_name = name.split("-")[-1]
     assert manifest["scenario"]["name"] == scenario_name
     assert set(metrics.METRICS) <= set(manifest["metrics"])
 
