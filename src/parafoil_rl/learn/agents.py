@@ -69,6 +69,9 @@ class AgentConfig:
     # One planner for any scenario (docs/generalist.md): "" trains on the given scenario; "default"
     # (the shipped sim/scenario_ranges.toml) or a ranges file draws a new scenario every episode.
     scenario_ranges: str = ""
+    # OCP demonstrations (learn/demonstrations.py): a file of transitions written into the replay
+    # buffer before training starts ("" = none). Flown on the run's scenario and starts.
+    demonstrations: str = ""
     seed: int = 0
 
     def validate(self) -> AgentConfig:
@@ -126,6 +129,10 @@ class AgentConfig:
                 problems.append(f"scenario_ranges: {exc}")
         if self.warmup_steps < self.batch_size:
             problems.append(f"warmup_steps ({self.warmup_steps}) must be >= batch_size ({self.batch_size})")
+        if self.demonstrations and (self.scenario_ranges or self.disturbance):
+            problems.append(
+                "demonstrations are flown on one nominal scenario: not with scenario_ranges or a disturbance"
+            )
         if problems:
             raise ValueError("invalid training config: " + "; ".join(problems))
         return self

@@ -62,8 +62,11 @@ def _start_of(env_state):
     return jnp.zeros((3,), jnp.float32)
 
 
-def make_train(config: agents.AgentConfig, params, chunk_steps: int = CHUNK_STEPS, env=parafoil_env):
+def make_train(
+    config: agents.AgentConfig, params, chunk_steps: int = CHUNK_STEPS, env=parafoil_env, demonstrations=None
+):
     """Returns (init(key) -> TrainState, run_chunk(TrainState) -> (TrainState, StepLog)); both jitted.
+    `demonstrations` (learn/demonstrations.py) are written into the fresh replay buffer by `init`.
 
     `env` is a functional environment (`parafoil_rl.sim.contract.FunctionalEnv`: the parafoil
     env by default; the Pendulum port for the sanity benchmark). Its `done` is a true terminal
@@ -226,4 +229,13 @@ def make_train(config: agents.AgentConfig, params, chunk_steps: int = CHUNK_STEP
     def run_chunk(ts):
         return jax.lax.scan(scan_body, ts, None, length=chunk_steps)
 
-    return jax.jit(init), jax.jit(run_chunk, donate_argnums=0)
+    jit_init = jax.jit(init)
+    if demonstrations is not None:  # outside jit: the transitions are data, not constants of the program
+        from parafoil_rl.learn.demonstrations import prefill
+
+        def init_with_demonstrations(key):
+            ts = jit_init(key)
+            return ts._replace(buffer=prefill(ts.buffer, demonstrations))
+
+        return init_with_demonstrations, jax.jit(run_chunk, donate_argnums=0)
+    return jit_init, jax.jit(run_chunk, donate_argnums=0)

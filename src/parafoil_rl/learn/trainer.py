@@ -361,7 +361,17 @@ def _train_locked(
             f"{out} has no checkpoint to resume from (stopped before its first one?); "
             f"start it again with train --out {out}"
         )
-    init, run_chunk = make_train(config, params, chunk_steps)
+    demos = None
+    if config.demonstrations and not resume:  # a resumed run has them in its checkpointed buffer
+        from parafoil_rl.learn import demonstrations
+
+        demos = demonstrations.load(config.demonstrations, scenario, config, env.OBS_SIZE)
+        if demos.action.shape[0] >= config.buffer_size:
+            raise ValueError(
+                f"demonstrations {config.demonstrations}: {demos.action.shape[0]} transitions fill the whole "
+                f"replay buffer ({config.buffer_size}); use fewer flights or a larger buffer_size"
+            )
+    init, run_chunk = make_train(config, params, chunk_steps, demonstrations=demos)
     stats = _EpisodeStats()
     if resume:
         state, manifest = load_train_state(out, config, params)

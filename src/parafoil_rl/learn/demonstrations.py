@@ -1,0 +1,228 @@
+"""Optimal-control demonstrations in the replay buffer: learning guided by the OCP.
+
+    python -m parafoil_rl.learn.demonstrations --scenario env1 --flights 400 --out demos/env1
+    parafoil-rl train --scenario env1 --set demonstrations=demos/env1
+
+Why: a learned planner's last metres are where it is weakest (docs/results.md), and the OCP
+lands within millimetres on the same model. `make` flies the OCP from training starts (the
+run's own exploring-start distribution, so the flights cover the final approach as training
+does) and replays each plan through `env.step`, so every transition carries exactly the
+reward, the termination and the observation that training would have stored. A run with
+`demonstrations` set starts with these transitions in its replay buffer, beside its own
+experience; they are never privileged otherwise (uniform sampling; first in, first out once
+the buffer is full).
+
+What it costs: one OCP solve per flight (about 0.2-1 s of CPU on env1 and env2; the symbolic
+build is paid once per horizon length, then cached). The file is an ordinary checkpoint pair
+(`.npz` arrays + `.json` manifest, no pickle) that records the scenario it was flown on; a run
+on another scenario, or with another start distribution, refuses it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from parafoil_rl.learn import checkpoint as ckpt
+from parafoil_rl.sim.scenario import ScenarioError, same_scenario, scenario_from_dict
+
+KIND = "ocp_demonstrations"
+
+
+class Demonstrations(NamedTuple):
+    """(N,) transitions, in replay-buffer order (flight after flight)."""
+
+    obs: np.ndarray  # (N, obs_size)
+    action: np.ndarray
+    reward: np.ndarray
+    done: np.ndarray  # true terminal (landed or crashed)
+    next_obs: np.ndarray
+
+
+def _scenario_record(scenario) -> dict:
+    return {k: v for k, v in scenario.to_dict().items() if k not in ("source", "description")}
+
+
+def _starts_record(config) -> dict:
+    return {"start_altitude_min": config.start_altitude_min, "start_reachable": config.start_reachable}
+
+
+def make(scenario, config, flights: int, seed: int = 0, progress=None) -> tuple[Demonstrations, dict]:
+    """Fly the OCP from `flights` starts drawn from `config`'s training-start distribution on
+    `scenario`; returns the transitions and a summary (flights flown, solver failures, landings,
+    mean landing error, CPU). A low exploring start may not reach the target at all: its
+    demonstration is then the OCP's closest landing."""
+    from parafoil_rl.planners import ocp
+    from parafoil_rl.sim import env
+
+    params = env.with_exploring_starts(env.make_params(scenario), config.start_altitude_min, config.start_reachable)
+    reset = jax.jit(env.reset)
+    step = jax.jit(env.step)
+    rows: list[tuple] = []
+    failed, errors, gaps, crashes, cpu = 0, [], [], 0, 0.0
+    for i in range(flights):
+        _, state = reset(jax.random.fold_in(jax.random.PRNGKey(seed), i), params)
+        start = (float(state.x), float(state.y), float(state.heading))
+        result = None
+        for guess in ("geometric", "geometric+", "geometric-"):
+            try:
+                result = ocp.plan(params, start, guess=guess, altitude=float(state.z), raise_on_failure=False)
+            except ocp.OCPError:
+                result = None
+            if result is not None:
+                cpu += result.cpu_time_s
+                if result.success:
+                    break
+        if result is None or not result.success:
+            failed += 1
+            continue
+        obs = env.observation(state, params)
+        for k in range(env.max_steps(params)):
+            a = float(result.actions[k]) if k < len(result.actions) else 0.0
+            next_obs, state, reward, done, _ = step(None, state, jnp.float32(a), params)
+            rows.append((np.asarray(obs), a, float(reward), bool(done), np.asarray(next_obs)))
+            obs = next_obs
+            if bool(done):
+                break
+        if int(state.outcome) == env.LANDED:
+            errors.append(float(state.landing_error))
+            gaps.append(abs(float(state.landing_error) - float(result.predicted_landing_error)))
+        else:
+            crashes += 1
+        if progress is not None:
+            progress(i + 1, flights)
+    if not rows:
+        raise ValueError(f"no OCP demonstration could be flown on '{scenario.name}' ({failed} failed solves)")
+    demos = Demonstrations(
+        obs=np.stack([r[0] for r in rows]).astype(np.float32),
+        action=np.array([r[1] for r in rows], np.float32),
+        reward=np.array([r[2] for r in rows], np.float32),
+        done=np.array([r[3] for r in rows], np.float32),
+        next_obs=np.stack([r[4] for r in rows]).astype(np.float32),
+    )
+    summary = {
+        "flights": flights,
+        "failed_solves": failed,
+        "landed": len(errors),
+        "crashed": crashes,
+        "mean_landing_error_m": float(np.mean(errors)) if errors else None,
+        # the simulator against the OCP's own float64 prediction: the plan is replayed exactly
+        "max_replay_gap_m": float(np.max(gaps)) if gaps else None,
+        "transitions": int(demos.action.size),
+        "solver_cpu_s": cpu,
+    }
+    return demos, summary
+
+
+def save(path: str | Path, demos: Demonstrations, scenario, config, summary: dict) -> Path:
+    manifest = {
+        "kind": KIND,
+        "scenario": _scenario_record(scenario),
+        "starts": _starts_record(config),
+        "obs_size": int(demos.obs.shape[1]),
+        "summary": summary,
+    }
+    return ckpt.save(Path(path), demos, manifest, compress=True)
+
+
+def load(path: str | Path, scenario, config, obs_size: int) -> Demonstrations:
+    """The demonstrations at `path` (a checkpoint stem, or its .npz/.json), checked against the
+    run: the same scenario, the same start distribution, the observation size, finite values."""
+    stem = Path(path)
+    if stem.suffix in (".npz", ".json"):
+        stem = stem.with_suffix("")
+    try:  # the array shapes the manifest states; the load below checks them and the checksums
+        head = json.loads(stem.with_suffix(".json").read_text(encoding="utf-8"))
+        n, size = int(head["summary"]["transitions"]), int(head["obs_size"])
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError):
+        raise ValueError(f"demonstrations {path}: no readable manifest {stem.with_suffix('.json')}") from None
+    vec = np.zeros((n,), np.float32)
+    template = Demonstrations(np.zeros((n, size), np.float32), vec, vec, vec, np.zeros((n, size), np.float32))
+    try:
+        arrays, manifest = ckpt.load(stem, template)
+    except ckpt.CheckpointError as exc:
+        raise ValueError(f"demonstrations {path}: {exc}") from None
+    if manifest.get("kind") != KIND:
+        raise ValueError(f"demonstrations {path}: not an OCP demonstrations file (kind {manifest.get('kind')!r})")
+    try:
+        flown = scenario_from_dict(manifest.get("scenario"), f"demonstrations {path}")
+    except ScenarioError as exc:
+        raise ValueError(str(exc)) from None
+    if not same_scenario(flown, scenario, with_reward=True):  # the rewards they carry are the run's
+        raise ValueError(
+            f"demonstrations {path} were flown on another scenario "
+            f"('{flown.name}'; world or reward differ), not this run's '{scenario.name}'"
+        )
+    if manifest.get("starts") != _starts_record(config):
+        raise ValueError(
+            f"demonstrations {path} were flown from other starts ({manifest.get('starts')}); "
+            f"this run trains from {_starts_record(config)}"
+        )
+    demos = Demonstrations(*(np.asarray(a, np.float32) for a in arrays))
+    if size != obs_size:
+        raise ValueError(f"demonstrations {path}: observations of size {demos.obs.shape[-1]}, the run's are {obs_size}")
+    if not all(np.all(np.isfinite(a)) for a in demos):
+        raise ValueError(f"demonstrations {path}: non-finite values")
+    return demos
+
+
+def prefill(buffer, demos: Demonstrations):
+    """`buffer` with `demos` written from its start (they must fit in it)."""
+    n = demos.action.shape[0]
+    capacity = buffer.action.shape[0]
+    if n > capacity:
+        raise ValueError(f"{n} demonstration transitions do not fit a replay buffer of {capacity}")
+    put = lambda full, part: full.at[:n].set(jnp.asarray(part))  # noqa: E731
+    return buffer._replace(
+        obs=put(buffer.obs, demos.obs),
+        action=put(buffer.action, demos.action),
+        reward=put(buffer.reward, demos.reward),
+        done=put(buffer.done, demos.done),
+        next_obs=put(buffer.next_obs, demos.next_obs),
+        size=jnp.int32(n),
+        ptr=jnp.int32(n % capacity),
+    )
+
+
+def main(argv=None) -> int:
+    from parafoil_rl.learn import agents
+    from parafoil_rl.sim.scenario import load_scenario
+
+    p = argparse.ArgumentParser(
+        prog="python -m parafoil_rl.learn.demonstrations", description=__doc__.split("\n\n")[0].strip()
+    )
+    p.add_argument("--scenario", default="env1", help="scenario name or TOML path (default env1)")
+    p.add_argument("--algo", default="itd3", help="the config whose training starts are used (default itd3)")
+    p.add_argument("--flights", type=int, default=400, help="OCP flights (default 400)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the starts (default 0)")
+    p.add_argument("--out", required=True, help="output stem: writes OUT.npz and OUT.json")
+    args = p.parse_args(argv)
+    try:
+        if args.flights < 1:
+            raise ValueError(f"--flights must be >= 1, got {args.flights}")
+        scenario = load_scenario(args.scenario)
+        config = agents.load_config(args.algo)
+        tty = sys.stderr.isatty()
+
+        def progress(i, n):
+            if tty:
+                print(f"\r  OCP demonstrations {i}/{n}", end="" if i < n else "\n", file=sys.stderr, flush=True)
+
+        demos, summary = make(scenario, config, args.flights, args.seed, progress)
+        path = save(args.out, demos, scenario, config, summary)
+    except ValueError as exc:
+        print(f"demonstrations: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {path} and its .npz: {summary}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

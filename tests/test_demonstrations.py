@@ -1,0 +1,92 @@
+"""OCP demonstrations for the replay buffer: they replay the OCP's plan exactly, round-trip
+through their file, are refused for another scenario or start distribution, and fill the
+fresh buffer of a run that asks for them."""
+
+from __future__ import annotations
+
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from parafoil_rl.app.cli import main as cli_main
+from parafoil_rl.learn import agents, demonstrations, loop
+from parafoil_rl.sim import env
+
+FULL_HEIGHT = {"start_altitude_min": 1.0, "start_reachable": False}  # every flight from 120 m: all reachable
+
+
+@pytest.fixture(scope="module")
+def demos(open_scenario, tmp_path_factory):
+    config = agents.load_config("itd3", FULL_HEIGHT)
+    d, summary = demonstrations.make(open_scenario, config, 3, seed=1)
+    path = demonstrations.save(tmp_path_factory.mktemp("demo") / "open", d, open_scenario, config, summary)
+    return d, summary, path.with_suffix(""), config
+
+
+def test_ocp_demonstrations_land_on_the_target_and_end_each_flight(demos):
+    d, summary, _, _ = demos
+    assert summary["failed_solves"] == 0 and summary["landed"] == 3
+    assert summary["max_replay_gap_m"] < 0.01  # the OCP's plan, replayed in env.step, lands where it predicts
+    assert int(d.done.sum()) == 3 and d.done[-1] == 1.0  # one terminal per flight, the last one last
+    ends = np.flatnonzero(d.done)[:-1]
+    # each flight's next observation is the following transition's observation, within a flight
+    inside = np.setdiff1d(np.arange(d.action.size - 1), ends)
+    np.testing.assert_array_equal(d.next_obs[inside], d.obs[inside + 1])
+    assert np.all(np.abs(d.action) <= 1.0) and d.obs.shape[1] == env.OBS_SIZE
+
+
+def test_demonstrations_round_trip_and_are_refused_elsewhere(demos, open_scenario, tmp_path):
+    d, _, stem, config = demos
+    back = demonstrations.load(stem, open_scenario, config, env.OBS_SIZE)
+    for a, b in zip(d, back):
+        np.testing.assert_array_equal(a, b)
+    moved = open_scenario.replace(target=(150.0, 200.0))
+    with pytest.raises(ValueError, match="another scenario"):
+        demonstrations.load(stem, moved, config, env.OBS_SIZE)
+    with pytest.raises(ValueError, match="other starts"):
+        demonstrations.load(stem, open_scenario, agents.load_config("itd3"), env.OBS_SIZE)
+    torn = tmp_path / "torn"
+    for suffix in (".json", ".npz"):
+        torn.with_suffix(suffix).write_bytes(stem.with_suffix(suffix).read_bytes())
+    torn.with_suffix(".npz").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="corrupt"):
+        demonstrations.load(torn, open_scenario, config, env.OBS_SIZE)
+    with pytest.raises(ValueError, match="no readable manifest"):
+        demonstrations.load(tmp_path / "missing", open_scenario, config, env.OBS_SIZE)
+
+
+def test_a_run_with_demonstrations_starts_with_them_in_its_buffer(demos, open_scenario):
+    d, _, _, config = demos
+    tiny = agents.load_config("itd3", {**FULL_HEIGHT, "buffer_size": 2000, "warmup_steps": 256, "hidden": [8]})
+    init, _ = loop.make_train(tiny, env.make_params(open_scenario), 16, demonstrations=d)
+    ts = init(jax.random.PRNGKey(0))
+    n = d.action.size
+    assert int(ts.buffer.size) == n and int(ts.buffer.ptr) == n
+    np.testing.assert_array_equal(np.asarray(ts.buffer.obs[:n]), d.obs)
+    np.testing.assert_array_equal(np.asarray(ts.buffer.reward[:n]), d.reward)
+    assert not np.any(np.asarray(ts.buffer.obs[n:]))
+    plain, _ = loop.make_train(tiny, env.make_params(open_scenario), 16)
+    assert int(plain(jax.random.PRNGKey(0)).buffer.size) == 0
+
+
+def test_train_refuses_demonstrations_of_another_run_in_one_line(demos, open_toml, tmp_path, capsys):
+    _, _, stem, _ = demos
+    args = ["train", "--scenario", str(open_toml), "--episodes", "4", "--out", str(tmp_path / "run"), "--no-progress"]
+    assert cli_main([*args, "--set", f"demonstrations={stem}"]) == 2  # the default starts, not full height
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "other starts" in err[0] and "Traceback" not in err[0]
+    assert not (tmp_path / "run" / "checkpoint").exists()
+    assert cli_main([*args, "--set", f"demonstrations={stem}", "--set", "scenario_ranges=default"]) == 2
+    assert "not with scenario_ranges" in capsys.readouterr().err
+
+
+def test_the_demonstrations_command_writes_a_file_and_refuses_bad_input(open_toml, tmp_path, capsys):
+    out = tmp_path / "d"
+    assert demonstrations.main(["--scenario", str(open_toml), "--flights", "1", "--out", str(out)]) == 0
+    manifest = json.loads(out.with_suffix(".json").read_text())
+    assert manifest["kind"] == "ocp_demonstrations" and manifest["summary"]["flights"] == 1
+    capsys.readouterr()
+    assert demonstrations.main(["--scenario", str(open_toml), "--flights", "0", "--out", str(out)]) == 2
+    assert "--flights must be >= 1" in capsys.readouterr().err
