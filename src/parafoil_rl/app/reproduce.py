@@ -118,6 +118,11 @@ def plan_groups(quick: bool) -> list[Group]:
             reward="paper",
         ),
     ]
+    # learning guided by the OCP: our recipe with OCP demonstrations in the replay buffer
+    # (learn/demonstrations.py; the files are results/demonstrations/SC, made by its command)
+    for sc in ("env1", "env2"):
+        demos = {"demonstrations": f"results/demonstrations/{sc}"}
+        groups.append(Group(f"itd3-ocpdemos-{sc}", "itd3", sc, n5, demos, label="ITD3 + OCP demonstrations"))
     return groups
 
 
@@ -348,6 +353,19 @@ def write_results(
             "|---|---|---|---|---|---|---|",
         ]
         lines += _ablation_rows(results, decay_rows)
+    demo_rows = [
+        (f"{label}, {sc}", name)
+        for sc in ("env1", "env2")
+        for label, name in (("ITD3", f"itd3-{sc}"), ("ITD3 + OCP demonstrations", f"itd3-ocpdemos-{sc}"))
+    ]
+    if any(name in results for _, name in demo_rows if "ocpdemos" in name):
+        lines += [
+            "## Learning guided by the OCP: demonstrations in the replay buffer (our recipe)",
+            "",
+            "| recipe | seeds | LR10 | LR20 | LR50 | crash (avoidable / unavoidable) | mean error |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        lines += _ablation_rows(results, demo_rows)
     lines += table5_lines(results)
     figs = sorted((out / "figures").glob("*.png")) if (out / "figures").is_dir() else []
     if figs:
@@ -519,7 +537,7 @@ def ship(results: dict[str, dict], dest_root: Path, command: str, commit: str) -
 
     shipped = []
     for name, r in results.items():
-        if name.startswith(("td3-std", "td3-decay", "itd3-nodecay")):
+        if name.startswith(("td3-std", "td3-decay", "itd3-nodecay", "itd3-ocpdemos")):
             continue  # ablation arms are measured, not shipped
         src = Path(r["best_model"]) / "policy"
         dest = dest_root / name
