@@ -56,7 +56,7 @@ def held_out(model: str, n: int, starts: int, seed: int, prefix: str = "heldout"
     ranges = sampler.load_ranges()
     scenarios = sampler.sample_scenarios(n, seed, ranges, prefix=prefix)
     n_steps = sampler.max_steps(ranges)
-    per = []
+    per, flights = [], []
     for i, s in enumerate(scenarios):
         params = planner.params_for(s)
         st = scenario_starts(params, starts, seed, i)
@@ -64,7 +64,8 @@ def held_out(model: str, n: int, starts: int, seed: int, prefix: str = "heldout"
         states = rollout.starts_to_states(st, params)
         r = rollout.to_numpy(rollout.rollout(planner.apply, planner.params, params, states, n_steps))
         per.append({"outcome": r.outcome, "landing_error": r.landing_error, "unavoidable": unavoidable(st, params)})
-    return {"scenarios": scenarios, "per": per}
+        flights.append({"starts": st, "landing_point": r.landing_point})
+    return {"scenarios": scenarios, "per": per, "flights": flights}
 
 
 def _lr10_of_avoidable(per: list[dict]) -> float:
@@ -159,16 +160,49 @@ def decision_times(model: str, run: dict, n_scenarios: int, per_scenario: int, s
 
 
 def draw_worst(run: dict, rows: list[dict]) -> list[Path]:
-    from parafoil_rl.app.scenarios import _draw
+    """Each scenario with its starts coloured by outcome and the landing points: where it fails."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    by_name = {s.name: s for s in run["scenarios"]}
+    from parafoil_rl.app.plots import draw_scenario
+
+    index = {s.name: i for i, s in enumerate(run["scenarios"])}
+    (OUT / "worst").mkdir(parents=True, exist_ok=True)
     for old in (OUT / "worst").glob("*"):
         old.unlink()
     paths = []
     for r in rows:
-        s = by_name[r["scenario"]]
+        i = index[r["scenario"]]
+        s, p, f = run["scenarios"][i], run["per"][i], run["flights"][i]
         sampler.write_scenario(s, OUT / "worst" / f"{s.name}.toml")
-        paths.append(_draw(s, OUT / "worst" / f"{s.name}.png"))
+        fig = Figure(figsize=(5.5, 5.5), dpi=100)
+        FigureCanvasAgg(fig)
+        ax = fig.add_subplot(111)
+        draw_scenario(ax, s)
+        landed = p["outcome"] == env.LANDED
+        hit = landed & (np.nan_to_num(p["landing_error"], nan=1e9) < 10)
+        kinds = (
+            (hit, "tab:green", "start: LR10"),
+            (landed & ~hit, "tab:orange", "start: landed > 10 m"),
+            (~landed & ~p["unavoidable"], "tab:red", "start: avoidable crash"),
+            (~landed & p["unavoidable"], "0.5", "start: unavoidable"),
+        )
+        for mask, colour, label in kinds:
+            if mask.any():
+                ax.scatter(f["starts"][mask, 0], f["starts"][mask, 1], s=9, c=colour, label=label, zorder=3)
+        if landed.any():
+            lp = f["landing_point"][landed]
+            ax.scatter(lp[:, 0], lp[:, 1], s=14, marker="x", c="k", lw=0.8, label="landing point", zorder=4)
+        w = s.wind
+        ax.set_title(
+            f"{s.name}: {len(s.zones)} zones, {s.altitude:.0f} m, wind ({w[0]:.1f}, {w[1]:.1f}) m/s\n"
+            f"LR10 {r['lr10']:.0%}, avoidable crashes {r['avoidable_crash_rate']:.0%}",
+            fontsize=8,
+        )
+        ax.legend(fontsize=6, loc="upper right")
+        path = OUT / "worst" / f"{s.name}.png"
+        fig.savefig(path)
+        paths.append(path)
     return paths
 
 
