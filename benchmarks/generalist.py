@@ -33,6 +33,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
+from _common import machine_line
 
 from parafoil_rl.evaluation import metrics, rollout, shield
 from parafoil_rl.evaluation.evaluate import _clean, evaluate, expand_models
@@ -254,10 +255,25 @@ def main(argv=None) -> int:
     p.add_argument("--timed", type=int, default=300, help="single decisions to time (10 scenarios)")
     p.add_argument("--ship", metavar="DIR", help="ship the picked seed as DIR/itd3-general")
     p.add_argument("--out", default="results/generalist", help="where the results go (default results/generalist)")
+    p.add_argument(
+        "--timing-only",
+        action="store_true",
+        help="only time --timed decisions of --model (one policy) on the first 10 held-out scenarios, and add "
+        "them to OUT/generalist.json as decision_time_quiet (run it pinned, on a quiet machine)",
+    )
     args = p.parse_args(argv)
     global OUT
     OUT = Path(args.out)
     OUT.mkdir(parents=True, exist_ok=True)
+    if args.timing_only:
+        run = held_out(args.model, 10, 20, args.seed)
+        timing = decision_times(args.model, run, 10, max(1, args.timed // 10), args.seed)
+        path = OUT / "generalist.json"
+        saved = json.loads(path.read_text()) if path.exists() else {}
+        saved["decision_time_quiet"] = {**timing, "model": args.model, "machine": machine_line()}
+        path.write_text(json.dumps(_clean(saved), indent=1))
+        print(f"decision: median {timing['median_us']:.1f} µs, p99 {timing['p99_us']:.1f} µs ({timing['decisions']})")
+        return 0
     models = expand_models([args.model])
     seeds = [int(Path(m).name.split("_")[1]) if Path(m).name.startswith("seed_") else 0 for m in models]
     t0 = time.time()
