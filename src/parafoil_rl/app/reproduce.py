@@ -123,6 +123,13 @@ def plan_groups(quick: bool) -> list[Group]:
     for sc in ("env1", "env2"):
         demos = {"demonstrations": f"results/demonstrations/{sc}"}
         groups.append(Group(f"itd3-ocpdemos-{sc}", "itd3", sc, n5, demos, label="ITD3 + OCP demonstrations"))
+    # the same, demonstrated with 10 m of extra clearance from zones and edges (--margin 10)
+    demos = {"demonstrations": "results/demonstrations/env1-margin10"}
+    groups.append(
+        Group(
+            "itd3-ocpdemos-margin-env1", "itd3", "env1", n5[:2], demos, label="ITD3 + OCP demonstrations, 10 m margin"
+        )
+    )
     return groups
 
 
@@ -356,7 +363,11 @@ def write_results(
     demo_rows = [
         (f"{label}, {sc}", name)
         for sc in ("env1", "env2")
-        for label, name in (("ITD3", f"itd3-{sc}"), ("ITD3 + OCP demonstrations", f"itd3-ocpdemos-{sc}"))
+        for label, name in (
+            ("ITD3", f"itd3-{sc}"),
+            ("ITD3 + OCP demonstrations", f"itd3-ocpdemos-{sc}"),
+            ("ITD3 + OCP demonstrations, 10 m margin", f"itd3-ocpdemos-margin-{sc}"),
+        )
     ]
     if any(name in results for _, name in demo_rows if "ocpdemos" in name):
         lines += [

@@ -54,11 +54,14 @@ def _starts_record(config) -> dict:
     return {"start_altitude_min": config.start_altitude_min, "start_reachable": config.start_reachable}
 
 
-def make(scenario, config, flights: int, seed: int = 0, progress=None) -> tuple[Demonstrations, dict]:
+def make(
+    scenario, config, flights: int, seed: int = 0, progress=None, margin: float = 0.05
+) -> tuple[Demonstrations, dict]:
     """Fly the OCP from `flights` starts drawn from `config`'s training-start distribution on
     `scenario`; returns the transitions and a summary (flights flown, solver failures, landings,
     mean landing error, CPU). A low exploring start may not reach the target at all: its
-    demonstration is then the OCP's closest landing."""
+    demonstration is then the OCP's closest landing. `margin` (m) is the OCP's extra clearance
+    from zones and edges (its default 0.05 m grazes them; a larger one demonstrates keeping clear)."""
     from parafoil_rl.planners import ocp
     from parafoil_rl.sim import env
 
@@ -73,7 +76,9 @@ def make(scenario, config, flights: int, seed: int = 0, progress=None) -> tuple[
         result = None
         for guess in ("geometric", "geometric+", "geometric-"):
             try:
-                result = ocp.plan(params, start, guess=guess, altitude=float(state.z), raise_on_failure=False)
+                result = ocp.plan(
+                    params, start, guess=guess, altitude=float(state.z), extra_margin=margin, raise_on_failure=False
+                )
             except ocp.OCPError:
                 result = None
             if result is not None:
@@ -109,6 +114,7 @@ def make(scenario, config, flights: int, seed: int = 0, progress=None) -> tuple[
     )
     summary = {
         "flights": flights,
+        "ocp_extra_margin_m": margin,
         "failed_solves": failed,
         "landed": len(errors),
         "crashed": crashes,
@@ -202,11 +208,16 @@ def main(argv=None) -> int:
     p.add_argument("--algo", default="itd3", help="the config whose training starts are used (default itd3)")
     p.add_argument("--flights", type=int, default=400, help="OCP flights (default 400)")
     p.add_argument("--seed", type=int, default=0, help="seed of the starts (default 0)")
+    p.add_argument(
+        "--margin", type=float, default=0.05, help="the OCP's extra clearance from zones and edges, m (default 0.05)"
+    )
     p.add_argument("--out", required=True, help="output stem: writes OUT.npz and OUT.json")
     args = p.parse_args(argv)
     try:
         if args.flights < 1:
             raise ValueError(f"--flights must be >= 1, got {args.flights}")
+        if not 0.0 <= args.margin <= 50.0:
+            raise ValueError(f"--margin must lie in [0, 50] m, got {args.margin}")
         scenario = load_scenario(args.scenario)
         config = agents.load_config(args.algo)
         tty = sys.stderr.isatty()
@@ -215,7 +226,7 @@ def main(argv=None) -> int:
             if tty:
                 print(f"\r  OCP demonstrations {i}/{n}", end="" if i < n else "\n", file=sys.stderr, flush=True)
 
-        demos, summary = make(scenario, config, args.flights, args.seed, progress)
+        demos, summary = make(scenario, config, args.flights, args.seed, progress, args.margin)
         path = save(args.out, demos, scenario, config, summary)
     except ValueError as exc:
         print(f"demonstrations: error: {exc}", file=sys.stderr)
