@@ -54,3 +54,27 @@ def test_reproduce_quick_runs(tmp_path, capsys):
     assert (ship / "itd3-env1" / "policy.npz").is_file()
     manifest = json.loads((ship / "itd3-env1" / "policy.json").read_text())
     assert manifest["trained_by"].startswith("parafoil-rl train --algo itd3 --scenario env1")
+    # --ship-as: one group under another name, its seed picked on the validation starts with the shield
+    rc = cli_main(
+        ["reproduce", "--quick", "--skip-train", "--only", "td3-env1", "--tests", "30", "--runs", str(runs)]
+        + ["--out", str(out), "--ship", str(tmp_path / "ship2"), "--ship-as", "td3-env1=my-planner"]
+    )
+    assert rc == 0
+    assert [p.name for p in (tmp_path / "ship2").iterdir()] == ["my-planner"]  # only the group asked, renamed
+    manifest = json.loads((tmp_path / "ship2" / "my-planner" / "policy.json").read_text())
+    assert manifest["group"] == "td3-env1" and "shield on" in manifest["selected_on"]
+    assert manifest["seed"] in (0, 1) and manifest["check_case"]
+    capsys.readouterr()
+    assert cli_main(["reproduce", "--quick", "--skip-train", "--only", "td3-env1", "--ship-as", "td3-env1=x"]) == 2
+    assert "needs --ship DIR" in capsys.readouterr().err
+
+
+def test_ship_as_picks_the_most_precise_seed_near_the_best_lr10():
+    per = [
+        {"lr10": 0.950, "mean_landing_error_m": 2.0},
+        {"lr10": 0.945, "mean_landing_error_m": 0.5},  # within 1 point: the most precise wins
+        {"lr10": 0.930, "mean_landing_error_m": 0.1},  # too far below the best LR10
+    ]
+    assert reproduce.precise_within(per) == 1
+    assert reproduce.precise_within(per, window=0.0) == 0
+    assert reproduce.precise_within(per, window=0.05) == 2

@@ -541,16 +541,56 @@ def make_figures(out: Path, results: dict[str, dict], runs: Path) -> list[Path]:
     return made
 
 
-def ship(results: dict[str, dict], dest_root: Path, command: str, commit: str) -> list[str]:
-    """Copy the best seed of each algorithm and scenario into the package's planners folder."""
+# --ship-as: among the seeds within this many LR10 points of the best (validation starts, shield
+# on), the lowest mean error. The shield takes the avoidable crashes away, so what is left to
+# choose on is precision; LR10 alone would pick on differences of a few starts.
+SHIP_LR10_WINDOW = 0.01
+
+
+def pick_shielded(g: Group, runs: Path) -> tuple[int, dict[str, Any]]:
+    """The seed of `g` to ship to users who fly with the safety shield (the default of `plan` and
+    `demo`), chosen on the validation starts; and that validation's record."""
+    from parafoil_rl.evaluation.evaluate import evaluate
+
+    models = [str(runs / g.name / f"seed_{s}") for s in g.seeds]
+    val = evaluate(models, load_scenario(g.scenario), VALIDATION_TESTS, VALIDATION_SEED, use_shield=True)
+    record = {"seed": VALIDATION_SEED, "tests": val["tests"], "shield": True, "per_model": val["per_model"]}
+    return g.seeds[precise_within(val["per_model"])], record
+
+
+def precise_within(per_model: list[dict], window: float = SHIP_LR10_WINDOW) -> int:
+    """Index of the lowest mean error among the models within `window` of the best LR10."""
+    best_lr10 = max(m["lr10"] for m in per_model)
+    near = [i for i, m in enumerate(per_model) if m["lr10"] >= best_lr10 - window]
+    return min(near, key=lambda j: np.nan_to_num(per_model[j]["mean_landing_error_m"], nan=1e9))
+
+
+def ship(
+    results: dict[str, dict], dest_root: Path, command: str, commit: str, ship_as: dict[str, str] | None = None
+) -> list[str]:
+    """Copy the best seed of each algorithm and scenario into the package's planners folder.
+    With `ship_as` ({group: name}), only those groups, each under its name, picked for shielded
+    flight (`pick_shielded`, the seed in the result's `ship_seed`)."""
     from parafoil_rl.learn import checkpoint as ckpt
     from parafoil_rl.planners.trained import load_planner
 
     shipped = []
-    for name, r in results.items():
-        if name.startswith(("td3-std", "td3-decay", "itd3-nodecay", "itd3-ocpdemos")):
-            continue  # ablation arms are measured, not shipped
+    for group, r in results.items():
+        if ship_as is not None:
+            if group not in ship_as:
+                continue
+            name = ship_as[group]
+            r = {
+                **r,
+                "best_seed": r["ship_seed"],
+                "best_model": r["run_dirs"][r["group"]["seeds"].index(r["ship_seed"])],
+            }
+        else:
+            name = group
+            if name.startswith(("td3-std", "td3-decay", "itd3-nodecay", "itd3-ocpdemos")):
+                continue  # ablation arms are measured, not shipped
         src = Path(r["best_model"]) / "policy"
+        scenario_name = r.get("scenario") or group.split("-")[-1]
         dest = dest_root / name
         dest.mkdir(parents=True, exist_ok=True)
         planner = load_planner(src)
@@ -560,17 +600,23 @@ def ship(results: dict[str, dict], dest_root: Path, command: str, commit: str) -
                 "shipped_name": name,
                 "command": command,
                 "commit": commit,
-                "trained_by": f"parafoil-rl train --algo {r['group']['algo']} --scenario {name.split('-')[-1]} "
+                "trained_by": f"parafoil-rl train --algo {r['group']['algo']} --scenario {scenario_name} "
                 f"--reward {r['group'].get('reward', 'precision')} --seed {r['best_seed']}"
                 + "".join(f" --set {k}={v}" for k, v in r["group"]["overrides"].items()),
                 "reward_kind": r["group"].get("reward", "precision"),
-                "selected_on": f"validation starts seed {VALIDATION_SEED}, {r['validation']['tests']} tests",
+                "selected_on": f"validation starts seed {VALIDATION_SEED}, {r['validation']['tests']} tests"
+                + (
+                    f", shield on: the lowest mean error within {SHIP_LR10_WINDOW:.0%} LR10 of the best"
+                    if ship_as is not None
+                    else ""
+                ),
+                "group": group,
                 "metrics": {k: r["per_model"][r["group"]["seeds"].index(r["best_seed"])][k] for k in metrics.METRICS},
                 "metrics_tests": r["tests"],
                 "metrics_seed": TEST_SEED,
             }
         )
-        manifest["check_case"] = _check_case(src, name.split("-")[-1])
+        manifest["check_case"] = _check_case(src, scenario_name)
         ckpt.save(dest / "policy", planner.params, manifest)
         shipped.append(name)
     return shipped
@@ -621,6 +667,13 @@ def configure_cli(p) -> None:
     p.add_argument("--skip-train", action="store_true", help="evaluate and plot existing runs only")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (it shows only on a terminal anyway)")
     p.add_argument("--ship", metavar="DIR", help="also copy the best seed of each group into DIR/NAME/policy.*")
+    p.add_argument(
+        "--ship-as",
+        nargs="+",
+        metavar="GROUP=NAME",
+        help="with --ship: ship only these groups, each as NAME, the seed picked on the validation starts with the "
+        "safety shield on (the lowest mean error within 1 point of the best LR10)",
+    )
 
 
 def run_cli(args) -> int:
@@ -640,6 +693,12 @@ def run_cli(args) -> int:
     if quick:
         extra = {"warmup_steps": 1000, "buffer_size": 20000, **extra}
     groups = plan_groups(quick)
+    for item in args.ship_as or []:
+        group, _, name = item.partition("=")
+        if not args.ship or not name or group not in {g.name for g in groups} or (args.only and group not in args.only):
+            raise ValueError(
+                f"--ship-as {item}: needs --ship DIR and GROUP=NAME with GROUP one of the groups run (--only)"
+            )
     if args.only:
         unknown = set(args.only) - {g.name for g in groups}
         if unknown:
@@ -695,7 +754,14 @@ def run_cli(args) -> int:
     path = write_results(out, results, groups, runs, quick, command, commit)
     print(f"[report] {path}")
     if args.ship:
-        print(f"[ship] {ship(results, Path(args.ship), command, commit)} -> {args.ship}")
+        ship_as = None
+        if args.ship_as:
+            ship_as = dict(item.split("=", 1) for item in args.ship_as)
+            by_name = {g.name: g for g in groups}
+            for group in ship_as:
+                seed, record = pick_shielded(by_name[group], runs)
+                results[group]["ship_seed"], results[group]["validation_shield"] = seed, record
+        print(f"[ship] {ship(results, Path(args.ship), command, commit, ship_as)} -> {args.ship}")
     print((out / "results.md").read_text())
     return 0
 
