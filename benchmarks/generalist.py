@@ -44,6 +44,7 @@ from parafoil_rl.sim.scenario import load_scenario
 
 OUT = Path("results/generalist")
 _random_starts = jax.jit(rollout.random_starts, static_argnums=1)
+_LABELS: dict[tuple, np.ndarray] = {}  # unavoidable-start labels of a sampled set's starts
 
 
 def scenario_starts(params: env.EnvParams, n: int, seed: int, index: int) -> np.ndarray:
@@ -64,7 +65,10 @@ def held_out(model: str, n: int, starts: int, seed: int, prefix: str = "heldout"
         # one rollout length for every scenario (the longest flight of the ranges), so one compile
         states = rollout.starts_to_states(st, params)
         r = rollout.to_numpy(rollout.rollout(planner.apply, planner.params, params, states, n_steps))
-        per.append({"outcome": r.outcome, "landing_error": r.landing_error, "unavoidable": unavoidable(st, params)})
+        key = (prefix, seed, i, starts)  # the same starts for every model: label them once
+        if key not in _LABELS:
+            _LABELS[key] = unavoidable(st, params)
+        per.append({"outcome": r.outcome, "landing_error": r.landing_error, "unavoidable": _LABELS[key]})
         flights.append({"starts": st, "landing_point": r.landing_point})
     return {"scenarios": scenarios, "per": per, "flights": flights}
 
