@@ -148,7 +148,10 @@ def load(path: str | Path, scenario, config, obs_size: int) -> Demonstrations:
         head = json.loads(stem.with_suffix(".json").read_text(encoding="utf-8"))
         n, size = int(head["summary"]["transitions"]), int(head["obs_size"])
     except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError):
-        raise ValueError(f"demonstrations {path}: no readable manifest {stem.with_suffix('.json')}") from None
+        hint = ""
+        if not stem.with_suffix(".json").exists():
+            hint = f" (make it: python -m parafoil_rl.learn.demonstrations --scenario {scenario.name} --out {stem})"
+        raise ValueError(f"demonstrations {path}: no readable manifest {stem.with_suffix('.json')}{hint}") from None
     vec = np.zeros((n,), np.float32)
     template = Demonstrations(np.zeros((n, size), np.float32), vec, vec, vec, np.zeros((n, size), np.float32))
     try:
