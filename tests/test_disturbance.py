@@ -221,3 +221,10 @@ def test_gym_env_flies_a_disturbance_and_pickles_it():
     from parafoil_rl.sim.gym_env import _pack, _unpack
 
     np.testing.assert_array_equal(np.asarray(_unpack(_pack(fresh)).disturbance.key), np.asarray(fresh.disturbance.key))
+
+
+def test_a_name_the_os_refuses_is_a_clear_error_not_a_crash():
+    from parafoil_rl.sim.disturbance import DisturbanceError, load_disturbance
+
+    with pytest.raises(DisturbanceError, match="no such file"):
+        load_disturbance("9" * 300)  # longer than a file name may be (ENAMETOOLONG)

@@ -35,7 +35,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from parafoil_rl.sim.scenario import ScenarioError, _fail, _number, _within, read_toml
+from parafoil_rl.sim.scenario import ScenarioError, _fail, _is_file, _number, _within, read_toml
 
 SHIPPED = ("calm", "moderate", "strong")
 TRUNCATE = 3.0  # per-flight relative errors are clipped to +- TRUNCATE std
@@ -91,7 +91,7 @@ def disturbance_path(name_or_path: str | Path) -> Path:
     if text in SHIPPED:
         return Path(str(resources.files("parafoil_rl.sim") / "disturbances" / f"{text}.toml"))
     path = Path(text)
-    if not path.is_file():
+    if not _is_file(path):
         raise DisturbanceError(f"disturbance '{text}': no such file (shipped disturbances: {', '.join(SHIPPED)})")
     return path
 

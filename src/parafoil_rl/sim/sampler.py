@@ -28,7 +28,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from parafoil_rl.sim import env
-from parafoil_rl.sim.scenario import Scenario, ScenarioError, Zone, _fail, _number, read_toml, scenario_from_dict
+from parafoil_rl.sim.scenario import (
+    Scenario,
+    ScenarioError,
+    Zone,
+    _fail,
+    _is_file,
+    _number,
+    read_toml,
+    scenario_from_dict,
+)
 
 MAX_ZONES = 6  # zone slots of a sampled scenario: the largest zones_max a ranges file may ask for
 ZONE_TRIES = 64  # rejection draws per zone centre (a centre too near the target is drawn again)
@@ -90,7 +99,7 @@ def ranges_path(name_or_path: str | Path | None) -> Path:
     if name_or_path is None or str(name_or_path) == "default":
         return Path(str(resources.files("parafoil_rl.sim") / "scenario_ranges.toml"))
     path = Path(name_or_path)
-    if not path.is_file():
+    if not _is_file(path):
         raise ScenarioError(f"scenario ranges '{name_or_path}': no such file")
     return path
 

@@ -125,13 +125,21 @@ _TOP_KEYS = {"name", "description", "area", "target", "start", "wind", "no_fly_z
 _REQUIRED = {"area", "target", "start"}
 
 
+def _is_file(path: Path) -> bool:
+    """`path.is_file()`, false for a name the OS refuses (too long, invalid) instead of raising."""
+    try:
+        return path.is_file()
+    except (OSError, ValueError):
+        return False
+
+
 def scenario_path(name_or_path: str | Path) -> Path:
     """Resolve a shipped scenario name (`env1`) or a file path to a path that exists."""
     text = str(name_or_path)
     if text in SHIPPED:
         return Path(str(resources.files("parafoil_rl.sim") / "scenarios" / f"{text}.toml"))
     path = Path(text)
-    if not path.is_file():
+    if not _is_file(path):
         raise ScenarioError(f"scenario '{text}': no such file (shipped scenarios: {', '.join(SHIPPED)})")
     return path
 
