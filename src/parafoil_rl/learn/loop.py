@@ -229,13 +229,13 @@ def make_train(
     def run_chunk(ts):
         return jax.lax.scan(scan_body, ts, None, length=chunk_steps)
 
-    jit_init = jax.jit(init)
-    if demonstrations is not None:  # outside jit: the transitions are data, not constants of the program
-        from parafoil_rl.learn.demonstrations import prefill
+    jit_init, jit_chunk = jax.jit(init), jax.jit(run_chunk, donate_argnums=0)
+    if demonstrations is None:
+        return jit_init, jit_chunk
+    from parafoil_rl.learn.demonstrations import prefill
 
-        def init_with_demonstrations(key):
-            ts = jit_init(key)
-            return ts._replace(buffer=prefill(ts.buffer, demonstrations))
+    def init_with_demonstrations(key):  # outside jit: the transitions are data, not constants of the program
+        ts = jit_init(key)
+        return ts._replace(buffer=prefill(ts.buffer, demonstrations))
 
-        return init_with_demonstrations, jax.jit(run_chunk, donate_argnums=0)
-    return jit_init, jax.jit(run_chunk, donate_argnums=0)
+    return init_with_demonstrations, jit_chunk
