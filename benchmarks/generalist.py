@@ -38,7 +38,7 @@ from _common import machine_line
 from parafoil_rl.evaluation import metrics, rollout, shield
 from parafoil_rl.evaluation.evaluate import _clean, evaluate, expand_models
 from parafoil_rl.evaluation.feasibility import unavoidable
-from parafoil_rl.planners.trained import load_planner
+from parafoil_rl.policy.store import load_planner
 from parafoil_rl.sim import env, sampler
 from parafoil_rl.sim.scenario import load_scenario
 
@@ -169,7 +169,7 @@ def draw_worst(run: dict, rows: list[dict]) -> list[Path]:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from parafoil_rl.app.plots import draw_scenario
+    from parafoil_rl.experiments.plots import draw_scenario
 
     index = {s.name: i for i, s in enumerate(run["scenarios"])}
     (OUT / "worst").mkdir(parents=True, exist_ok=True)
@@ -213,9 +213,9 @@ def draw_worst(run: dict, rows: list[dict]) -> list[Path]:
 
 def ship(model: str, seed: int, result: dict, dest_root: Path) -> Path:
     """Copy the picked seed to DEST/itd3-general with reproduce's manifest fields."""
-    from parafoil_rl.app.reproduce import _check_case
-    from parafoil_rl.learn import checkpoint as ckpt
-    from parafoil_rl.learn.trainer import git_commit
+    from parafoil_rl.experiments.reproduce import _check_case
+    from parafoil_rl.learn.training_run import git_commit
+    from parafoil_rl.policy import checkpoint as ckpt
 
     planner = load_planner(model)
     manifest = {k: v for k, v in planner.manifest.items() if k not in ("arrays", "sha256")}

@@ -27,7 +27,7 @@ import numpy as np
 
 from parafoil_rl.evaluation import rollout
 from parafoil_rl.evaluation.evaluate import test_starts
-from parafoil_rl.planners.trained import load_planner
+from parafoil_rl.policy.store import load_planner
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import load_scenario
 

@@ -20,8 +20,8 @@ from pathlib import Path
 
 import jax
 
-from parafoil_rl.planners import export
-from parafoil_rl.planners.trained import load_planner
+from parafoil_rl.policy import onnx as export
+from parafoil_rl.policy.store import load_planner
 from parafoil_rl.sim import env
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

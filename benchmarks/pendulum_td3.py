@@ -24,7 +24,7 @@ import jax
 import numpy as np
 
 from parafoil_rl.learn import agents, loop
-from parafoil_rl.learn import networks as nets
+from parafoil_rl.policy import networks as nets
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 import pendulum_env  # noqa: E402  (the port lives beside its test)

@@ -8,7 +8,7 @@ OCP rows: one plan per start and initial guess (geometric; policy rollout), each
 simulator (the simulator's landing error is the one reported), plus "best of the two guesses".
 Without --policy the "policy rollout" guess comes from a stand-in pursuit policy flown with
 rollout.fly (a learned policy's rollout replaces it when --policy is given); the ITD3 rows
-need --policy (`parafoil_rl.planners.trained.load_planner`), and are reported as pending otherwise.
+need --policy (`parafoil_rl.policy.store.load_planner`), and are reported as pending otherwise.
 
 Closed-loop replanning: fly the OCP plan to t = --kick-time, kick the heading by --kick-deg,
 then replan every second warm-started from the previous plan shifted by one step (and, every
@@ -306,7 +306,7 @@ def main(argv=None) -> int:
     ap.add_argument("--starts", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-iter", type=int, default=300)
-    ap.add_argument("--policy", default=None, help="learned planner (parafoil_rl.planners.trained.load_planner)")
+    ap.add_argument("--policy", default=None, help="learned planner (parafoil_rl.policy.store.load_planner)")
     ap.add_argument("--replan-flights", type=int, default=4)
     ap.add_argument("--kick-time", type=int, default=20)
     ap.add_argument("--kick-deg", type=float, default=30.0)
@@ -359,7 +359,7 @@ def main(argv=None) -> int:
 
         planner = None
         if args.policy:
-            from parafoil_rl.planners.trained import load_planner
+            from parafoil_rl.policy.store import load_planner
 
             planner = load_planner(args.policy, sc)
             roll = rollout.to_numpy(rollout.fly(planner.apply, planner.params, params, starts))

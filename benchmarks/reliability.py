@@ -265,9 +265,10 @@ def manifest_cases(d: Path) -> list[tuple[str, list[str]]]:
     import jax
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
-    from parafoil_rl.learn import agents, trainer
-    from parafoil_rl.learn import checkpoint as ckpt
-    from parafoil_rl.learn import networks as nets
+    from parafoil_rl.learn import agents
+    from parafoil_rl.learn import training_run as trainer
+    from parafoil_rl.policy import checkpoint as ckpt
+    from parafoil_rl.policy import networks as nets
     from parafoil_rl.sim import env
     from parafoil_rl.sim.scenario import load_scenario
 
@@ -351,9 +352,10 @@ def sizes(out: Path, steps: int) -> dict:
     import jax
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
-    from parafoil_rl.learn import agents, trainer
-    from parafoil_rl.learn import checkpoint as ckpt
+    from parafoil_rl.learn import agents
+    from parafoil_rl.learn import training_run as trainer
     from parafoil_rl.learn.loop import make_train
+    from parafoil_rl.policy import checkpoint as ckpt
     from parafoil_rl.sim import env
     from parafoil_rl.sim.scenario import load_scenario
 
@@ -387,7 +389,7 @@ def nan_campaign(tests: int, seed: int) -> dict:
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
     from parafoil_rl.evaluation import metrics, rollout
     from parafoil_rl.planners import ocp
-    from parafoil_rl.planners.trained import load_planner
+    from parafoil_rl.policy.store import load_planner
     from parafoil_rl.sim import env
     from parafoil_rl.sim.gym_env import ParafoilEnv
     from parafoil_rl.sim.scenario import load_scenario

@@ -194,8 +194,8 @@ def _scatter(cells: dict, sc: str, args) -> None:
 def ship(cells: dict, dest: Path) -> list[str]:
     """Ship each scenario's validation-picked robust seed as DEST/itd3-robust-SC (reproduce.ship,
     with its nominal test metrics from results/eval/itd3-robust-SC.json, and the moderate ones)."""
-    from parafoil_rl.app import reproduce
-    from parafoil_rl.learn.trainer import git_commit
+    from parafoil_rl.experiments import reproduce
+    from parafoil_rl.learn.training_run import git_commit
 
     shipped = []
     for sc in SCENARIOS:

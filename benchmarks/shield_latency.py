@@ -19,7 +19,7 @@ import numpy as np
 
 from parafoil_rl.evaluation import rollout, shield
 from parafoil_rl.planners.adversarial import random_policy
-from parafoil_rl.planners.trained import load_planner
+from parafoil_rl.policy.store import load_planner
 from parafoil_rl.sim import env
 
 

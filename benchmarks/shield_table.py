@@ -25,7 +25,7 @@ from parafoil_rl.evaluation.evaluate import run_tests, test_starts
 from parafoil_rl.evaluation.feasibility import unavoidable
 from parafoil_rl.planners.adversarial import random_policy
 from parafoil_rl.planners.guidance import guidance_policy
-from parafoil_rl.planners.trained import load_planner
+from parafoil_rl.policy.store import load_planner
 from parafoil_rl.sim import env
 
 

@@ -29,11 +29,8 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 from _common import cpu_name  # noqa: E402
 
-from parafoil_rl.learn import (
-    agents,  # noqa: E402
-    loop,  # noqa: E402
-    replay,  # noqa: E402
-)
+from parafoil_rl.learn import agents, loop  # noqa: E402
+from parafoil_rl.learn import buffer as replay  # noqa: E402
 from parafoil_rl.sim import env  # noqa: E402
 
 

@@ -12,10 +12,11 @@ import pytest
 
 from parafoil_rl.app.cli import main as cli_main
 from parafoil_rl.evaluation import rollout
-from parafoil_rl.learn import agents, loop, trainer
-from parafoil_rl.learn import checkpoint as ckpt
-from parafoil_rl.learn import networks as nets
-from parafoil_rl.planners.trained import load_planner
+from parafoil_rl.learn import agents, loop
+from parafoil_rl.learn import training_run as trainer
+from parafoil_rl.policy import checkpoint as ckpt
+from parafoil_rl.policy import networks as nets
+from parafoil_rl.policy.store import load_planner
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import load_scenario
 

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from parafoil_rl.app import paper_cases
-from parafoil_rl.planners.trained import load_planner
+from parafoil_rl.experiments import paper_cases
+from parafoil_rl.policy.store import load_planner
 from parafoil_rl.sim.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1] / "results" / "policies"

@@ -9,8 +9,10 @@ import jax
 import pytest
 
 from parafoil_rl.app import cli
-from parafoil_rl.learn import agents, checkpoint, networks, trainer
-from parafoil_rl.planners import trained
+from parafoil_rl.learn import agents
+from parafoil_rl.learn import training_run as trainer
+from parafoil_rl.policy import checkpoint, networks
+from parafoil_rl.policy import store as trained
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import load_scenario
 
@@ -25,8 +27,8 @@ def make_policy(stem, scenario_name, seed=0, algo="itd3", **config_overrides):
 def test_demo_end_to_end(tmp_path, capsys, monkeypatch):
     import numpy as np
 
-    from parafoil_rl.app import demo
     from parafoil_rl.evaluation import feasibility
+    from parafoil_rl.experiments import demo
 
     # Keep the test fast on a busy 2-core machine: stand-in feasibility labels (every 5th start
     # "unavoidable") and no guidance baseline; both are other modules' work with their own tests.

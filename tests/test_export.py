@@ -21,8 +21,8 @@ def test_export_round_trip_within_tolerance(tmp_path, capsys):
     # an independent check with onnxruntime alone, on observations the export did not sample
     import onnxruntime as ort
 
-    from parafoil_rl.planners import export
-    from parafoil_rl.planners.trained import load_planner
+    from parafoil_rl.policy import onnx as export
+    from parafoil_rl.policy.store import load_planner
     from parafoil_rl.sim import env
 
     planner = load_planner("itd3-env2")

@@ -17,10 +17,11 @@ hypothesis = pytest.importorskip("hypothesis")
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from parafoil_rl.learn import agents, trainer  # noqa: E402
-from parafoil_rl.learn import checkpoint as ckpt  # noqa: E402
-from parafoil_rl.learn import networks as nets  # noqa: E402
-from parafoil_rl.planners.trained import load_planner  # noqa: E402
+from parafoil_rl.learn import agents  # noqa: E402
+from parafoil_rl.learn import training_run as trainer  # noqa: E402
+from parafoil_rl.policy import checkpoint as ckpt  # noqa: E402
+from parafoil_rl.policy import networks as nets  # noqa: E402
+from parafoil_rl.policy.store import load_planner  # noqa: E402
 from parafoil_rl.sim import env  # noqa: E402
 from parafoil_rl.sim.scenario import Scenario, load_scenario  # noqa: E402
 

@@ -107,8 +107,8 @@ def test_resampled_quantiles_are_those_of_the_landed_tests():
 def test_wilson_and_t_quantiles_match_the_textbook_values():
     import math
 
-    from parafoil_rl.app.plots import t95
     from parafoil_rl.evaluation.feasibility import wilson
+    from parafoil_rl.experiments.plots import t95
 
     for k, n in ((0, 20), (25, 500), (7, 9), (500, 500)):
         z, p = 1.959964, k / n

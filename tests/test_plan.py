@@ -10,8 +10,11 @@ import jax
 import numpy as np
 import pytest
 
-from parafoil_rl.app import cli, paper_cases
-from parafoil_rl.learn import agents, checkpoint, networks, trainer
+from parafoil_rl.app import cli
+from parafoil_rl.experiments import paper_cases
+from parafoil_rl.learn import agents
+from parafoil_rl.learn import training_run as trainer
+from parafoil_rl.policy import checkpoint, networks
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import load_scenario
 
@@ -178,7 +181,7 @@ def test_corrupt_checkpoint_and_wrong_scenario(tmp_path, capsys):
 
 
 def test_output_replaced_only_when_complete(policy_env1, tmp_path, capsys, monkeypatch):
-    from parafoil_rl.app import plots
+    from parafoil_rl.experiments import plots
 
     out = tmp_path / "o"
     rc, _, _ = _plan(["--start", "150", "150", "--model", str(policy_env1), "--out", str(out)], capsys)

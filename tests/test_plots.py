@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from parafoil_rl.app import plots
-from parafoil_rl.app.paper_cases import Flight
+from parafoil_rl.experiments import plots
+from parafoil_rl.experiments.paper_cases import Flight
 from parafoil_rl.sim.scenario import load_scenario
 
 

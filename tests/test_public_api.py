@@ -37,7 +37,7 @@ def test_readme_commands_exist():
         "parafoil_rl.load_scenario",
         "parafoil_rl.ScenarioError",
         "parafoil_rl.sim.contract.FunctionalEnv",
-        "parafoil_rl.planners.trained.load_planner",
+        "parafoil_rl.policy.store.load_planner",
         "parafoil_rl.evaluation.rollout.fly",
     ],
 )

@@ -21,10 +21,11 @@ from conftest import OPEN_TOML
 
 from parafoil_rl.app.cli import main as cli_main
 from parafoil_rl.evaluation import rollout
-from parafoil_rl.learn import agents, trainer
-from parafoil_rl.learn import checkpoint as ckpt
-from parafoil_rl.learn import networks as nets
-from parafoil_rl.planners.trained import load_planner
+from parafoil_rl.learn import agents
+from parafoil_rl.learn import training_run as trainer
+from parafoil_rl.policy import checkpoint as ckpt
+from parafoil_rl.policy import networks as nets
+from parafoil_rl.policy.store import load_planner
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import ScenarioError, load_scenario
 
@@ -486,7 +487,7 @@ def test_planners_are_matched_by_content_not_name(tmp_path, capsys):
 def test_sigterm_terminates_the_children(tmp_path):
     script = (
         "import sys, time\n"
-        "from parafoil_rl.app.processes import children_die_with_me, start_child\n"
+        "from parafoil_rl.experiments.processes import children_die_with_me, start_child\n"
         "with children_die_with_me():\n"
         "    p = start_child([sys.executable, '-c', 'import time; time.sleep(120)'])\n"
         "    print(p.pid, flush=True)\n"
@@ -520,7 +521,7 @@ def test_sigterm_starts_no_queued_child(tmp_path):
     script = (
         "import sys, time\n"
         "from concurrent.futures import ThreadPoolExecutor\n"
-        "from parafoil_rl.app.processes import children_die_with_me, start_child\n"
+        "from parafoil_rl.experiments.processes import children_die_with_me, start_child\n"
         "def job(i):\n"
         "    p = start_child([sys.executable, '-c', 'import time; time.sleep(120)'])\n"
         f"    open({str(log)!r}, 'a').write(f'{{p.pid}}\\n')\n"

@@ -9,9 +9,9 @@ import subprocess
 import numpy as np
 import pytest
 
-from parafoil_rl.app import replay
 from parafoil_rl.app.cli import main as cli_main
-from parafoil_rl.app.paper_cases import Flight
+from parafoil_rl.experiments import flight_view as replay
+from parafoil_rl.experiments.paper_cases import Flight
 from parafoil_rl.sim.scenario import load_scenario
 
 

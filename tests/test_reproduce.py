@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 
-from parafoil_rl.app import reproduce
 from parafoil_rl.app.cli import main as cli_main
+from parafoil_rl.experiments import reproduce
 
 
 def test_quick_plan_covers_the_paper_comparison_and_ablation():

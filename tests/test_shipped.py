@@ -11,9 +11,9 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from parafoil_rl.app import paper_cases
 from parafoil_rl.evaluation import metrics
-from parafoil_rl.planners.trained import default_planner_name, generalist_ranges, load_planner, shipped_names
+from parafoil_rl.experiments import paper_cases
+from parafoil_rl.policy.store import default_planner_name, generalist_ranges, load_planner, shipped_names
 from parafoil_rl.sim.scenario import load_scenario
 
 REQUIRED = ("itd3-env1", "itd3-env2")

@@ -26,8 +26,8 @@ def configure_cli(p) -> None:
 
 
 def run_cli(args) -> int:
-    from parafoil_rl.planners import export
-    from parafoil_rl.planners.trained import load_planner
+    from parafoil_rl.policy import onnx as export
+    from parafoil_rl.policy.store import load_planner
     from parafoil_rl.sim import env
     from parafoil_rl.sim.scenario import load_scenario
 

@@ -40,9 +40,9 @@ from typing import Any
 import jax
 import numpy as np
 
-from parafoil_rl.app.paper_cases import Flight, flights_from_rollout, heading_toward
 from parafoil_rl.evaluation import rollout
-from parafoil_rl.planners.trained import (
+from parafoil_rl.experiments.paper_cases import Flight, flights_from_rollout, heading_toward
+from parafoil_rl.policy.store import (
     default_planner_name,
     flight_params,
     load_planner,
@@ -234,7 +234,7 @@ def trajectory_csv(flight: Flight) -> str:
 
 def write_outputs(out_dir: str | Path, flight: Flight, result: dict, scenario: Scenario, title: str) -> list[Path]:
     """Write trajectory.csv, trajectory.json and plan.png into out_dir; all three or none."""
-    from parafoil_rl.app.plots import plot_case
+    from parafoil_rl.experiments.plots import plot_case
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -315,7 +315,7 @@ def configure_cli(p) -> None:
 
 
 def run_cli(args) -> int:
-    from parafoil_rl.app import replay
+    from parafoil_rl.experiments import flight_view as replay
 
     if args.animate:
         replay.check_animation_path(args.animate)

@@ -41,10 +41,10 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from parafoil_rl import __version__
-from parafoil_rl.app.processes import children_die_with_me, start_child
+from parafoil_rl.experiments.processes import children_die_with_me, start_child
 from parafoil_rl.learn import agents
 from parafoil_rl.learn.loop import CHUNK_STEPS
-from parafoil_rl.learn.trainer import has_checkpoint, train
+from parafoil_rl.learn.training_run import has_checkpoint, train
 from parafoil_rl.sim.scenario import REWARD_KINDS, Scenario, load_scenario, same_scenario, scenario_from_dict
 
 ONE_THREAD_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false"  # XLA CPU: run each op on one thread

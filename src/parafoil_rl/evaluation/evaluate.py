@@ -47,8 +47,8 @@ import numpy as np
 
 from parafoil_rl.evaluation import metrics, rollout, shield
 from parafoil_rl.evaluation.feasibility import unavoidable
-from parafoil_rl.learn import checkpoint as ckpt
-from parafoil_rl.planners.trained import TrainedPlanner, default_planner_name, load_planner
+from parafoil_rl.policy import checkpoint as ckpt
+from parafoil_rl.policy.store import TrainedPlanner, default_planner_name, load_planner
 from parafoil_rl.sim import disturbance as disturbance_model
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import Scenario, load_scenario

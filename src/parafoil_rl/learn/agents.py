@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from parafoil_rl.learn import networks as nets
+from parafoil_rl.policy import networks as nets
 
 ALGOS = ("ddpg", "td3", "itd3")
 

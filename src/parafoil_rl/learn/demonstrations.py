@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from parafoil_rl.learn import checkpoint as ckpt
+from parafoil_rl.policy import checkpoint as ckpt
 from parafoil_rl.sim.scenario import ScenarioError, _is_file, same_scenario, scenario_from_dict
 
 KIND = "ocp_demonstrations"

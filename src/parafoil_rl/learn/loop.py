@@ -13,8 +13,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from parafoil_rl.learn import agents, replay
-from parafoil_rl.learn import networks as nets
+from parafoil_rl.learn import agents
+from parafoil_rl.learn import buffer as replay
+from parafoil_rl.policy import networks as nets
 from parafoil_rl.sim import contract
 from parafoil_rl.sim import env as parafoil_env
 

@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from parafoil_rl.learn import networks as nets
+from parafoil_rl.policy import networks as nets
 from parafoil_rl.sim import env
 
 INPUT, OUTPUT = "observation", "action"

@@ -26,7 +26,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from parafoil_rl.app import paper_cases
+from parafoil_rl.experiments import paper_cases
 
 # docs/model.md, "Metrics": the paper's Table 3/4 rows (one training run, 100 tests), from cases.PAPER_TABLES.
 PAPER = {

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from parafoil_rl.app.paper_cases import Flight
+from parafoil_rl.experiments.paper_cases import Flight
 from parafoil_rl.sim.scenario import Scenario
 
 ANIMATION_SUFFIXES = (".gif", ".mp4")
@@ -52,7 +52,7 @@ def animate(flights: Sequence[Flight], scenario: Scenario, out: str | Path, fps:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from parafoil_rl.app.plots import draw_scenario
+    from parafoil_rl.experiments.plots import draw_scenario
 
     out = check_animation_path(out)
     if not flights:

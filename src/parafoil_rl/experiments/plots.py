@@ -24,7 +24,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
-from parafoil_rl.app.paper_cases import Flight
+from parafoil_rl.experiments.paper_cases import Flight
 from parafoil_rl.sim.scenario import Scenario
 
 COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf")

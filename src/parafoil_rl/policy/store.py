@@ -16,8 +16,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from parafoil_rl.learn import checkpoint as ckpt
-from parafoil_rl.learn import networks as nets
+from parafoil_rl.policy import checkpoint as ckpt
+from parafoil_rl.policy import networks as nets
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import Scenario, world_difference, world_of
 

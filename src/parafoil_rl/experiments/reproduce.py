@@ -30,8 +30,8 @@ from typing import Any
 
 import numpy as np
 
-from parafoil_rl.app.paper_cases import PAPER_TABLES
 from parafoil_rl.evaluation import metrics
+from parafoil_rl.experiments.paper_cases import PAPER_TABLES
 from parafoil_rl.learn import agents
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import load_scenario
@@ -215,7 +215,7 @@ def _evaluate_group(g: Group, runs: Path, tests: int) -> dict[str, Any]:
 
 def _policy_fingerprint(g: Group, runs: Path) -> list[str]:
     """The checksums of the group's policies, from their manifests."""
-    from parafoil_rl.learn import checkpoint as ckpt
+    from parafoil_rl.policy import checkpoint as ckpt
 
     return [ckpt.read_manifest(runs / g.name / f"seed_{s}" / "policy")["sha256"] for s in g.seeds]
 
@@ -396,8 +396,8 @@ def write_results(
 
 def table5_lines(results: dict[str, dict]) -> list[str]:
     """Table 5: landing error of the best seed of each algorithm from the paper's case starts."""
-    from parafoil_rl.app import paper_cases
-    from parafoil_rl.planners.trained import load_planner
+    from parafoil_rl.experiments import paper_cases
+    from parafoil_rl.policy.store import load_planner
 
     lines = [
         "## Table 5: the paper's case starts (best seed of each algorithm)",
@@ -433,8 +433,8 @@ def table5_lines(results: dict[str, dict]) -> list[str]:
 
 def make_figures(out: Path, results: dict[str, dict], runs: Path) -> list[Path]:
     """Figs 8-24 from the runs and the best seed of each group."""
-    from parafoil_rl.app import paper_cases, plots
-    from parafoil_rl.planners.trained import load_planner
+    from parafoil_rl.experiments import paper_cases, plots
+    from parafoil_rl.policy.store import load_planner
 
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
@@ -571,8 +571,8 @@ def ship(
     """Copy the best seed of each algorithm and scenario into the package's planners folder.
     With `ship_as` ({group: name}), only those groups, each under its name, picked for shielded
     flight (`pick_shielded`, the seed in the result's `ship_seed`)."""
-    from parafoil_rl.learn import checkpoint as ckpt
-    from parafoil_rl.planners.trained import load_planner
+    from parafoil_rl.policy import checkpoint as ckpt
+    from parafoil_rl.policy.store import load_planner
 
     shipped = []
     for group, r in results.items():
@@ -624,8 +624,8 @@ def ship(
 
 def _check_case(policy_stem: Path, scenario_name: str) -> dict[str, Any]:
     """The paper case start this planner lands best, recorded so a test can fly it again."""
-    from parafoil_rl.app import paper_cases
-    from parafoil_rl.planners.trained import load_planner
+    from parafoil_rl.experiments import paper_cases
+    from parafoil_rl.policy.store import load_planner
 
     scenario = load_scenario(scenario_name)
     planner = load_planner(policy_stem, scenario)
@@ -677,9 +677,9 @@ def configure_cli(p) -> None:
 
 
 def run_cli(args) -> int:
-    from parafoil_rl.app.processes import children_die_with_me
     from parafoil_rl.app.train import parse_overrides
-    from parafoil_rl.learn.trainer import git_commit
+    from parafoil_rl.experiments.processes import children_die_with_me
+    from parafoil_rl.learn.training_run import git_commit
 
     for flag, value in (("--episodes", args.episodes), ("--tests", args.tests), ("--workers", args.workers)):
         if value is not None and value < 1:

@@ -38,9 +38,9 @@ import jax
 import numpy as np
 
 from parafoil_rl import __version__
-from parafoil_rl.app import paper_cases, plots, report
 from parafoil_rl.evaluation import rollout
-from parafoil_rl.planners import trained
+from parafoil_rl.experiments import paper_cases, plots, report
+from parafoil_rl.policy import store as trained
 from parafoil_rl.sim import env
 from parafoil_rl.sim.disturbance import load_disturbance
 from parafoil_rl.sim.scenario import Scenario, load_scenario
@@ -404,7 +404,7 @@ def run_scenario(
     # The interactive replay of the default planner's case flights, embedded in report.html.
     import dataclasses
 
-    from parafoil_rl.app import replay
+    from parafoil_rl.experiments import flight_view as replay
 
     replays = [
         dataclasses.replace(f, label=f"{c.source} ({c.x:g}, {c.y:g})")

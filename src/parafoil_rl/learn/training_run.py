@@ -25,8 +25,8 @@ import numpy as np
 
 from parafoil_rl import __version__
 from parafoil_rl.learn import agents
-from parafoil_rl.learn import checkpoint as ckpt
 from parafoil_rl.learn.loop import CHUNK_STEPS, TrainState, make_train
+from parafoil_rl.policy import checkpoint as ckpt
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import Scenario
 
@@ -302,7 +302,7 @@ class _EpisodeStats:
 def periodic_eval(actor, params: env.EnvParams, tests: int) -> dict[str, float]:
     """The deterministic policy on `tests` fixed validation starts (seed VALIDATION_SEED)."""
     from parafoil_rl.evaluation import metrics, rollout
-    from parafoil_rl.planners.trained import actor_apply
+    from parafoil_rl.policy.store import actor_apply
 
     starts = rollout.random_starts(jax.random.PRNGKey(VALIDATION_SEED), tests, params)
     r = rollout.fly(actor_apply, actor, params, starts)

@@ -1,0 +1,1 @@
+"""Trained policies: networks, checkpoints, loading the shipped and committed planners, ONNX export."""
