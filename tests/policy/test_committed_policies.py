@@ -14,7 +14,7 @@ from parafoil_rl.experiments import paper_cases
 from parafoil_rl.policy.store import load_planner
 from parafoil_rl.sim.scenario import load_scenario
 
-ROOT = Path(__file__).resolve().parents[1] / "results" / "policies"
+ROOT = Path(__file__).resolve().parents[2] / "results" / "policies"
 POLICIES = sorted(ROOT.glob("*/seed_*/policy.json")) if ROOT.is_dir() else []
 
 

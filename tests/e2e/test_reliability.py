@@ -29,7 +29,7 @@ from parafoil_rl.policy.store import load_planner
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import ScenarioError, load_scenario
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 OPEN = OPEN_TOML.read_text()  # tests/data/open.toml, shared with tests/conftest.py
 TINY = {"warmup_steps": 200, "buffer_size": 4000, "batch_size": 32, "hidden": [16, 16]}
 TRAIN_ARGS = [

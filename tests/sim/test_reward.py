@@ -12,7 +12,7 @@ from parafoil_rl.sim import env, reward
 from parafoil_rl.sim.scenario import load_scenario
 
 STEP = jax.jit(lambda s, a, p: env.step(None, s, jnp.float32(a), p))
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).parents[1] / "data"
 
 
 def paper_params(name="env1", **reward):
