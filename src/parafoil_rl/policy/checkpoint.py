@@ -26,6 +26,8 @@ from typing import Any
 import jax
 import numpy as np
 
+from parafoil_rl import files
+
 EMBEDDED = "__manifest__"
 FAULT_ENV = "PARAFOIL_FAULT_AT"  # test-only: SIGKILL this process at the named point (see _fault)
 
@@ -58,30 +60,8 @@ def _keys(tree) -> tuple[list[str], list, Any]:
 
 
 def atomic_write(path: str | Path, data: bytes | str) -> None:
-    """Write `data` to `path` so that a reader (or a kill) sees the old file or the new one, whole."""
-    path = Path(path)
-    if isinstance(data, str):
-        data = data.encode()
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        _fault(f"before-rename:{path.name}")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    _fault(f"after-rename:{path.name}")
-    try:  # make the rename itself durable
-        fd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-    except OSError:  # pragma: no cover - directories cannot be fsynced on some filesystems
-        pass
+    """`files.atomic_write` with the crash tests' fault points (`_fault`, looked up at each call)."""
+    files.atomic_write(path, data, hook=lambda point: _fault(point))
 
 
 def arrays_digest(arrays: dict[str, np.ndarray]) -> str:

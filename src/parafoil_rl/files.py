@@ -1,0 +1,139 @@
+"""Output files for the whole package: one atomic writer, one JSON encoder, one output-path check.
+
+The base layer: it imports nothing from the package, and every layer above writes through it.
+
+- `atomic_write(path, data)` and `atomic_output(path)`: a reader (or a kill) sees the old file or
+  the new one, whole. The new content goes to a unique temporary file beside the target, is
+  fsynced and renamed over it. A target that exists and is not a regular file (a device, a FIFO,
+  a folder) is refused rather than replaced, and a symbolic link is written through (its target
+  is replaced, the link stays).
+- `to_json(obj)` / `json_clean(obj)`: numpy scalars and arrays become plain numbers and lists,
+  and NaN or infinity becomes `null` (a mean landing error with no landing is "no value", and
+  strict JSON has no NaN). Dict keys become strings.
+- `check_output_file(path, flag)`: refuse a path that cannot be written, before any work is done.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import stat
+import tempfile
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+
+class OutputError(ValueError):
+    """An output path that cannot (or must not) be written; the message names the path."""
+
+
+def _target(path: str | Path) -> Path:
+    """Where the bytes for `path` go: through a symbolic link to its target; refuse non-regular files."""
+    path = Path(path)
+    if path.is_symlink():
+        path = Path(os.path.realpath(path))
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return path
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot be written ({exc.strerror})") from None
+    if not stat.S_ISREG(mode):
+        kind = "a folder" if stat.S_ISDIR(mode) else "not a regular file"
+        raise OutputError(f"{path}: is {kind}; refusing to replace it with an output file")
+    return path
+
+
+def _fsync_dir(folder: Path) -> None:
+    try:  # make the rename itself durable
+        fd = os.open(folder, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    except OSError:  # pragma: no cover - directories cannot be fsynced on some filesystems
+        pass
+
+
+@contextlib.contextmanager
+def atomic_output(path: str | Path, hook: Callable[[str], None] | None = None) -> Iterator[Path]:
+    """Yield a temporary path beside `path` to write; on success it is renamed over `path`.
+
+    For writers that need a file name (matplotlib, onnx, animation writers). The temporary name
+    keeps the target's suffix (writers choose the format from it) and is unique per call, so two
+    processes writing one target never share a temporary file. `hook(point)` is called at
+    `before-rename:NAME` and `after-rename:NAME` (the checkpoint crash tests inject faults there).
+    """
+    target = _target(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=f".tmp{target.suffix}", dir=target.parent)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        yield tmp
+        if hook:
+            hook(f"before-rename:{target.name}")
+        _target(target)  # still not a device or folder (it may have been replaced meanwhile)
+        os.replace(tmp, target)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    if hook:
+        hook(f"after-rename:{target.name}")
+    _fsync_dir(target.parent)
+
+
+def atomic_write(path: str | Path, data: bytes | str, hook: Callable[[str], None] | None = None) -> Path:
+    """Write `data` to `path` atomically (see `atomic_output`); returns the path written."""
+    if isinstance(data, str):
+        data = data.encode()
+    with atomic_output(path, hook) as tmp:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+    return Path(path)
+
+
+def json_clean(obj: Any) -> Any:
+    """`obj` with numpy values made plain and NaN / infinity made None (strict JSON)."""
+    if isinstance(obj, dict):
+        return {str(k): json_clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_clean(v) for v in obj]
+    if hasattr(obj, "tolist") and not isinstance(obj, (str, bytes)):  # numpy scalar or array
+        return json_clean(obj.tolist())
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    return obj
+
+
+def to_json(obj: Any, indent: int | None = 2) -> str:
+    """The package's JSON text of `obj` (after `json_clean`; never NaN or Infinity tokens)."""
+    return json.dumps(json_clean(obj), indent=indent, allow_nan=False)
+
+
+def write_json(path: str | Path, obj: Any, indent: int | None = 2) -> Path:
+    """`to_json(obj)` written atomically to `path`."""
+    return atomic_write(path, to_json(obj, indent) + "\n")
+
+
+def check_output_file(path: str | Path, flag: str) -> Path:
+    """Refuse an output file path that cannot be written, before any work is done."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"{flag} {path}: is a folder; give a file name")
+    try:
+        _target(path)
+    except OutputError as exc:
+        raise OutputError(f"{flag} {exc}") from None
+    parent = path.parent
+    existing = next((p for p in (parent, *parent.parents) if p.exists()), Path("."))
+    if not existing.is_dir():
+        raise OutputError(f"{flag} {path}: {existing} is not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise OutputError(f"{flag} {path}: not writable")
+    return path
