@@ -31,7 +31,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from parafoil_rl.policy import checkpoint as ckpt
-from parafoil_rl.sim.scenario import ScenarioError, _is_file, same_scenario, scenario_from_dict
+from parafoil_rl.sim.scenario import ScenarioError, same_scenario, scenario_from_dict
+from parafoil_rl.sim.validate import is_regular_file
 
 KIND = "ocp_demonstrations"
 
@@ -149,7 +150,7 @@ def load(path: str | Path, scenario, config, obs_size: int) -> Demonstrations:
         n, size = int(head["summary"]["transitions"]), int(head["obs_size"])
     except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError):
         hint = ""
-        if not _is_file(stem.with_suffix(".json")):
+        if not is_regular_file(stem.with_suffix(".json")):
             hint = f" (make it: python -m parafoil_rl.learn.demonstrations --scenario {scenario.name} --out {stem})"
         raise ValueError(f"demonstrations {path}: no readable manifest {stem.with_suffix('.json')}{hint}") from None
     vec = np.zeros((n,), np.float32)

@@ -35,7 +35,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from parafoil_rl.sim.scenario import ScenarioError, _fail, _is_file, _number, _within, read_toml
+from parafoil_rl.sim.scenario import ScenarioError
+from parafoil_rl.sim.validate import fail, is_regular_file, number, read_toml, within
 
 SHIPPED = ("calm", "moderate", "strong")
 TRUNCATE = 3.0  # per-flight relative errors are clipped to +- TRUNCATE std
@@ -91,7 +92,7 @@ def disturbance_path(name_or_path: str | Path) -> Path:
     if text in SHIPPED:
         return Path(str(resources.files("parafoil_rl.sim") / "disturbances" / f"{text}.toml"))
     path = Path(text)
-    if not _is_file(path):
+    if not is_regular_file(path):
         raise DisturbanceError(f"disturbance '{text}': no such file (shipped disturbances: {', '.join(SHIPPED)})")
     return path
 
@@ -123,17 +124,17 @@ def _build(data, source: str, default_name: str) -> Disturbance:
     allowed = {f.name for f in fields(Disturbance)} - {"source"}
     for key in data:
         if key not in allowed:
-            _fail(source, key, f"unknown key (allowed: {', '.join(sorted(allowed))})")
+            fail(source, key, f"unknown key (allowed: {', '.join(sorted(allowed))})")
     values = {}
     for key, (hi, unit) in BOUNDS.items():
         if key in data:
-            values[key] = _number(source, key, data[key])
-            _within(source, key, values[key], 0.0, hi, unit)
+            values[key] = number(source, key, data[key])
+            within(source, key, values[key], 0.0, hi, unit)
     for key in ("name", "description"):
         if key in data and not isinstance(data[key], str):
-            _fail(source, key, f"must be a string, got {type(data[key]).__name__}")
+            fail(source, key, f"must be a string, got {type(data[key]).__name__}")
     if values.get("gust_std", 0.0) > 0 and values.get("gust_time_constant", 0.0) <= 0:
-        _fail(source, "gust_time_constant", "must be > 0 when gust_std > 0 (the gusts' correlation time, s)")
+        fail(source, "gust_time_constant", "must be > 0 when gust_std > 0 (the gusts' correlation time, s)")
     return Disturbance(
         name=data.get("name", default_name), description=data.get("description", ""), source=source, **values
     )

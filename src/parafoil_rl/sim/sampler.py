@@ -28,16 +28,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from parafoil_rl.sim import env
-from parafoil_rl.sim.scenario import (
-    Scenario,
-    ScenarioError,
-    Zone,
-    _fail,
-    _is_file,
-    _number,
-    read_toml,
-    scenario_from_dict,
-)
+from parafoil_rl.sim.scenario import Scenario, ScenarioError, Zone, scenario_from_dict
+from parafoil_rl.sim.validate import fail, is_regular_file, number, read_toml
 
 MAX_ZONES = 6  # zone slots of a sampled scenario: the largest zones_max a ranges file may ask for
 ZONE_TRIES = 64  # rejection draws per zone centre (a centre too near the target is drawn again)
@@ -99,7 +91,7 @@ def ranges_path(name_or_path: str | Path | None) -> Path:
     if name_or_path is None or str(name_or_path) == "default":
         return Path(str(resources.files("parafoil_rl.sim") / "scenario_ranges.toml"))
     path = Path(name_or_path)
-    if not _is_file(path):
+    if not is_regular_file(path):
         raise ScenarioError(f"scenario ranges '{name_or_path}': no such file")
     return path
 
@@ -113,14 +105,14 @@ def load_ranges(name_or_path: str | Path | None = None) -> Ranges:
     values = {}
     for key, value in data.items():
         if key not in allowed:
-            _fail(src, key, f"unknown key (allowed: {', '.join(sorted(allowed))})")
-        values[key] = _number(src, key, value)
+            fail(src, key, f"unknown key (allowed: {', '.join(sorted(allowed))})")
+        values[key] = number(src, key, value)
         if values[key] < 0:
-            _fail(src, key, f"must be >= 0, got {values[key]:g}")
+            fail(src, key, f"must be >= 0, got {values[key]:g}")
     for key in ("zones_min", "zones_max"):
         if key in values:
             if values[key] != int(values[key]):
-                _fail(src, key, f"must be a whole number, got {values[key]:g}")
+                fail(src, key, f"must be a whole number, got {values[key]:g}")
             values[key] = int(values[key])
     r = Ranges(**values, source=src)
     for lo, hi in (
@@ -131,15 +123,15 @@ def load_ranges(name_or_path: str | Path | None = None) -> Ranges:
         ("wind_min", "wind_max"),
     ):
         if getattr(r, lo) > getattr(r, hi):
-            _fail(src, lo, f"must be <= {hi} ({getattr(r, lo):g} > {getattr(r, hi):g})")
+            fail(src, lo, f"must be <= {hi} ({getattr(r, lo):g} > {getattr(r, hi):g})")
     if r.zones_max > MAX_ZONES:
-        _fail(src, "zones_max", f"at most {MAX_ZONES} (the sampler's zone slots), got {r.zones_max}")
+        fail(src, "zones_max", f"at most {MAX_ZONES} (the sampler's zone slots), got {r.zones_max}")
     if r.side_min <= 2 * r.target_margin:
-        _fail(src, "target_margin", f"must leave room for the target: 2 x {r.target_margin:g} >= side_min")
+        fail(src, "target_margin", f"must leave room for the target: 2 x {r.target_margin:g} >= side_min")
     if r.side_min <= 0 or r.altitude_min <= 0 or r.radius_min <= 0:
-        _fail(src, "side_min", "side_min, altitude_min and radius_min must be > 0")
+        fail(src, "side_min", "side_min, altitude_min and radius_min must be > 0")
     if r.wind_max >= 7.5:
-        _fail(src, "wind_max", "must be below the airspeed (7.5 m/s)")
+        fail(src, "wind_max", "must be below the airspeed (7.5 m/s)")
     return r
 
 

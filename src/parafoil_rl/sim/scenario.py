@@ -9,11 +9,20 @@ the field and the problem.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import asdict, dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
+
+from parafoil_rl.sim.validate import (  # noqa: F401  (ScenarioError, read_toml: public here too)
+    ScenarioError,
+    check_keys,
+    fail,
+    is_regular_file,
+    number,
+    read_toml,
+    within,
+)
 
 SHIPPED = ("env1", "env2")
 
@@ -24,13 +33,8 @@ MAX_ALTITUDE = 1e4  # m
 DT_RANGE = (0.01, 60.0)  # s
 MAX_FLIGHT_STEPS = 20_000  # altitude / (sink_rate dt): steps of one flight
 MAX_ZONES = 200  # a plan (policy or OCP) with this many zones answers in seconds
-MAX_FILE_BYTES = 1_000_000  # a scenario file larger than this is refused before parsing
 MIN_FREE_SHARE = 0.01  # share of the area outside every zone, where starts are drawn
 REWARD_KINDS = ("precision", "paper")
-
-
-class ScenarioError(ValueError):
-    """A scenario file is missing, malformed, or describes an impossible problem."""
 
 
 @dataclass(frozen=True)
@@ -125,39 +129,15 @@ _TOP_KEYS = {"name", "description", "area", "target", "start", "wind", "no_fly_z
 _REQUIRED = {"area", "target", "start"}
 
 
-def _is_file(path: Path) -> bool:
-    """`path.is_file()`, false for a name the OS refuses (too long, invalid) instead of raising."""
-    try:
-        return path.is_file()
-    except (OSError, ValueError):
-        return False
-
-
 def scenario_path(name_or_path: str | Path) -> Path:
     """Resolve a shipped scenario name (`env1`) or a file path to a path that exists."""
     text = str(name_or_path)
     if text in SHIPPED:
         return Path(str(resources.files("parafoil_rl.sim") / "scenarios" / f"{text}.toml"))
     path = Path(text)
-    if not _is_file(path):
+    if not is_regular_file(path):
         raise ScenarioError(f"scenario '{text}': no such file (shipped scenarios: {', '.join(SHIPPED)})")
     return path
-
-
-def read_toml(path: Path, kind: str, error: type[ScenarioError] = ScenarioError, hint: str = "") -> dict:
-    """A TOML file of at most MAX_FILE_BYTES, parsed; every failure is one `error` line naming the
-    file (scenario, disturbance and ranges files share this)."""
-    try:
-        size = path.stat().st_size
-        if size > MAX_FILE_BYTES:
-            raise error(
-                f"{path}: {size / 1e6:.1f} MB; a {kind} file may hold at most {MAX_FILE_BYTES // 1000} kB{hint}"
-            )
-        return tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise error(f"{path}: not valid TOML: {exc}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise error(f"{path}: cannot be read: {exc}") from None
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
@@ -169,56 +149,22 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     return _build(flat, str(path), default_name=path.stem)
 
 
-def _fail(source: str, field_name: str, problem: str) -> None:
-    raise ScenarioError(f"{source}: field '{field_name}': {problem}")
-
-
-def _check_keys(source: str, where: str, table: Any, allowed: set[str], required: set[str]) -> dict:
-    if not isinstance(table, dict):
-        _fail(source, where, f"must be a table, got {type(table).__name__}")
-    for key in table:
-        if key not in allowed:
-            _fail(source, f"{where}.{key}" if where else key, f"unknown key (allowed: {', '.join(sorted(allowed))})")
-    for key in required:
-        if key not in table:
-            _fail(source, f"{where}.{key}" if where else key, "missing")
-    return table
-
-
-def _number(source: str, name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:37] + "..."
-        _fail(source, name, f"must be a number, got {type(value).__name__} {shown}")
-    try:
-        number = float(value)
-    except OverflowError:
-        number = math.inf
-    if not math.isfinite(number):
-        _fail(source, name, f"must be finite, got {'a number beyond 1e308' if isinstance(value, int) else value}")
-    return number
-
-
-def _within(source: str, name: str, value: float, lo: float, hi: float, unit: str = "") -> None:
-    if not lo <= value <= hi:
-        _fail(source, name, f"must lie in [{lo:g}, {hi:g}]{unit}, got {value:g}")
-
-
 def _from_file_layout(data: dict, path: Path) -> dict:
     src = str(path)
-    _check_keys(src, "", data, _TOP_KEYS, _REQUIRED)
-    area = _check_keys(
+    check_keys(src, "", data, _TOP_KEYS, _REQUIRED)
+    area = check_keys(
         src, "area", data["area"], {"x_min", "x_max", "y_min", "y_max"}, {"x_min", "x_max", "y_min", "y_max"}
     )
-    target = _check_keys(src, "target", data["target"], {"x", "y"}, {"x", "y"})
-    start = _check_keys(src, "start", data["start"], {"altitude"}, {"altitude"})
-    wind = _check_keys(src, "wind", data.get("wind", {}), {"x", "y", "z"}, set())
-    if _number(src, "wind.z", wind.get("z", 0.0)) != 0.0:
-        _fail(src, "wind.z", "vertical wind is not modelled (the sink rate is fixed); set it to 0")
+    target = check_keys(src, "target", data["target"], {"x", "y"}, {"x", "y"})
+    start = check_keys(src, "start", data["start"], {"altitude"}, {"altitude"})
+    wind = check_keys(src, "wind", data.get("wind", {}), {"x", "y", "z"}, set())
+    if number(src, "wind.z", wind.get("z", 0.0)) != 0.0:
+        fail(src, "wind.z", "vertical wind is not modelled (the sink rate is fixed); set it to 0")
     zones = data.get("no_fly_zones", [])
     if not isinstance(zones, list):
-        _fail(src, "no_fly_zones", "must be an array of tables ([[no_fly_zones]])")
+        fail(src, "no_fly_zones", "must be an array of tables ([[no_fly_zones]])")
     for i, zone in enumerate(zones):
-        _check_keys(src, f"no_fly_zones[{i}]", zone, {"x", "y", "radius"}, {"x", "y", "radius"})
+        check_keys(src, f"no_fly_zones[{i}]", zone, {"x", "y", "radius"}, {"x", "y", "radius"})
     return {
         "name": data.get("name", path.stem),
         "description": data.get("description", ""),
@@ -236,114 +182,114 @@ def _build(data: dict, source: str, default_name: str = "scenario") -> Scenario:
     src = source
     name = data.get("name", default_name)
     if not isinstance(name, str) or not name:
-        _fail(src, "name", "must be a non-empty string")
+        fail(src, "name", "must be a non-empty string")
     description = data.get("description", "")
     if not isinstance(description, str):
-        _fail(src, "description", "must be a string")
+        fail(src, "description", "must be a string")
 
     x_min, x_max, y_min, y_max = (
-        _number(src, f"area.{k}", v) for k, v in zip(("x_min", "x_max", "y_min", "y_max"), data["area"])
+        number(src, f"area.{k}", v) for k, v in zip(("x_min", "x_max", "y_min", "y_max"), data["area"])
     )
     for k, v in zip(("x_min", "x_max", "y_min", "y_max"), (x_min, x_max, y_min, y_max)):
-        _within(src, f"area.{k}", v, -MAX_COORD, MAX_COORD, " m")
+        within(src, f"area.{k}", v, -MAX_COORD, MAX_COORD, " m")
     if not (x_max > x_min):
-        _fail(src, "area.x_max", f"must be greater than area.x_min ({x_max} <= {x_min})")
+        fail(src, "area.x_max", f"must be greater than area.x_min ({x_max} <= {x_min})")
     if not (y_max > y_min):
-        _fail(src, "area.y_max", f"must be greater than area.y_min ({y_max} <= {y_min})")
+        fail(src, "area.y_max", f"must be greater than area.y_min ({y_max} <= {y_min})")
     for k, side in (("x", x_max - x_min), ("y", y_max - y_min)):
         if not 1.0 <= side <= MAX_AREA_SIDE:
-            _fail(src, "area", f"{k} extent must lie in [1, {MAX_AREA_SIDE:g}] m, got {side:g}")
+            fail(src, "area", f"{k} extent must lie in [1, {MAX_AREA_SIDE:g}] m, got {side:g}")
 
     def inside(px: float, py: float) -> bool:
         return x_min <= px <= x_max and y_min <= py <= y_max
 
-    tx, ty = (_number(src, f"target.{k}", v) for k, v in zip("xy", data["target"]))
+    tx, ty = (number(src, f"target.{k}", v) for k, v in zip("xy", data["target"]))
     if not inside(tx, ty):
-        _fail(src, "target", f"({tx}, {ty}) lies outside the area")
+        fail(src, "target", f"({tx}, {ty}) lies outside the area")
 
-    altitude = _number(src, "start.altitude", data["altitude"])
+    altitude = number(src, "start.altitude", data["altitude"])
     if altitude <= 0:
-        _fail(src, "start.altitude", f"must be > 0, got {altitude}")
-    _within(src, "start.altitude", altitude, 0.0, MAX_ALTITUDE, " m")
-    wx, wy = (_number(src, f"wind.{k}", v) for k, v in zip("xy", data["wind"]))
+        fail(src, "start.altitude", f"must be > 0, got {altitude}")
+    within(src, "start.altitude", altitude, 0.0, MAX_ALTITUDE, " m")
+    wx, wy = (number(src, f"wind.{k}", v) for k, v in zip("xy", data["wind"]))
 
     if not isinstance(data["zones"], (list, tuple)):
-        _fail(src, "no_fly_zones", "must be an array of tables ([[no_fly_zones]])")
+        fail(src, "no_fly_zones", "must be an array of tables ([[no_fly_zones]])")
     if len(data["zones"]) > MAX_ZONES:
-        _fail(src, "no_fly_zones", f"{len(data['zones'])} zones; at most {MAX_ZONES} are supported")
+        fail(src, "no_fly_zones", f"{len(data['zones'])} zones; at most {MAX_ZONES} are supported")
     zones = []
     for i, z in enumerate(data["zones"]):
         if not isinstance(z, dict):
-            _fail(src, f"no_fly_zones[{i}]", "must be a table with x, y, radius")
-        zx = _number(src, f"no_fly_zones[{i}].x", z.get("x"))
-        zy = _number(src, f"no_fly_zones[{i}].y", z.get("y"))
-        zr = _number(src, f"no_fly_zones[{i}].radius", z.get("radius"))
+            fail(src, f"no_fly_zones[{i}]", "must be a table with x, y, radius")
+        zx = number(src, f"no_fly_zones[{i}].x", z.get("x"))
+        zy = number(src, f"no_fly_zones[{i}].y", z.get("y"))
+        zr = number(src, f"no_fly_zones[{i}].radius", z.get("radius"))
         if zr <= 0:
-            _fail(src, f"no_fly_zones[{i}].radius", f"must be > 0, got {zr}")
+            fail(src, f"no_fly_zones[{i}].radius", f"must be > 0, got {zr}")
         if not inside(zx, zy):
-            _fail(src, f"no_fly_zones[{i}]", f"centre ({zx}, {zy}) lies outside the area")
+            fail(src, f"no_fly_zones[{i}]", f"centre ({zx}, {zy}) lies outside the area")
         if math.hypot(tx - zx, ty - zy) <= zr:
-            _fail(src, "target", f"({tx}, {ty}) lies inside no_fly_zones[{i}]")
+            fail(src, "target", f"({tx}, {ty}) lies inside no_fly_zones[{i}]")
         zones.append(Zone(zx, zy, zr))
 
     vehicle_data = data.get("vehicle", {})
-    _check_keys(src, "vehicle", vehicle_data, set(VehicleConfig.__dataclass_fields__), set())
-    vehicle = VehicleConfig(**{k: _number(src, f"vehicle.{k}", v) for k, v in vehicle_data.items()})
+    check_keys(src, "vehicle", vehicle_data, set(VehicleConfig.__dataclass_fields__), set())
+    vehicle = VehicleConfig(**{k: number(src, f"vehicle.{k}", v) for k, v in vehicle_data.items()})
     for key in ("airspeed", "sink_rate", "min_turn_radius", "dt"):
         if getattr(vehicle, key) <= 0:
-            _fail(src, f"vehicle.{key}", f"must be > 0, got {getattr(vehicle, key)}")
+            fail(src, f"vehicle.{key}", f"must be > 0, got {getattr(vehicle, key)}")
     if vehicle.actuator_lag < 0:
-        _fail(src, "vehicle.actuator_lag", f"must be >= 0, got {vehicle.actuator_lag}")
-    _within(src, "vehicle.dt", vehicle.dt, *DT_RANGE, " s")
-    _within(src, "vehicle.airspeed", vehicle.airspeed, 1e-3, 200.0, " m/s")
-    _within(src, "vehicle.sink_rate", vehicle.sink_rate, 1e-3, 100.0, " m/s")
-    _within(src, "vehicle.min_turn_radius", vehicle.min_turn_radius, 1e-2, MAX_AREA_SIDE, " m")
-    _within(src, "vehicle.yaw_rate_bias", vehicle.yaw_rate_bias, -10.0, 10.0, " rad/s")
-    _within(src, "vehicle.actuator_lag", vehicle.actuator_lag, 0.0, 1e3, " s")
+        fail(src, "vehicle.actuator_lag", f"must be >= 0, got {vehicle.actuator_lag}")
+    within(src, "vehicle.dt", vehicle.dt, *DT_RANGE, " s")
+    within(src, "vehicle.airspeed", vehicle.airspeed, 1e-3, 200.0, " m/s")
+    within(src, "vehicle.sink_rate", vehicle.sink_rate, 1e-3, 100.0, " m/s")
+    within(src, "vehicle.min_turn_radius", vehicle.min_turn_radius, 1e-2, MAX_AREA_SIDE, " m")
+    within(src, "vehicle.yaw_rate_bias", vehicle.yaw_rate_bias, -10.0, 10.0, " rad/s")
+    within(src, "vehicle.actuator_lag", vehicle.actuator_lag, 0.0, 1e3, " s")
     steps = altitude / (vehicle.sink_rate * vehicle.dt)
     if steps > MAX_FLIGHT_STEPS:
-        _fail(
+        fail(
             src,
             "start.altitude",
             f"a flight would take {steps:,.0f} steps (altitude / (sink_rate dt)); at most {MAX_FLIGHT_STEPS:,} "
             "are supported: lower the altitude or raise vehicle.dt",
         )
     if math.hypot(wx, wy) >= vehicle.airspeed:
-        _fail(src, "wind", f"wind speed {math.hypot(wx, wy):.2f} m/s must be below the airspeed {vehicle.airspeed} m/s")
+        fail(src, "wind", f"wind speed {math.hypot(wx, wy):.2f} m/s must be below the airspeed {vehicle.airspeed} m/s")
 
     reward_data = data.get("reward", {})
-    _check_keys(src, "reward", reward_data, set(RewardConfig.__dataclass_fields__), set())
+    check_keys(src, "reward", reward_data, set(RewardConfig.__dataclass_fields__), set())
     reward_kwargs: dict[str, Any] = {}
     for k, v in reward_data.items():
         if k == "kind":
             if v not in REWARD_KINDS:
-                _fail(src, "reward.kind", f"must be one of {', '.join(map(repr, REWARD_KINDS))}, got {v!r}")
+                fail(src, "reward.kind", f"must be one of {', '.join(map(repr, REWARD_KINDS))}, got {v!r}")
             reward_kwargs[k] = v
         elif k == "wind_aware":
             if not isinstance(v, bool):
-                _fail(src, "reward.wind_aware", f"must be true or false, got {v!r}")
+                fail(src, "reward.wind_aware", f"must be true or false, got {v!r}")
             reward_kwargs[k] = v
         else:
-            reward_kwargs[k] = _number(src, f"reward.{k}", v)
+            reward_kwargs[k] = number(src, f"reward.{k}", v)
     reward_kwargs.setdefault("wind_aware", reward_kwargs.get("kind", "precision") == "precision")
     reward = RewardConfig(**reward_kwargs)
     if reward.K <= 50:
-        _fail(src, "reward.K", f"must be > 50 (paper eq. 21), got {reward.K}")
+        fail(src, "reward.K", f"must be > 50 (paper eq. 21), got {reward.K}")
     if reward.M >= 0:
-        _fail(src, "reward.M", f"must be < 0 (paper eq. 21), got {reward.M}")
+        fail(src, "reward.M", f"must be < 0 (paper eq. 21), got {reward.M}")
     for key in ("precision_scale", "clearance_margin"):
         if getattr(reward, key) <= 0:
-            _fail(src, f"reward.{key}", f"must be > 0, got {getattr(reward, key)}")
+            fail(src, f"reward.{key}", f"must be > 0, got {getattr(reward, key)}")
     for key in ("precision_weight", "clearance_weight"):
         if getattr(reward, key) < 0:
-            _fail(src, f"reward.{key}", f"must be >= 0, got {getattr(reward, key)}")
+            fail(src, f"reward.{key}", f"must be >= 0, got {getattr(reward, key)}")
     if not 0 < reward.shaping_gamma <= 1:
-        _fail(src, "reward.shaping_gamma", f"must lie in (0, 1], got {reward.shaping_gamma}")
+        fail(src, "reward.shaping_gamma", f"must lie in (0, 1], got {reward.shaping_gamma}")
     for key in ("K", "M", "precision_scale", "precision_weight", "clearance_weight", "clearance_margin"):
-        _within(src, f"reward.{key}", getattr(reward, key), -1e6, 1e6)
+        within(src, f"reward.{key}", getattr(reward, key), -1e6, 1e6)
     free = free_share((x_min, x_max, y_min, y_max), zones)
     if free < MIN_FREE_SHARE:
-        _fail(
+        fail(
             src,
             "no_fly_zones",
             f"the zones cover {1 - free:.2%} of the area; at least {MIN_FREE_SHARE:.0%} must be free to draw starts",
