@@ -187,6 +187,39 @@ def _build(data: dict, source: str, default_name: str = "scenario") -> Scenario:
     if not isinstance(description, str):
         fail(src, "description", "must be a string")
 
+    x_min, x_max, y_min, y_max, tx, ty = _area_and_target(data, src)
+    altitude = number(src, "start.altitude", data["altitude"])
+    if altitude <= 0:
+        fail(src, "start.altitude", f"must be > 0, got {altitude}")
+    within(src, "start.altitude", altitude, 0.0, MAX_ALTITUDE, " m")
+    wx, wy = (number(src, f"wind.{k}", v) for k, v in zip("xy", data["wind"]))
+
+    zones = _zones(data, src, (x_min, x_max, y_min, y_max), (tx, ty))
+    vehicle = _vehicle(data, src, altitude, (wx, wy))
+    reward = _reward(data, src)
+    free = free_share((x_min, x_max, y_min, y_max), zones)
+    if free < MIN_FREE_SHARE:
+        fail(
+            src,
+            "no_fly_zones",
+            f"the zones cover {1 - free:.2%} of the area; at least {MIN_FREE_SHARE:.0%} must be free to draw starts",
+        )
+
+    return Scenario(
+        name=name,
+        area=(x_min, x_max, y_min, y_max),
+        target=(tx, ty),
+        altitude=altitude,
+        wind=(wx, wy),
+        zones=tuple(zones),
+        vehicle=vehicle,
+        reward=reward,
+        description=description,
+        source=src,
+    )
+
+
+def _area_and_target(data: dict, src: str) -> tuple[float, float, float, float, float, float]:
     x_min, x_max, y_min, y_max = (
         number(src, f"area.{k}", v) for k, v in zip(("x_min", "x_max", "y_min", "y_max"), data["area"])
     )
@@ -200,19 +233,15 @@ def _build(data: dict, source: str, default_name: str = "scenario") -> Scenario:
         if not 1.0 <= side <= MAX_AREA_SIDE:
             fail(src, "area", f"{k} extent must lie in [1, {MAX_AREA_SIDE:g}] m, got {side:g}")
 
-    def inside(px: float, py: float) -> bool:
-        return x_min <= px <= x_max and y_min <= py <= y_max
-
     tx, ty = (number(src, f"target.{k}", v) for k, v in zip("xy", data["target"]))
-    if not inside(tx, ty):
+    if not (x_min <= tx <= x_max and y_min <= ty <= y_max):
         fail(src, "target", f"({tx}, {ty}) lies outside the area")
+    return x_min, x_max, y_min, y_max, tx, ty
 
-    altitude = number(src, "start.altitude", data["altitude"])
-    if altitude <= 0:
-        fail(src, "start.altitude", f"must be > 0, got {altitude}")
-    within(src, "start.altitude", altitude, 0.0, MAX_ALTITUDE, " m")
-    wx, wy = (number(src, f"wind.{k}", v) for k, v in zip("xy", data["wind"]))
 
+def _zones(data: dict, src: str, area: tuple[float, float, float, float], target: tuple[float, float]) -> list[Zone]:
+    x_min, x_max, y_min, y_max = area
+    tx, ty = target
     if not isinstance(data["zones"], (list, tuple)):
         fail(src, "no_fly_zones", "must be an array of tables ([[no_fly_zones]])")
     if len(data["zones"]) > MAX_ZONES:
@@ -226,12 +255,16 @@ def _build(data: dict, source: str, default_name: str = "scenario") -> Scenario:
         zr = number(src, f"no_fly_zones[{i}].radius", z.get("radius"))
         if zr <= 0:
             fail(src, f"no_fly_zones[{i}].radius", f"must be > 0, got {zr}")
-        if not inside(zx, zy):
+        if not (x_min <= zx <= x_max and y_min <= zy <= y_max):
             fail(src, f"no_fly_zones[{i}]", f"centre ({zx}, {zy}) lies outside the area")
         if math.hypot(tx - zx, ty - zy) <= zr:
             fail(src, "target", f"({tx}, {ty}) lies inside no_fly_zones[{i}]")
         zones.append(Zone(zx, zy, zr))
+    return zones
 
+
+def _vehicle(data: dict, src: str, altitude: float, wind: tuple[float, float]) -> VehicleConfig:
+    wx, wy = wind
     vehicle_data = data.get("vehicle", {})
     check_keys(src, "vehicle", vehicle_data, set(VehicleConfig.__dataclass_fields__), set())
     vehicle = VehicleConfig(**{k: number(src, f"vehicle.{k}", v) for k, v in vehicle_data.items()})
@@ -256,7 +289,10 @@ def _build(data: dict, source: str, default_name: str = "scenario") -> Scenario:
         )
     if math.hypot(wx, wy) >= vehicle.airspeed:
         fail(src, "wind", f"wind speed {math.hypot(wx, wy):.2f} m/s must be below the airspeed {vehicle.airspeed} m/s")
+    return vehicle
 
+
+def _reward(data: dict, src: str) -> RewardConfig:
     reward_data = data.get("reward", {})
     check_keys(src, "reward", reward_data, set(RewardConfig.__dataclass_fields__), set())
     reward_kwargs: dict[str, Any] = {}
@@ -287,26 +323,7 @@ def _build(data: dict, source: str, default_name: str = "scenario") -> Scenario:
         fail(src, "reward.shaping_gamma", f"must lie in (0, 1], got {reward.shaping_gamma}")
     for key in ("K", "M", "precision_scale", "precision_weight", "clearance_weight", "clearance_margin"):
         within(src, f"reward.{key}", getattr(reward, key), -1e6, 1e6)
-    free = free_share((x_min, x_max, y_min, y_max), zones)
-    if free < MIN_FREE_SHARE:
-        fail(
-            src,
-            "no_fly_zones",
-            f"the zones cover {1 - free:.2%} of the area; at least {MIN_FREE_SHARE:.0%} must be free to draw starts",
-        )
-
-    return Scenario(
-        name=name,
-        area=(x_min, x_max, y_min, y_max),
-        target=(tx, ty),
-        altitude=altitude,
-        wind=(wx, wy),
-        zones=tuple(zones),
-        vehicle=vehicle,
-        reward=reward,
-        description=description,
-        source=src,
-    )
+    return reward
 
 
 def free_share(area, zones, grid: int = 200) -> float:
