@@ -121,3 +121,23 @@ def test_missing_required_table(tmp_path):
 def test_scenario_error_is_a_value_error():
     assert issubclass(ScenarioError, ValueError)
     assert math.isclose(load_scenario("env1").flight_time, 500 / 3.7)
+
+
+@pytest.mark.parametrize("name", ["/../../../x/ESCAPED", "../up", "a/b", "..", ".hidden", "tab\there", "x" * 101, ""])
+def test_a_name_that_would_escape_the_output_folder_is_refused(tmp_path, name):
+    text = BASE.format(altitude=500.0, tx=400.0, zx=100.0, radius=50.0, extra="").replace(
+        'name = "custom"', f"name = {name!r}".replace("'", '"').replace("\t", "\\t")
+    )
+    path = tmp_path / "named.toml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError, match="field 'name'") as exc:
+        load_scenario(path)
+    assert str(path) in str(exc.value)
+
+
+def test_an_ordinary_name_is_kept(tmp_path):
+    path = tmp_path / "named.toml"
+    path.write_text(
+        BASE.format(altitude=500.0, tx=400.0, zx=100.0, radius=50.0, extra="").replace("custom", "Drop zone-2_b")
+    )
+    assert load_scenario(path).name == "Drop zone-2_b"

@@ -18,6 +18,7 @@ from parafoil_rl.sim.validate import (  # noqa: F401  (ScenarioError, read_toml:
     ScenarioError,
     check_keys,
     fail,
+    file_name,
     is_regular_file,
     number,
     read_toml,
@@ -180,9 +181,7 @@ def _from_file_layout(data: dict, path: Path) -> dict:
 
 def _build(data: dict, source: str, default_name: str = "scenario") -> Scenario:
     src = source
-    name = data.get("name", default_name)
-    if not isinstance(name, str) or not name:
-        fail(src, "name", "must be a non-empty string")
+    name = file_name(src, "name", data.get("name", default_name))
     description = data.get("description", "")
     if not isinstance(description, str):
         fail(src, "description", "must be a string")
