@@ -11,11 +11,14 @@ The base layer: it imports nothing from the package, and every layer above write
   and NaN or infinity becomes `null` (a mean landing error with no landing is "no value", and
   strict JSON has no NaN). Dict keys become strings.
 - `check_output_file(path, flag)`: refuse a path that cannot be written, before any work is done.
+- `open_text(path)`: read a text file, or its gzipped copy `path.gz` (the committed run logs).
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
+import gzip
 import json
 import math
 import os
@@ -23,7 +26,7 @@ import stat
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 
 class OutputError(ValueError):
@@ -137,3 +140,19 @@ def check_output_file(path: str | Path, flag: str) -> Path:
     if not os.access(existing, os.W_OK | os.X_OK) or (path.exists() and not os.access(path, os.W_OK)):
         raise OutputError(f"{flag} {path}: not writable")
     return path
+
+
+def open_text(path: str | Path, newline: str | None = None) -> IO[str]:
+    """Open the text file `path` for reading, or `path` + ".gz" (gzip, text mode) when only that exists.
+
+    The committed copies of run logs are stored gzipped (`results/logs/.../episodes.csv.gz`) while
+    a run folder's live log is plain: readers ask for `episodes.csv` and get whichever is there,
+    the plain file first. Neither there: FileNotFoundError naming the path (and its .gz name).
+    """
+    path = Path(path)
+    if path.exists():
+        return path.open(newline=newline)
+    gz = path.with_name(path.name + ".gz")
+    if gz.exists():
+        return gzip.open(gz, "rt", newline=newline)
+    raise FileNotFoundError(errno.ENOENT, f"no such file, nor its gzipped copy {gz.name}", str(path))
