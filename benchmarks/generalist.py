@@ -36,8 +36,9 @@ import numpy as np
 from _common import machine_line
 
 from parafoil_rl.evaluation import metrics, rollout, shield
-from parafoil_rl.evaluation.evaluate import _clean, evaluate, expand_models
+from parafoil_rl.evaluation.evaluate import evaluate, expand_models
 from parafoil_rl.evaluation.feasibility import unavoidable
+from parafoil_rl.files import json_clean
 from parafoil_rl.policy.store import load_planner
 from parafoil_rl.sim import env, sampler
 from parafoil_rl.sim.scenario import load_scenario
@@ -275,7 +276,7 @@ def main(argv=None) -> int:
         path = OUT / "generalist.json"
         saved = json.loads(path.read_text()) if path.exists() else {}
         saved["decision_time_quiet"] = {**timing, "model": args.model, "machine": machine_line()}
-        path.write_text(json.dumps(_clean(saved), indent=1))
+        path.write_text(json.dumps(json_clean(saved), indent=1))
         print(f"decision: median {timing['median_us']:.1f} µs, p99 {timing['p99_us']:.1f} µs ({timing['decisions']})")
         return 0
     models = expand_models([args.model])
@@ -321,7 +322,7 @@ def main(argv=None) -> int:
     if args.timed > 0:
         result["decision_time"] = decision_times(best_model, runs[best_seed], 10, max(1, args.timed // 10), args.seed)
     result["wall_s"] = time.time() - t0
-    (OUT / "generalist.json").write_text(json.dumps(_clean(result), indent=1))
+    (OUT / "generalist.json").write_text(json.dumps(json_clean(result), indent=1))
     rows = [(f"held-out, seed {s}", result["held_out"][str(s)]["aggregate"]) for s in seeds]
     rows.append((f"held-out, {len(seeds)} seeds pooled", result["over_seeds"]))
     for sc, z in zero_shot.items():

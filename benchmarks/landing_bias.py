@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from parafoil_rl.evaluation import rollout
-from parafoil_rl.evaluation.evaluate import test_starts
+from parafoil_rl.evaluation.evaluate import draw_test_starts
 from parafoil_rl.policy.store import load_planner
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import load_scenario
@@ -39,7 +39,7 @@ def decompose(group: str, seed_dir: Path, tests: int, seed: int) -> dict:
     scenario = load_scenario(manifest["scenario"]["name"])
     planner = load_planner(seed_dir, scenario)
     params = planner.params_for(scenario)
-    r = rollout.to_numpy(rollout.fly(planner.apply, planner.params, params, test_starts(params, tests, seed)))
+    r = rollout.to_numpy(rollout.fly(planner.apply, planner.params, params, draw_test_starts(params, tests, seed)))
     landed = r.outcome == env.LANDED
     offsets = r.landing_point[landed] - np.asarray(scenario.target)
     bias = offsets.mean(axis=0)

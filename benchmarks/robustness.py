@@ -24,7 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from parafoil_rl.evaluation import metrics
-from parafoil_rl.evaluation.evaluate import _clean, evaluate, expand_models
+from parafoil_rl.evaluation.evaluate import evaluate, expand_models
+from parafoil_rl.files import json_clean
 from parafoil_rl.sim.scenario import load_scenario
 
 LEVELS = ("calm", "moderate", "strong")
@@ -43,7 +44,7 @@ def _cell(name: str, compute) -> dict | None:
     if REPORT_ONLY:
         return None
     print(f"[cell] {name}", flush=True)
-    r = _clean(compute())
+    r = json_clean(compute())
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(r, indent=1))
@@ -111,13 +112,13 @@ def run(args) -> dict:
 
 def _row(label: str, r: dict) -> str:
     a = r["aggregate"]
-    crash = f"{metrics._fmt(a['crash_rate'], True)} ({metrics._fmt(a['avoidable_crash_rate'], True)} / {metrics._fmt(a['unavoidable_crash_rate'], True)})"
+    crash = f"{metrics.format_cell(a['crash_rate'], True)} ({metrics.format_cell(a['avoidable_crash_rate'], True)} / {metrics.format_cell(a['unavoidable_crash_rate'], True)})"
     us = r["decision_time_us"]
     cpu = f"{us:.0f} µs" if us < 5000 else f"{us / 1000:.1f} ms"
     return (
-        f"| {label} | {len(r['models'])} | {metrics._fmt(a['lr10'], True)} | {crash} | "
-        f"{metrics._fmt(a['mean_landing_error_m'], False)} | {metrics._fmt(a['cep50_m'], False)} | "
-        f"{metrics._fmt(a['cep90_m'], False)} | {cpu} |"
+        f"| {label} | {len(r['models'])} | {metrics.format_cell(a['lr10'], True)} | {crash} | "
+        f"{metrics.format_cell(a['mean_landing_error_m'], False)} | {metrics.format_cell(a['cep50_m'], False)} | "
+        f"{metrics.format_cell(a['cep90_m'], False)} | {cpu} |"
     )
 
 
@@ -176,8 +177,8 @@ def _scatter(cells: dict, sc: str, args) -> None:
             ax.add_patch(plt.Circle((0, 0), radius, fill=False, lw=0.8, ls="--", color="grey"))
         a = r["aggregate"]
         ax.set_title(
-            f"{label}\nCEP50 {metrics._fmt(a['cep50_m'], False).split(' [')[0]}, "
-            f"CEP90 {metrics._fmt(a['cep90_m'], False).split(' [')[0]}",
+            f"{label}\nCEP50 {metrics.format_cell(a['cep50_m'], False).split(' [')[0]}, "
+            f"CEP90 {metrics.format_cell(a['cep90_m'], False).split(' [')[0]}",
             fontsize=8,
         )
         ax.set_xlim(-40, 40)

@@ -21,7 +21,7 @@ from types import SimpleNamespace
 import jax
 
 from parafoil_rl.evaluation import metrics
-from parafoil_rl.evaluation.evaluate import run_tests, test_starts
+from parafoil_rl.evaluation.evaluate import draw_test_starts, run_tests
 from parafoil_rl.evaluation.feasibility import unavoidable
 from parafoil_rl.planners.adversarial import random_policy
 from parafoil_rl.planners.guidance import guidance_policy
@@ -50,7 +50,7 @@ def main(argv=None) -> int:
     print("|---|---|---|---|---|---|---|---|")
     for sc in args.scenario:
         params = env.make_params(sc)
-        starts = test_starts(params, args.tests, args.seed)
+        starts = draw_test_starts(params, args.tests, args.seed)
         labels = unavoidable(starts, params)
         for name, pl in planners(sc):
             for on in (False, True):

@@ -109,9 +109,9 @@ def test_the_estimator_converges_to_a_constant_wind():
 def test_the_same_seed_gives_every_planner_the_same_disturbance():
     p = _params("env2", load_disturbance("moderate"))
     starts = rollout.random_starts(jax.random.PRNGKey(2), 16, p)
-    keys = evaluation.test_disturbance_keys(p, 16, 123)
-    np.testing.assert_array_equal(np.asarray(keys), np.asarray(evaluation.test_disturbance_keys(p, 16, 123)))
-    assert not np.array_equal(np.asarray(keys), np.asarray(evaluation.test_disturbance_keys(p, 16, 124)))
+    keys = evaluation.draw_disturbance_keys(p, 16, 123)
+    np.testing.assert_array_equal(np.asarray(keys), np.asarray(evaluation.draw_disturbance_keys(p, 16, 123)))
+    assert not np.array_equal(np.asarray(keys), np.asarray(evaluation.draw_disturbance_keys(p, 16, 124)))
 
     def steady(_, obs):
         return jnp.float32(0.4)
@@ -119,7 +119,7 @@ def test_the_same_seed_gives_every_planner_the_same_disturbance():
     a = rollout.to_numpy(rollout.fly(guidance_policy, None, p, starts, disturbance_keys=keys))
     b = rollout.to_numpy(rollout.fly(steady, None, p, starts, disturbance_keys=keys))
     c = rollout.to_numpy(
-        rollout.fly(guidance_policy, None, p, starts, disturbance_keys=evaluation.test_disturbance_keys(p, 16, 124))
+        rollout.fly(guidance_policy, None, p, starts, disturbance_keys=evaluation.draw_disturbance_keys(p, 16, 124))
     )
     da, db, dc = a.states.disturbance, b.states.disturbance, c.states.disturbance
     np.testing.assert_array_equal(da.wind_bias[0], db.wind_bias[0])

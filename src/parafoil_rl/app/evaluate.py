@@ -35,13 +35,10 @@ planners/mpc.py). For `ocp` and `mpc`, `decision_time_us` is the solver CPU time
 from __future__ import annotations
 
 import argparse
-import json
-import os
-from pathlib import Path
 
 from parafoil_rl.evaluation import metrics
-from parafoil_rl.evaluation.evaluate import MAX_TESTS, _clean, evaluate
-from parafoil_rl.policy import checkpoint as ckpt
+from parafoil_rl.evaluation.evaluate import MAX_TESTS, evaluate
+from parafoil_rl.files import check_output_file, write_json
 from parafoil_rl.policy.store import default_planner_name
 from parafoil_rl.sim import disturbance as disturbance_model
 from parafoil_rl.sim.scenario import load_scenario
@@ -83,23 +80,7 @@ def configure_cli(p) -> None:
     p.add_argument("--json", help="also write the result to this JSON file")
 
 
-def check_output_file(path: str | Path, flag: str) -> Path:
-    """Refuse an output file path that cannot be written, before any work is done."""
-    path = Path(path)
-    if path.is_dir():
-        raise ValueError(f"{flag} {path}: is a folder; give a file name")
-    parent = path.parent
-    existing = next((p for p in (parent, *parent.parents) if p.exists()), Path("."))
-    if not existing.is_dir():
-        raise ValueError(f"{flag} {path}: {existing} is not a folder")
-    if not os.access(existing, os.W_OK | os.X_OK) or (path.exists() and not os.access(path, os.W_OK)):
-        raise ValueError(f"{flag} {path}: not writable")
-    return path
-
-
 def run_cli(args) -> int:
-    if not 0 <= args.seed <= 2**32 - 1:
-        raise ValueError(f"--seed must lie in 0..{2**32 - 1}, got {args.seed}")
     if not 1 <= args.tests <= MAX_TESTS:
         raise ValueError(f"--tests must lie in 1..{MAX_TESTS}, got {args.tests}")
     if args.json:
@@ -121,7 +102,9 @@ def run_cli(args) -> int:
             rows.append((label + (" + shield" if key == "with_shield" else ""), result[key]["aggregate"]))
     print(metrics.format_table(rows))
     agg = result["aggregate"]
-    print(f"CEP50 {metrics._fmt(agg['cep50_m'], False)}, CEP90 {metrics._fmt(agg['cep90_m'], False)} (landed flights)")
+    print(
+        f"CEP50 {metrics.format_cell(agg['cep50_m'], False)}, CEP90 {metrics.format_cell(agg['cep90_m'], False)} (landed flights)"
+    )
     if "planner" in result:  # a baseline
         print(f"one decision {result['decision_time_us']:.0f} µs CPU ({result['decision_time_note']})")
     for r in (
@@ -133,8 +116,5 @@ def run_cli(args) -> int:
             f"(batch of one, {r['timed_decisions']} decisions)"
         )
     if args.json:
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        ckpt.atomic_write(path, json.dumps(_clean(result), indent=2))  # NaN (no landing) -> null
-        print(f"wrote {path}")
+        print(f"wrote {write_json(args.json, result)}")  # NaN (no landing) -> null
     return 0

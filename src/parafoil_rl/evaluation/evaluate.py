@@ -5,7 +5,6 @@ The library behind the `evaluate` command (app/evaluate.py, whose help describes
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -27,12 +26,12 @@ MAX_TESTS = 1_000_000
 _random_starts = jax.jit(rollout.random_starts, static_argnums=1)  # one compile, not one per op
 
 
-def test_starts(params: env.EnvParams, tests: int, seed: int) -> np.ndarray:
+def draw_test_starts(params: env.EnvParams, tests: int, seed: int) -> np.ndarray:
     """The (tests, 3) starts of an evaluation: the same for every model given the seed."""
     return np.asarray(_random_starts(jax.random.PRNGKey(seed), tests, params))
 
 
-def test_disturbance_keys(params: env.EnvParams, tests: int, seed: int):
+def draw_disturbance_keys(params: env.EnvParams, tests: int, seed: int):
     """The (tests, 2) disturbance keys of an evaluation (None without a disturbance): the same
     for every planner given the seed, and independent of the starts' draw."""
     if params.disturbance is None:
@@ -52,7 +51,7 @@ def run_tests(
     """Fly `planner` from every start; per-test arrays for metrics.summarize / aggregate, and
     `overrides` / `decisions` (counts) and, with `timed` > 0, `decision_us` (CPU µs of that many
     single decisions drawn from these flights)."""
-    keys = test_disturbance_keys(params, len(starts), seed)
+    keys = draw_disturbance_keys(params, len(starts), seed)
     result = rollout.to_numpy(
         rollout.fly(planner.apply, planner.params, params, starts, shield=use_shield, disturbance_keys=keys)
     )
@@ -103,7 +102,7 @@ def evaluate(
         raise ValueError(f"--tests must be >= 1, got {tests}")
     dist = disturbance_model.load_disturbance(disturbance)
     params = env.make_params(scenario)
-    starts = test_starts(params, tests, seed)
+    starts = draw_test_starts(params, tests, seed)
     labels = unavoidable(starts, params)
     baselines = [m for m in models if m in BASELINES]
     if baselines:
@@ -133,7 +132,7 @@ def _evaluate_baseline(
     from parafoil_rl.planners.guidance import guidance_policy
 
     flown = env.with_disturbance(params, dist)
-    keys = test_disturbance_keys(flown, tests, seed)
+    keys = draw_disturbance_keys(flown, tests, seed)
     extra: dict[str, Any] = {}
     if name == "guidance":
         law = SimpleNamespace(apply=guidance_policy, params=None)  # flown like a trained planner
@@ -232,15 +231,3 @@ def _evaluate_on(planners, scenario, dist, starts, labels, tests, seed, use_shie
         result["landing_points"] = [r["landing_point"].tolist() for r in per_model]
     _add_aggregate(result, metrics.aggregate([{k: r[k] for k in keys} for r in per_model]))
     return result
-
-
-def _clean(obj):
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, (np.floating, float)):
-        return None if math.isnan(float(obj)) else float(obj)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    return obj

@@ -192,7 +192,8 @@ def aggregate(results: Sequence[dict], n_boot: int = 2000, seed: int = 0, ci: fl
     return out
 
 
-def _fmt(entry, percent: bool) -> str:
+def format_cell(entry, percent: bool) -> str:
+    """One table cell: a mean with its CI (`{mean, lo, hi}`) or a plain value, as a percentage or in metres."""
     if isinstance(entry, dict):
         mean, lo, hi = entry["mean"], entry.get("lo", math.nan), entry.get("hi", math.nan)
     else:
@@ -219,12 +220,12 @@ def format_table(rows: Iterable[tuple[str, dict]] | dict) -> str:
         "|---|---|---|---|---|---|",
     ]
     for label, m in items:
-        crash = _fmt(m["crash_rate"], True)
+        crash = format_cell(m["crash_rate"], True)
         av, un = m.get("avoidable_crash_rate"), m.get("unavoidable_crash_rate")
-        if av is not None and un is not None and _fmt(av, True) != "n/a":
-            crash += f" ({_fmt(av, True)} / {_fmt(un, True)})"
+        if av is not None and un is not None and format_cell(av, True) != "n/a":
+            crash += f" ({format_cell(av, True)} / {format_cell(un, True)})"
         lines.append(
-            f"| {label} | {_fmt(m['lr10'], True)} | {_fmt(m['lr20'], True)} | {_fmt(m['lr50'], True)} | "
-            f"{crash} | {_fmt(m['mean_landing_error_m'], False)} |"
+            f"| {label} | {format_cell(m['lr10'], True)} | {format_cell(m['lr20'], True)} | {format_cell(m['lr50'], True)} | "
+            f"{crash} | {format_cell(m['mean_landing_error_m'], False)} |"
         )
     return "\n".join(lines)

@@ -129,7 +129,7 @@ def check_required(available: dict[str, Path], scenarios: list[Scenario], where:
 
 # ---------------------------------------------------------------------------------------------
 # Evaluation: evaluate.py's procedure for one model, kept per planner so the per-test results
-# also give the failure case: the same starts (evaluate.test_starts) for every planner, the
+# also give the failure case: the same starts (evaluate.draw_test_starts) for every planner, the
 # feasibility labels once per scenario, metrics.aggregate for the 95% bootstrap CIs.
 
 
@@ -149,17 +149,17 @@ def evaluate_planners(
     Returns (starts, labels, per-planner numpy rollouts of all starts, per-planner metrics of the
     tests in metrics.aggregate form, the table as Markdown)."""
     from parafoil_rl.evaluation import metrics
-    from parafoil_rl.evaluation.evaluate import test_disturbance_keys, test_starts
+    from parafoil_rl.evaluation.evaluate import draw_disturbance_keys, draw_test_starts
     from parafoil_rl.evaluation.feasibility import unavoidable
 
     params = env.make_params(scenario)
-    starts = test_starts(params, tests, seed)
+    starts = draw_test_starts(params, tests, seed)
     labels = unavoidable(starts, params)
     batch = np.concatenate([starts, np.asarray(extra_starts, np.float32).reshape(-1, 3)]).astype(np.float32)
     flown, rows = {}, []
     for name, pl in named:
         flown_params = env.with_disturbance(trained.flight_params(pl, scenario), disturbance)
-        keys = test_disturbance_keys(flown_params, len(batch), seed)
+        keys = draw_disturbance_keys(flown_params, len(batch), seed)
         r = rollout.to_numpy(
             rollout.fly(pl.apply, pl.params, flown_params, batch, shield=shield, disturbance_keys=keys)
         )

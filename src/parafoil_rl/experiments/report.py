@@ -21,12 +21,12 @@ The dict (all values JSON-ready):
 from __future__ import annotations
 
 import html
-import json
 import math
 from pathlib import Path
 from typing import Any
 
 from parafoil_rl.experiments import paper_cases
+from parafoil_rl.files import to_json
 
 # docs/model.md, "Metrics": the paper's Table 3/4 rows (one training run, 100 tests), from cases.PAPER_TABLES.
 PAPER = {
@@ -239,18 +239,6 @@ def _toc(rep: dict) -> str:
     return "<nav id='contents'><h2>Contents</h2><ul>" + "".join(items) + "</ul></nav>"
 
 
-def _json_clean(obj):
-    if isinstance(obj, dict):
-        return {str(k): _json_clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_clean(v) for v in obj]
-    if isinstance(obj, float):
-        return None if math.isnan(obj) or math.isinf(obj) else obj
-    if hasattr(obj, "item"):  # numpy scalar
-        return _json_clean(obj.item())
-    return obj
-
-
 def _without_html(rep: dict) -> dict:
     """`rep` without the embedded replay views (HTML, for report.html only)."""
     return {**rep, "scenarios": [{k: v for k, v in s.items() if k != "replay_html"} for s in rep.get("scenarios", [])]}
@@ -263,7 +251,7 @@ def write_report(folder: str | Path, rep: dict) -> list[Path]:
     for name, text in (
         ("report.md", markdown(rep)),
         ("report.html", to_html(rep)),
-        ("report.json", json.dumps(_json_clean(_without_html(rep)), indent=1, allow_nan=False)),
+        ("report.json", to_json(_without_html(rep), indent=1)),
     ):
         p = folder / name
         p.write_text(text, encoding="utf-8")

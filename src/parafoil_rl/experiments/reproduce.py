@@ -11,7 +11,7 @@ scored on the same `--tests` random starts (seed 123); the best seed of each gro
 a separate validation set (seed 7), never on the test starts. Outputs:
 
     OUT/eval/GROUP.json       per-group evaluation (per seed and aggregated, 95% CIs)
-    OUT/logs/GROUP/seed_N/    episodes.csv, config.json, train_summary.json of every run
+    OUT/logs/GROUP/seed_N/    episodes.csv.gz (compact_log), config.json, train_summary.json of every run
     OUT/policies/GROUP/seed_N/  every run's final policy (policy.npz + policy.json, for --model)
     OUT/results.md            Tables 3-5 and the ablation, beside the paper's numbers
     OUT/figures/*.png         Figs 8-24 (training starts, reward curves, cases, failure case)
@@ -32,6 +32,7 @@ import numpy as np
 
 from parafoil_rl.evaluation import metrics
 from parafoil_rl.experiments.paper_cases import PAPER_TABLES
+from parafoil_rl.files import to_json
 from parafoil_rl.learn import agents
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import load_scenario
@@ -231,6 +232,35 @@ def _cached_eval(path: Path, fingerprint: list[str], tests: int) -> dict | None:
     return r
 
 
+LOG_DIGITS = 6  # significant digits of the floats in the committed per-episode logs
+
+
+def compact_log(src: Path, dst: Path) -> Path:
+    """A run's episodes.csv as committed (OUT/logs): every float cut to LOG_DIGITS significant
+    digits (the run logs float32 at full repr), gzipped with no name or time in the header, so the
+    same log always gives the same bytes. Read back with files.open_text; the run's own log is kept."""
+    import csv
+    import gzip
+    import io
+
+    from parafoil_rl.files import atomic_write, open_text
+
+    def short(v: str) -> str:
+        if "." not in v:  # integers, outcomes, the header
+            return v
+        try:
+            cut = format(float(v), f".{LOG_DIGITS}g")
+        except ValueError:
+            return v
+        return cut if len(cut) < len(v) else v
+
+    with open_text(src, newline="") as f:
+        rows = list(csv.reader(f))
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerows([short(v) for v in row] for row in rows)
+    return atomic_write(dst, gzip.compress(buf.getvalue().encode(), 9, mtime=0))
+
+
 def _copy_logs(g: Group, runs: Path, out: Path) -> None:
     """Every seed's logs to OUT/logs/GROUP/seed_N and its final policy to OUT/policies/GROUP/seed_N
     (small; loadable with --model). Replay buffers and checkpoints stay in the runs folder."""
@@ -243,7 +273,10 @@ def _copy_logs(g: Group, runs: Path, out: Path) -> None:
             dst = out / folder / g.name / f"seed_{s}"
             dst.mkdir(parents=True, exist_ok=True)
             for name in names:
-                if (src / name).exists():
+                if name == "episodes.csv" and (src / name).exists():
+                    compact_log(src / name, dst / "episodes.csv.gz")
+                    (dst / name).unlink(missing_ok=True)  # an older plain copy would shadow the new one
+                elif (src / name).exists():
                     shutil.copy2(src / name, dst / name)
         policy_json = out / "policies" / g.name / f"seed_{s}" / "policy.json"
         if policy_json.exists():  # a case the tests fly again (the JSON's checksum covers only the npz)
@@ -254,7 +287,7 @@ def _copy_logs(g: Group, runs: Path, out: Path) -> None:
 
 
 def _cell(agg: dict, key: str, percent: bool) -> str:
-    return metrics._fmt(agg[key], percent)
+    return metrics.format_cell(agg[key], percent)
 
 
 def _algorithm_tables(results: dict[str, dict], suffix: str, recipe: str) -> list[str]:
@@ -289,7 +322,7 @@ def _algorithm_tables(results: dict[str, dict], suffix: str, recipe: str) -> lis
             if r is None:
                 continue
             per = "; ".join(
-                f"seed {s}: {m['lr10']:.1%}, {metrics._fmt(m['mean_landing_error_m'], False)}, "
+                f"seed {s}: {m['lr10']:.1%}, {metrics.format_cell(m['mean_landing_error_m'], False)}, "
                 f"{m['avoidable_crash_rate']:.1%}"
                 for s, m in zip(r["group"]["seeds"], r["per_model"])
             )
@@ -434,6 +467,7 @@ def table5_lines(results: dict[str, dict]) -> list[str]:
 def make_figures(out: Path, results: dict[str, dict], runs: Path) -> list[Path]:
     """Figs 8-24 from the runs and the best seed of each group."""
     from parafoil_rl.experiments import paper_cases, plots
+    from parafoil_rl.files import open_text
     from parafoil_rl.policy.store import load_planner
 
     fig_dir = out / "figures"
@@ -445,7 +479,8 @@ def make_figures(out: Path, results: dict[str, dict], runs: Path) -> list[Path]:
         # Fig. 8: training starts of the best ITD3 seed.
         if f"itd3-{sc}" in results:
             best = Path(results[f"itd3-{sc}"]["best_model"])
-            rows = np.genfromtxt(best / "episodes.csv", delimiter=",", names=True)
+            with open_text(best / "episodes.csv") as f:
+                rows = np.genfromtxt(f, delimiter=",", names=True)
             made.append(
                 plots.plot_training_starts(
                     np.stack([rows["start_x"], rows["start_y"]], -1),
@@ -517,11 +552,11 @@ def make_figures(out: Path, results: dict[str, dict], runs: Path) -> list[Path]:
             )
         if "itd3" in planners:  # and a failure of ITD3 among the test starts
             from parafoil_rl.evaluation import rollout
-            from parafoil_rl.evaluation.evaluate import test_starts
+            from parafoil_rl.evaluation.evaluate import draw_test_starts
             from parafoil_rl.evaluation.feasibility import unavoidable
 
             best = planners["itd3"]
-            starts = test_starts(params, 1000, TEST_SEED)
+            starts = draw_test_starts(params, 1000, TEST_SEED)
             r = rollout.fly(best.apply, best.params, best.params_for(scenario), starts)
             fail = paper_cases.find_failure(
                 np.asarray(r.outcome), np.asarray(r.landing_error), starts, unavoidable(starts, params)
@@ -746,7 +781,7 @@ def run_cli(args) -> int:
         r["policy_sha256"] = fingerprint
         results[g.name] = r
         tmp = out / "eval" / f"{g.name}.json.tmp"
-        tmp.write_text(json.dumps(_json_clean(r), indent=2))
+        tmp.write_text(to_json(r))
         tmp.replace(out / "eval" / f"{g.name}.json")
         _copy_logs(g, runs, out)
     figs = make_figures(out, results, runs)
@@ -764,9 +799,3 @@ def run_cli(args) -> int:
         print(f"[ship] {ship(results, Path(args.ship), command, commit, ship_as)} -> {args.ship}")
     print((out / "results.md").read_text())
     return 0
-
-
-def _json_clean(obj):
-    from parafoil_rl.evaluation.evaluate import _clean
-
-    return _clean(obj)
