@@ -16,13 +16,13 @@ import sys
 # name -> (module, one-line help). Order is the order shown by --help.
 COMMANDS = {
     "demo": (
-        "parafoil_rl.experiments.demo",
+        "parafoil_rl.app.demo",
         "the main job: shipped planners on the paper's cases, tables and a report",
     ),
     "plan": ("parafoil_rl.app.plan", "plan one flight from a start (learned policy or optimal control)"),
     "train": ("parafoil_rl.app.train", "train DDPG, TD3 or improved TD3 on a scenario"),
     "evaluate": ("parafoil_rl.app.evaluate", "score trained planners on random starts (the paper's table row)"),
-    "reproduce": ("parafoil_rl.experiments.reproduce", "regenerate the paper comparison: training, tables, figures"),
+    "reproduce": ("parafoil_rl.app.reproduce", "regenerate the paper comparison: training, tables, figures"),
     "export": ("parafoil_rl.app.export", "write a trained planner as ONNX, checked with onnxruntime"),
     "simulate": ("parafoil_rl.app.simulate", "fly a simple geometric guidance law from a few starts and plot it"),
     "scenarios": ("parafoil_rl.app.scenarios", "sample scenarios from the generalist's distribution, or draw one"),

@@ -21,12 +21,10 @@ Compiled JAX programs are kept in ~/.cache/parafoil-rl/jax, so a rerun compiles 
 
 from __future__ import annotations
 
-import argparse
 import datetime as _dt
 import math
 import os
 import shutil
-import sys
 import tempfile
 import time
 import warnings
@@ -233,7 +231,7 @@ def run_scenario(
         except Exception as exc:  # another engineer's module: never let it sink the demo
             log(f"{scenario.name}: guidance baseline skipped ({type(exc).__name__}: {exc})")
     if ocp:
-        from parafoil_rl.app.plan import plan_mpc, plan_ocp
+        from parafoil_rl.experiments.flights import plan_mpc, plan_ocp
 
         ocp_flights = []
         for c in cases:
@@ -566,33 +564,6 @@ def run_demo(
     return out
 
 
-def configure_cli(p) -> None:
-    p.add_argument("--out", default="parafoil-report", help="report folder (default ./parafoil-report)")
-    p.add_argument("--tests", type=int, default=1000, help="random tests per scenario and planner (default 1000)")
-    p.add_argument("--seed", type=int, default=123, help="seed of the random tests (default 123)")
-    p.add_argument(
-        "--planners",
-        metavar="DIR",
-        help="use the planners in DIR/NAME/policy.{npz,json} instead of the shipped ones (names like itd3-env1)",
-    )
-    p.add_argument("--scenario", nargs="+", choices=SCENARIOS, help="only these scenarios (default: both)")
-    p.add_argument("--ocp", action="store_true", help="also plan each case start with the OCP (slower)")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
-    p.add_argument(
-        "--disturbance",
-        metavar="NAME_OR_PATH",
-        help="fly every planner under wind and vehicle errors it does not know: calm, moderate, strong or a TOML "
-        "file (docs/robustness.md); the draws come from --seed, the shield is off, and the robust planners "
-        "(itd3-robust-SC) fly too (default: none)",
-    )
-    p.add_argument(
-        "--shield",
-        action=argparse.BooleanOptionalAction,
-        default=True,
-        help="fly every planner through the safety shield (default: on; --no-shield: the planners alone)",
-    )
-
-
 def enable_compile_cache() -> str | None:
     """Keep JAX's compiled programs on disk (~/.cache/parafoil-rl/jax, or $XDG_CACHE_HOME), so a
     second `demo` skips most of the JIT compile. Off with PARAFOIL_NO_JAX_CACHE=1; an explicit
@@ -608,22 +579,3 @@ def enable_compile_cache() -> str | None:
     except Exception:  # an unwritable home or an old JAX: just compile every time
         return None
     return str(folder)
-
-
-def run_cli(args) -> int:
-    cache = enable_compile_cache()
-    cmd = "parafoil-rl " + " ".join(sys.argv[1:]) if sys.argv and "demo" in sys.argv else "parafoil-rl demo"
-    run_demo(
-        args.out,
-        args.tests,
-        args.seed,
-        args.planners,
-        args.scenario,
-        args.ocp,
-        args.quiet,
-        cmd,
-        cache,
-        args.shield,
-        args.disturbance,
-    )
-    return 0

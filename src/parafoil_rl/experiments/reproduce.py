@@ -679,38 +679,6 @@ def _check_case(policy_stem: Path, scenario_name: str) -> dict[str, Any]:
     }
 
 
-def configure_cli(p) -> None:
-    p.add_argument("--quick", action="store_true", help="small budget (60 episodes, fewer seeds, 200 tests)")
-    p.add_argument("--out", default=None, help="output folder (default results/ or results-quick/)")
-    p.add_argument("--runs", default=None, help="where training runs go (default runs/reproduce[-quick])")
-    p.add_argument("--tests", type=int, default=None, help="test starts per model (default 1000; quick 200)")
-    p.add_argument("--episodes", type=int, default=None, help="override the training budget of every group")
-    p.add_argument("--workers", type=int, default=None, help="parallel training processes (default: cores)")
-    p.add_argument("--seeds", nargs="+", type=int, metavar="SEED", help="only these seeds of each group (default: all)")
-    from parafoil_rl.app.train import add_ray_argument
-
-    add_ray_argument(p, "run the training runs as Ray tasks", "--runs")
-    p.add_argument("--only", nargs="+", metavar="GROUP", help="only these groups (e.g. itd3-env1 td3-std0.4-env1)")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="config override applied to every group (recorded in the results)",
-    )
-    p.add_argument("--skip-train", action="store_true", help="evaluate and plot existing runs only")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar (it shows only on a terminal anyway)")
-    p.add_argument("--ship", metavar="DIR", help="also copy the best seed of each group into DIR/NAME/policy.*")
-    p.add_argument(
-        "--ship-as",
-        nargs="+",
-        metavar="GROUP=NAME",
-        help="with --ship: ship only these groups, each as NAME, the seed picked on the validation starts with the "
-        "safety shield on (the lowest mean error within 1 point of the best LR10)",
-    )
-
-
 def run_cli(args) -> int:
     from parafoil_rl.app.train import parse_overrides
     from parafoil_rl.experiments.processes import children_die_with_me

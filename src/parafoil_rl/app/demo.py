@@ -1,0 +1,73 @@
+"""The main job on the shipped defaults: the shipped planners on the paper's cases and on random
+tests, the tables, and a report folder with figures.
+
+    parafoil-rl demo                      # -> ./parafoil-report/report.md (+ report.html, PNGs)
+    parafoil-rl demo --tests 1000 --seed 123 --out my-report
+    parafoil-rl demo --planners runs/ship  # planners from a folder of NAME/policy.{npz,json}
+
+It loads every shipped planner (itd3-env1 and itd3-env2 are required; td3-*, ddpg-* and others
+are used when present), flies the paper's case starts (Figs 10-17 and Table 5; the start heading
+points at the target, rounded to a whole degree, since the paper gives none), evaluates --tests
+random starts per scenario with every planner (evaluate.py's procedure: the same starts for all,
+feasibility labels, metrics.aggregate CIs: the numbers `parafoil-rl evaluate` gives), prints the
+tables, finds a failure case among the tests (an avoidable crash, else the worst landing), and
+writes report.md, report.html, report.json and the PNG figures into --out. The case figures
+compare the planners with each other and with the geometric guidance law (guidance.py) when
+present. The folder is replaced only when the report is complete.
+
+Compiled JAX programs are kept in ~/.cache/parafoil-rl/jax, so a rerun compiles less
+(PARAFOIL_NO_JAX_CACHE=1 turns that off). The report states the wall time, JIT compile included.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from parafoil_rl.experiments.demo import SCENARIOS, enable_compile_cache, run_demo
+
+
+def configure_cli(p) -> None:
+    p.add_argument("--out", default="parafoil-report", help="report folder (default ./parafoil-report)")
+    p.add_argument("--tests", type=int, default=1000, help="random tests per scenario and planner (default 1000)")
+    p.add_argument("--seed", type=int, default=123, help="seed of the random tests (default 123)")
+    p.add_argument(
+        "--planners",
+        metavar="DIR",
+        help="use the planners in DIR/NAME/policy.{npz,json} instead of the shipped ones (names like itd3-env1)",
+    )
+    p.add_argument("--scenario", nargs="+", choices=SCENARIOS, help="only these scenarios (default: both)")
+    p.add_argument("--ocp", action="store_true", help="also plan each case start with the OCP (slower)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument(
+        "--disturbance",
+        metavar="NAME_OR_PATH",
+        help="fly every planner under wind and vehicle errors it does not know: calm, moderate, strong or a TOML "
+        "file (docs/robustness.md); the draws come from --seed, the shield is off, and the robust planners "
+        "(itd3-robust-SC) fly too (default: none)",
+    )
+    p.add_argument(
+        "--shield",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="fly every planner through the safety shield (default: on; --no-shield: the planners alone)",
+    )
+
+
+def run_cli(args) -> int:
+    cache = enable_compile_cache()
+    cmd = "parafoil-rl " + " ".join(sys.argv[1:]) if sys.argv and "demo" in sys.argv else "parafoil-rl demo"
+    run_demo(
+        args.out,
+        args.tests,
+        args.seed,
+        args.planners,
+        args.scenario,
+        args.ocp,
+        args.quiet,
+        cmd,
+        cache,
+        args.shield,
+        args.disturbance,
+    )
+    return 0
