@@ -53,6 +53,26 @@ def configure_cli(p) -> None:
 
 
 def run_cli(args) -> int:
-    from parafoil_rl.experiments.reproduce import run_cli as run
+    import sys
 
-    return run(args)
+    from parafoil_rl.experiments.reproduce import ReproduceOptions, reproduce
+
+    options = ReproduceOptions(
+        quick=args.quick,
+        out=args.out,
+        runs=args.runs,
+        tests=args.tests,
+        episodes=args.episodes,
+        workers=args.workers,
+        seeds=tuple(args.seeds) if args.seeds else None,
+        only=tuple(args.only) if args.only else None,
+        overrides=tuple(args.overrides or ()),
+        skip_train=args.skip_train,
+        progress=not args.no_progress,
+        ship=args.ship,
+        ship_as=tuple(args.ship_as or ()),
+        ray=args.ray,
+        command="parafoil-rl reproduce " + " ".join(sys.argv[2:]),
+    )
+    print(reproduce(options).read_text())
+    return 0

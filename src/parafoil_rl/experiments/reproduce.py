@@ -23,7 +23,6 @@ import dataclasses
 import json
 import os
 import shutil
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,7 +31,7 @@ import numpy as np
 
 from parafoil_rl.evaluation import metrics
 from parafoil_rl.experiments.paper_cases import PAPER_TABLES
-from parafoil_rl.files import to_json
+from parafoil_rl.files import write_json
 from parafoil_rl.learn import agents
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import load_scenario
@@ -679,38 +678,65 @@ def _check_case(policy_stem: Path, scenario_name: str) -> dict[str, Any]:
     }
 
 
-def run_cli(args) -> int:
-    from parafoil_rl.app.train import parse_overrides
-    from parafoil_rl.experiments.processes import children_die_with_me
-    from parafoil_rl.learn.training_run import git_commit
+@dataclass(frozen=True)
+class ReproduceOptions:
+    """What `parafoil-rl reproduce` runs; every field is the command's flag of the same name."""
 
-    for flag, value in (("--episodes", args.episodes), ("--tests", args.tests), ("--workers", args.workers)):
+    quick: bool = False
+    """small budget (60 episodes, fewer seeds, 200 tests)"""
+    out: str | None = None
+    """output folder (default results/ or results-quick/)"""
+    runs: str | None = None
+    """where training runs go (default runs/reproduce[-quick])"""
+    tests: int | None = None
+    """test starts per model (default 1000; quick 200)"""
+    episodes: int | None = None
+    """override the training budget of every group"""
+    workers: int | None = None
+    """parallel training processes (default: cores)"""
+    seeds: tuple[int, ...] | None = None
+    """only these seeds of each group (default: all)"""
+    only: tuple[str, ...] | None = None
+    """only these groups"""
+    overrides: tuple[str, ...] = ()
+    """KEY=VALUE settings for every group's training (`--set`)"""
+    skip_train: bool = False
+    """evaluate and plot existing runs only"""
+    progress: bool = True
+    """a progress bar (on a terminal only)"""
+    ship: str | None = None
+    """also copy the best seed of each group into SHIP/NAME/policy.*"""
+    ship_as: tuple[str, ...] = ()
+    """GROUP=NAME: ship GROUP under NAME, its seed picked on validation starts with the shield"""
+    ray: str | None = None
+    """run the training as Ray tasks (an address, or "" for a local instance)"""
+    command: str = "parafoil-rl reproduce"
+    """the command line recorded in the results"""
+
+
+def _check_options(o: ReproduceOptions, groups: list[Group]) -> None:
+    for flag, value in (("--episodes", o.episodes), ("--tests", o.tests), ("--workers", o.workers)):
         if value is not None and value < 1:
             raise ValueError(f"{flag} must be >= 1, got {value}")
-    quick = args.quick
-    out = Path(args.out or ("results-quick" if quick else "results"))
-    runs = Path(args.runs or ("runs/reproduce-quick" if quick else "runs/reproduce"))
-    tests = args.tests if args.tests is not None else (200 if quick else 1000)
-    episodes = args.episodes if args.episodes is not None else (60 if quick else None)
-    extra = parse_overrides(args.overrides)
-    if quick:
-        extra = {"warmup_steps": 1000, "buffer_size": 20000, **extra}
-    groups = plan_groups(quick)
-    for item in args.ship_as or []:
+    for item in o.ship_as:
         group, _, name = item.partition("=")
-        if not args.ship or not name or group not in {g.name for g in groups} or (args.only and group not in args.only):
+        if not o.ship or not name or group not in {g.name for g in groups} or (o.only and group not in o.only):
             raise ValueError(
                 f"--ship-as {item}: needs --ship DIR and GROUP=NAME with GROUP one of the groups run (--only)"
             )
-    if args.only:
-        unknown = set(args.only) - {g.name for g in groups}
+
+
+def _select_groups(o: ReproduceOptions, groups: list[Group], runs: Path) -> list[Group]:
+    """The groups and seeds asked for: --only, --seeds, and with --skip-train the finished seeds."""
+    if o.only:
+        unknown = set(o.only) - {g.name for g in groups}
         if unknown:
             raise ValueError(f"--only: unknown group(s) {sorted(unknown)}; known: {[g.name for g in groups]}")
-        groups = [g for g in groups if g.name in args.only]
-    if args.seeds:  # a subset of every group's seeds (e.g. what a shorter session could train)
-        groups = [dataclasses.replace(g, seeds=tuple(s for s in g.seeds if s in args.seeds)) for g in groups]
+        groups = [g for g in groups if g.name in o.only]
+    if o.seeds:  # a subset of every group's seeds (e.g. what a shorter session could train)
+        groups = [dataclasses.replace(g, seeds=tuple(s for s in g.seeds if s in o.seeds)) for g in groups]
         groups = [g for g in groups if g.seeds]
-    if args.skip_train:  # evaluate what was trained: the finished seeds of each group
+    if o.skip_train:  # evaluate what was trained: the finished seeds of each group
         done = [
             dataclasses.replace(
                 g, seeds=tuple(s for s in g.seeds if (runs / g.name / f"seed_{s}" / "train_summary.json").exists())
@@ -720,20 +746,11 @@ def run_cli(args) -> int:
         groups = [g for g in done if g.seeds]
         if not groups:
             raise ValueError(f"--skip-train: no finished run under {runs} for the groups asked")
-    command = "parafoil-rl reproduce " + " ".join(sys.argv[2:])
-    commit = git_commit()
-    out.mkdir(parents=True, exist_ok=True)
-    if not args.skip_train:
-        with children_die_with_me():  # SIGTERM / SIGINT: the training children go too
-            train_all(
-                groups,
-                runs,
-                episodes,
-                args.workers or os.cpu_count() or 1,
-                extra,
-                not args.no_progress,
-                ray_address=args.ray,
-            )
+    return groups
+
+
+def _evaluate_all(groups: list[Group], runs: Path, out: Path, tests: int, extra: dict) -> dict[str, dict]:
+    """Every group's evaluation JSON (reused when its policies are unchanged), and its logs copied."""
     results = {}
     (out / "eval").mkdir(parents=True, exist_ok=True)
     for g in groups:
@@ -748,22 +765,44 @@ def run_cli(args) -> int:
         r["group"]["overrides"] = {**g.overrides, **extra}
         r["policy_sha256"] = fingerprint
         results[g.name] = r
-        tmp = out / "eval" / f"{g.name}.json.tmp"
-        tmp.write_text(to_json(r))
-        tmp.replace(out / "eval" / f"{g.name}.json")
+        write_json(out / "eval" / f"{g.name}.json", r)
         _copy_logs(g, runs, out)
+    return results
+
+
+def reproduce(o: ReproduceOptions) -> Path:
+    """Train (unless `skip_train`), evaluate, plot and write the comparison; returns results.md."""
+    from parafoil_rl.app.train import parse_overrides
+    from parafoil_rl.experiments.processes import children_die_with_me
+    from parafoil_rl.learn.training_run import git_commit
+
+    groups = plan_groups(o.quick)
+    _check_options(o, groups)
+    out = Path(o.out or ("results-quick" if o.quick else "results"))
+    runs = Path(o.runs or ("runs/reproduce-quick" if o.quick else "runs/reproduce"))
+    tests = o.tests if o.tests is not None else (200 if o.quick else 1000)
+    episodes = o.episodes if o.episodes is not None else (60 if o.quick else None)
+    extra = parse_overrides(list(o.overrides))
+    if o.quick:
+        extra = {"warmup_steps": 1000, "buffer_size": 20000, **extra}
+    groups = _select_groups(o, groups, runs)
+    commit = git_commit()
+    out.mkdir(parents=True, exist_ok=True)
+    if not o.skip_train:
+        with children_die_with_me():  # SIGTERM / SIGINT: the training children go too
+            train_all(groups, runs, episodes, o.workers or os.cpu_count() or 1, extra, o.progress, ray_address=o.ray)
+    results = _evaluate_all(groups, runs, out, tests, extra)
     figs = make_figures(out, results, runs)
     print(f"[figures] {len(figs)} in {out / 'figures'}")
-    path = write_results(out, results, groups, runs, quick, command, commit)
+    path = write_results(out, results, groups, runs, o.quick, o.command, commit)
     print(f"[report] {path}")
-    if args.ship:
+    if o.ship:
         ship_as = None
-        if args.ship_as:
-            ship_as = dict(item.split("=", 1) for item in args.ship_as)
+        if o.ship_as:
+            ship_as = dict(item.split("=", 1) for item in o.ship_as)
             by_name = {g.name: g for g in groups}
             for group in ship_as:
                 seed, record = pick_shielded(by_name[group], runs)
                 results[group]["ship_seed"], results[group]["validation_shield"] = seed, record
-        print(f"[ship] {ship(results, Path(args.ship), command, commit, ship_as)} -> {args.ship}")
-    print((out / "results.md").read_text())
-    return 0
+        print(f"[ship] {ship(results, Path(o.ship), o.command, commit, ship_as)} -> {o.ship}")
+    return out / "results.md"
