@@ -208,11 +208,11 @@ def run_scenario(
     shield: bool = True,
     disturbance=None,
 ) -> dict[str, Any]:
+    """One scenario's section of the report: its tables, case flights and figures (in `folder`)."""
     params = env.with_disturbance(env.make_params(scenario), disturbance)
     default_name, default = named[0]
     cases = paper_cases.paper_cases(scenario)
     starts = [c.start for c in cases]
-    figures: list[dict] = []
 
     log(
         f"{scenario.name}: flying {len(cases)} case starts and {tests} random tests (seed {seed}) with "
@@ -224,6 +224,43 @@ def run_scenario(
         name: paper_cases.flights_from_rollout(_take(flown[name], slice(tests, tests + len(starts))), name)
         for name, _ in named
     }
+    flights.update(_baseline_case_flights(scenario, params, cases, log, ocp, shield, disturbance, seed))
+    how = _evaluation_method(labels, shield, params, disturbance)
+
+    # Failure case among the same tests, for the default planner.
+    r = flown[default_name]
+    fail = paper_cases.find_failure(r.outcome[:tests], r.landing_error[:tests], tstarts, labels)
+
+    log(f"{scenario.name}: drawing figures")
+    figures = _case_figures(scenario, cases, flights, default_name, folder)
+    failure, failure_figures = _failure_figure(scenario, r, fail, labels, tests, default_name, folder)
+    figures += failure_figures + _start_and_reward_figures(scenario, tstarts, named, tests, folder)
+    case_rows = _case_rows(cases, flights)
+    replay_html = _replay_html(scenario, cases, flights[default_name], default_name)
+
+    return {
+        "name": scenario.name,
+        "description": getattr(scenario, "description", "") or "",
+        "wind": list(scenario.wind),
+        "tests": tests,
+        "seed": seed,
+        "table": table,
+        "evaluation": [{"label": n, **m} for n, m in rows],
+        "evaluation_method": how,
+        "paper": report.PAPER.get(scenario.name),
+        "cases": case_rows,
+        "failure": failure,
+        "figures": figures,
+        "replay_html": replay_html,
+        "shield": bool(shield),
+        "disturbance": None if params.disturbance is None else disturbance.name,
+    }
+
+
+def _baseline_case_flights(scenario, params, cases, log, ocp, shield, disturbance, seed) -> dict[str, list]:
+    """The guidance law's case flights (when installed) and, with `ocp`, the OCP's."""
+    starts = [c.start for c in cases]
+    flights: dict[str, list] = {}
     g = _guidance_baseline()
     if g is not None:
         try:
@@ -246,6 +283,10 @@ def run_scenario(
         if any(f is not None for f in ocp_flights):
             flights["ocp"] = ocp_flights
 
+    return flights
+
+
+def _case_rows(cases, flights: dict[str, list]) -> list[dict]:
     case_rows = []
     for name, fl in flights.items():
         for c, f in zip(cases, fl):
@@ -266,6 +307,10 @@ def run_scenario(
                 }
             )
 
+    return case_rows
+
+
+def _evaluation_method(labels, shield: bool, params: env.EnvParams, disturbance) -> str:
     how = (
         "95% bootstrap CIs (metrics.aggregate); crashes split by feasibility.unavoidable"
         if labels is not None
@@ -274,11 +319,12 @@ def run_scenario(
     if params.disturbance is not None:
         how += f"; under the disturbance '{disturbance.name}' (the same draws for every planner; docs/robustness.md)"
 
-    # Failure case among the same tests, for the default planner.
-    r = flown[default_name]
-    fail = paper_cases.find_failure(r.outcome[:tests], r.landing_error[:tests], tstarts, labels)
+    return how
 
-    log(f"{scenario.name}: drawing figures")
+
+def _case_figures(scenario: Scenario, cases, flights: dict[str, list], default_name: str, folder: Path) -> list[dict]:
+    """The figure cases (Figs 10-17) for the default planner, compared with the others, and all case starts on one map."""
+    figures: list[dict] = []
     # Per-case figures (Figs 10-17): the default planner alone.
     fig_cases = [i for i, c in enumerate(cases) if c.source.startswith("Fig")]
     for i in fig_cases:
@@ -334,6 +380,12 @@ def run_scenario(
             "path": path,
         }
     )
+    return figures
+
+
+def _failure_figure(scenario, r, fail, labels, tests: int, default_name: str, folder: Path):
+    """(the failure record or None, its figure entries) for the default planner's failure case."""
+    figures: list[dict] = []
     # Failure case (Figs 23-24).
     failure = None
     if fail.index >= 0:
@@ -362,6 +414,12 @@ def run_scenario(
             "outcome": fail.outcome,
             "landing_error_m": fail.landing_error,
         }
+    return failure, figures
+
+
+def _start_and_reward_figures(scenario, tstarts, named, tests: int, folder: Path) -> list[dict]:
+    """The test starts (Fig. 8) and, when the planners ship their training log, the reward curves (Fig. 9)."""
+    figures: list[dict] = []
     # Starts (Fig. 8): the test starts, drawn from the training distribution.
     path = f"{scenario.name}-starts.png"
     plots.plot_training_starts(
@@ -399,14 +457,18 @@ def run_scenario(
             }
         )
 
-    # The interactive replay of the default planner's case flights, embedded in report.html.
+    return figures
+
+
+def _replay_html(scenario, cases, default_flights: list, default_name: str) -> str:
+    """The interactive replay of the default planner's case flights, embedded in report.html."""
     import dataclasses
 
     from parafoil_rl.experiments import flight_view as replay
 
     replays = [
         dataclasses.replace(f, label=f"{c.source} ({c.x:g}, {c.y:g})")
-        for c, f in zip(cases, flights[default_name])
+        for c, f in zip(cases, default_flights)
         if f is not None
     ]
     replay_html = (
@@ -416,24 +478,7 @@ def run_scenario(
         if replays
         else ""
     )
-
-    return {
-        "name": scenario.name,
-        "description": getattr(scenario, "description", "") or "",
-        "wind": list(scenario.wind),
-        "tests": tests,
-        "seed": seed,
-        "table": table,
-        "evaluation": [{"label": n, **m} for n, m in rows],
-        "evaluation_method": how,
-        "paper": report.PAPER.get(scenario.name),
-        "cases": case_rows,
-        "failure": failure,
-        "figures": figures,
-        "replay_html": replay_html,
-        "shield": bool(shield),
-        "disturbance": None if params.disturbance is None else disturbance.name,
-    }
+    return replay_html
 
 
 def _take(r: rollout.Rollout, i: slice) -> rollout.Rollout:
@@ -454,6 +499,56 @@ def _take(r: rollout.Rollout, i: slice) -> rollout.Rollout:
 
 # ---------------------------------------------------------------------------------------------
 # The command
+
+
+def _report(command: str, per: dict, sections: list[dict]) -> dict[str, Any]:
+    """The report's record (report.json) before its timings."""
+    return {
+        "title": "parafoil-rl demo: the shipped planners on the paper's cases and random tests",
+        "command": command,
+        "created": _dt.datetime.now().isoformat(timespec="seconds"),
+        "version": __version__,
+        "wall_s": 0.0,
+        "heading_rule": paper_cases.HEADING_RULE,
+        "notes": [
+            "Landing rates LR10/LR20/LR50: share of all tests that land within 10/20/50 m; crashes count against them.",
+            "Case starts are the paper's (Table 5, Figs 10-17); their headings are ours: "
+            + paper_cases.HEADING_RULE
+            + ".",
+            f"Evaluation: {sections[0]['evaluation_method']}." if sections else "",
+            "Plan any start yourself: parafoil-rl plan --scenario env1 --start 150 150 --heading 45.",
+        ],
+        "planners": [
+            {
+                "name": n,
+                "algo": _algo_of(n, p.manifest),
+                "seed": p.manifest.get("seed"),
+                "episode": p.manifest.get("episode"),
+                "scenario": (p.manifest.get("scenario") or {}).get("name"),
+                "source": p.source,
+            }
+            for v in per.values()
+            for n, p in v
+        ],
+        "scenarios": sections,
+    }
+
+
+def _print_sections(sections: list[dict]) -> None:
+    """Each scenario's table and case flights on stdout."""
+    for s in sections:
+        print(f"\n{s['name']}: {s['tests']} random tests (seed {s['seed']}); {s['evaluation_method']}")
+        print(s["table"])
+        print(f"{s['name']}: the paper's case starts ({paper_cases.HEADING_RULE})")
+        for c in s["cases"]:
+            err = c["landing_error_m"]
+            err = f"{err:6.2f} m" if err is not None and math.isfinite(err) else "     -  "
+            print(
+                f"  {c['source']:<8} ({c['x']:5.0f}, {c['y']:5.0f}) {c['heading_deg']:5.0f}°  "
+                f"{c['planner']:<12} {c['outcome']:<12} error {err}"
+            )
+        if s["failure"]:
+            print(f"  failure case: {s['failure']['label']}")
 
 
 def run_demo(
@@ -490,49 +585,8 @@ def run_demo(
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
     try:
         sections = [run_scenario(s, per[s.name], tmp, tests, seed, log, ocp, shield, disturbance) for s in scens]
-        rep = {
-            "title": "parafoil-rl demo: the shipped planners on the paper's cases and random tests",
-            "command": command,
-            "created": _dt.datetime.now().isoformat(timespec="seconds"),
-            "version": __version__,
-            "wall_s": 0.0,
-            "heading_rule": paper_cases.HEADING_RULE,
-            "notes": [
-                "Landing rates LR10/LR20/LR50: share of all tests that land within 10/20/50 m; crashes count "
-                "against them.",
-                "Case starts are the paper's (Table 5, Figs 10-17); their headings are ours: "
-                + paper_cases.HEADING_RULE
-                + ".",
-                f"Evaluation: {sections[0]['evaluation_method']}." if sections else "",
-                "Plan any start yourself: parafoil-rl plan --scenario env1 --start 150 150 --heading 45.",
-            ],
-            "planners": [
-                {
-                    "name": n,
-                    "algo": _algo_of(n, p.manifest),
-                    "seed": p.manifest.get("seed"),
-                    "episode": p.manifest.get("episode"),
-                    "scenario": (p.manifest.get("scenario") or {}).get("name"),
-                    "source": p.source,
-                }
-                for v in per.values()
-                for n, p in v
-            ],
-            "scenarios": sections,
-        }
-        for s in sections:
-            print(f"\n{s['name']}: {s['tests']} random tests (seed {s['seed']}); {s['evaluation_method']}")
-            print(s["table"])
-            print(f"{s['name']}: the paper's case starts ({paper_cases.HEADING_RULE})")
-            for c in s["cases"]:
-                err = c["landing_error_m"]
-                err = f"{err:6.2f} m" if err is not None and math.isfinite(err) else "     -  "
-                print(
-                    f"  {c['source']:<8} ({c['x']:5.0f}, {c['y']:5.0f}) {c['heading_deg']:5.0f}°  "
-                    f"{c['planner']:<12} {c['outcome']:<12} error {err}"
-                )
-            if s["failure"]:
-                print(f"  failure case: {s['failure']['label']}")
+        rep = _report(command, per, sections)
+        _print_sections(sections)
         rep["wall_s"] = log.elapsed
         rep["process_wall_s"] = process_age()
         rep["cpu_s"] = time.process_time()
