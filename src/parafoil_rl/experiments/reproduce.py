@@ -465,8 +465,6 @@ def table5_lines(results: dict[str, dict]) -> list[str]:
 
 def make_figures(out: Path, results: dict[str, dict], runs: Path) -> list[Path]:
     """Figs 8-24 from the runs and the best seed of each group."""
-    from parafoil_rl.experiments import paper_cases, plots
-    from parafoil_rl.files import open_text
     from parafoil_rl.policy.store import load_planner
 
     fig_dir = out / "figures"
@@ -474,104 +472,123 @@ def make_figures(out: Path, results: dict[str, dict], runs: Path) -> list[Path]:
     made: list[Path] = []
     for sc in ("env1", "env2"):
         scenario = load_scenario(sc)
-        params = env.make_params(scenario)
-        # Fig. 8: training starts of the best ITD3 seed.
-        if f"itd3-{sc}" in results:
-            best = Path(results[f"itd3-{sc}"]["best_model"])
-            with open_text(best / "episodes.csv") as f:
-                rows = np.genfromtxt(f, delimiter=",", names=True)
-            made.append(
-                plots.plot_training_starts(
-                    np.stack([rows["start_x"], rows["start_y"]], -1),
-                    scenario,
-                    fig_dir / f"fig08-training-starts-{sc}.png",
-                    title=f"{sc}: starts of {len(rows)} training episodes (ITD3 seed {results[f'itd3-{sc}']['best_seed']})",
-                )
-            )
-        # Fig. 9: reward curves over seeds.
-        curves = {
-            r["group"]["label"]: r["run_dirs"]
-            for k, r in results.items()
-            if k in (f"ddpg-{sc}", f"td3-{sc}", f"itd3-{sc}")
-        }
-        if curves:
-            made.append(
-                plots.plot_reward_curves(
-                    curves,
-                    fig_dir / f"fig09-reward-{sc}.png",
-                    title=f"{sc}: mean episode return over seeds (band: 95% CI)",
-                )
-            )
+        made += _training_figures(results, sc, scenario, fig_dir)
         planners = {
             algo: load_planner(results[f"{algo}-{sc}"]["best_model"], scenario)
             for algo in ("ddpg", "td3", "itd3")
             if f"{algo}-{sc}" in results
         }
+        if planners:
+            made += _case_figures(planners, sc, scenario, fig_dir)
         if "itd3" in planners:
-            for case in paper_cases.paper_cases(scenario, "figures"):
-                flight = paper_cases.fly_cases(
-                    planners["itd3"], planners["itd3"].params_for(scenario), [case], label="ITD3"
-                )[0]
-                tag = case.source.replace(". ", "").lower()
-                made.append(
-                    plots.plot_case(
-                        flight, scenario, fig_dir / f"{tag}-itd3-{sc}.png", title=f"ITD3, {sc}, {case.label}"
-                    )
-                )
-        if not planners:
-            continue
-        for i, case in enumerate(paper_cases.paper_cases(scenario, "table5")):
-            flights = [
-                paper_cases.fly_cases(p, p.params_for(scenario), [case], label=a.upper())[0]
-                for a, p in planners.items()
-            ]
-            made.append(
-                plots.plot_case(
-                    flights,
-                    scenario,
-                    fig_dir / f"table5-case{i + 1}-{sc}.png",
-                    title=f"{sc}, {case.label}",
-                    labels=[a.upper() for a in planners],
-                )
+            made += _test_failure_figure(planners["itd3"], sc, scenario, fig_dir)
+    return made
+
+
+def _training_figures(results: dict[str, dict], sc: str, scenario, fig_dir: Path) -> list[Path]:
+    """Fig. 8 (training starts of the best ITD3 seed) and Fig. 9 (reward curves over seeds)."""
+    from parafoil_rl.experiments import plots
+    from parafoil_rl.files import open_text
+
+    made: list[Path] = []
+    # Fig. 8: training starts of the best ITD3 seed.
+    if f"itd3-{sc}" in results:
+        best = Path(results[f"itd3-{sc}"]["best_model"])
+        with open_text(best / "episodes.csv") as f:
+            rows = np.genfromtxt(f, delimiter=",", names=True)
+        made.append(
+            plots.plot_training_starts(
+                np.stack([rows["start_x"], rows["start_y"]], -1),
+                scenario,
+                fig_dir / f"fig08-training-starts-{sc}.png",
+                title=f"{sc}: starts of {len(rows)} training episodes (ITD3 seed {results[f'itd3-{sc}']['best_seed']})",
             )
-        for case in paper_cases.paper_cases(scenario, "failures"):  # Figs 23-24: the paper's own failure starts
-            flights = [
-                paper_cases.fly_cases(p, p.params_for(scenario), [case], label=a.upper())[0]
-                for a, p in planners.items()
-            ]
+        )
+    # Fig. 9: reward curves over seeds.
+    curves = {
+        r["group"]["label"]: r["run_dirs"] for k, r in results.items() if k in (f"ddpg-{sc}", f"td3-{sc}", f"itd3-{sc}")
+    }
+    if curves:
+        made.append(
+            plots.plot_reward_curves(
+                curves,
+                fig_dir / f"fig09-reward-{sc}.png",
+                title=f"{sc}: mean episode return over seeds (band: 95% CI)",
+            )
+        )
+    return made
+
+
+def _case_figures(planners: dict, sc: str, scenario, fig_dir: Path) -> list[Path]:
+    """The paper's figure cases (ITD3), Table 5's cases and its failure starts (Figs 23-24), every algorithm."""
+    from parafoil_rl.experiments import paper_cases, plots
+
+    made: list[Path] = []
+    if "itd3" in planners:
+        for case in paper_cases.paper_cases(scenario, "figures"):
+            flight = paper_cases.fly_cases(
+                planners["itd3"], planners["itd3"].params_for(scenario), [case], label="ITD3"
+            )[0]
             tag = case.source.replace(". ", "").lower()
             made.append(
-                plots.plot_case(
-                    flights,
-                    scenario,
-                    fig_dir / f"{tag}-{sc}.png",
-                    title=f"{sc}, {case.label}",
-                    labels=[a.upper() for a in planners],
-                )
+                plots.plot_case(flight, scenario, fig_dir / f"{tag}-itd3-{sc}.png", title=f"ITD3, {sc}, {case.label}")
             )
-        if "itd3" in planners:  # and a failure of ITD3 among the test starts
-            from parafoil_rl.evaluation import rollout
-            from parafoil_rl.evaluation.evaluate import draw_test_starts
-            from parafoil_rl.evaluation.feasibility import unavoidable
+    for i, case in enumerate(paper_cases.paper_cases(scenario, "table5")):
+        flights = [
+            paper_cases.fly_cases(p, p.params_for(scenario), [case], label=a.upper())[0] for a, p in planners.items()
+        ]
+        made.append(
+            plots.plot_case(
+                flights,
+                scenario,
+                fig_dir / f"table5-case{i + 1}-{sc}.png",
+                title=f"{sc}, {case.label}",
+                labels=[a.upper() for a in planners],
+            )
+        )
+    for case in paper_cases.paper_cases(scenario, "failures"):  # Figs 23-24: the paper's own failure starts
+        flights = [
+            paper_cases.fly_cases(p, p.params_for(scenario), [case], label=a.upper())[0] for a, p in planners.items()
+        ]
+        tag = case.source.replace(". ", "").lower()
+        made.append(
+            plots.plot_case(
+                flights,
+                scenario,
+                fig_dir / f"{tag}-{sc}.png",
+                title=f"{sc}, {case.label}",
+                labels=[a.upper() for a in planners],
+            )
+        )
+    return made
 
-            best = planners["itd3"]
-            starts = draw_test_starts(params, 1000, TEST_SEED)
-            r = rollout.fly(best.apply, best.params, best.params_for(scenario), starts)
-            fail = paper_cases.find_failure(
-                np.asarray(r.outcome), np.asarray(r.landing_error), starts, unavoidable(starts, params)
+
+def _test_failure_figure(best, sc: str, scenario, fig_dir: Path) -> list[Path]:
+    """A failure of ITD3 among the test starts (an avoidable crash, else the worst landing)."""
+    from parafoil_rl.evaluation import rollout
+    from parafoil_rl.evaluation.evaluate import draw_test_starts
+    from parafoil_rl.evaluation.feasibility import unavoidable
+    from parafoil_rl.experiments import paper_cases, plots
+
+    made: list[Path] = []
+    params = env.make_params(scenario)
+    starts = draw_test_starts(params, 1000, TEST_SEED)
+    r = rollout.fly(best.apply, best.params, best.params_for(scenario), starts)
+    fail = paper_cases.find_failure(
+        np.asarray(r.outcome), np.asarray(r.landing_error), starts, unavoidable(starts, params)
+    )
+    if fail.index >= 0:
+        flight = paper_cases.fly_starts(
+            best.apply, best.params, best.params_for(scenario), np.asarray([fail.start]), label="ITD3"
+        )[0]
+        made.append(
+            plots.plot_case(
+                flight,
+                scenario,
+                fig_dir / f"failure-itd3-{sc}.png",
+                title=f"ITD3 failure case, {sc}: {fail.label}",
             )
-            if fail.index >= 0:
-                flight = paper_cases.fly_starts(
-                    best.apply, best.params, best.params_for(scenario), np.asarray([fail.start]), label="ITD3"
-                )[0]
-                made.append(
-                    plots.plot_case(
-                        flight,
-                        scenario,
-                        fig_dir / f"failure-itd3-{sc}.png",
-                        title=f"ITD3 failure case, {sc}: {fail.label}",
-                    )
-                )
+        )
     return made
 
 
