@@ -63,7 +63,10 @@ def fingerprint(run: Path) -> dict[str, str]:
                 if k != "__manifest__":
                     h.update(k.encode() + z[k].tobytes())
             out[stem] = h.hexdigest()
-    rows = list(csv.DictReader((run / "episodes.csv").open()))
+    from parafoil_rl.files import open_text  # the log may be gzipped (episodes.csv.gz)
+
+    with open_text(run / "episodes.csv") as f:
+        rows = list(csv.DictReader(f))
     text = io.StringIO()
     for r in rows:
         text.write(",".join(v for k, v in r.items() if k not in WALL_COLUMNS) + "\n")

@@ -147,11 +147,12 @@ def open_text(path: str | Path, newline: str | None = None) -> IO[str]:
 
     The committed copies of run logs are stored gzipped (`results/logs/.../episodes.csv.gz`) while
     a run folder's live log is plain: readers ask for `episodes.csv` and get whichever is there,
-    the plain file first. Neither there: FileNotFoundError naming the path (and its .gz name).
+    the plain file first. A `path` that itself ends in .gz is read through gzip. Neither there:
+    FileNotFoundError naming the path (and its .gz name).
     """
     path = Path(path)
     if path.exists():
-        return path.open(newline=newline)
+        return gzip.open(path, "rt", newline=newline) if path.suffix == ".gz" else path.open(newline=newline)
     gz = path.with_name(path.name + ".gz")
     if gz.exists():
         return gzip.open(gz, "rt", newline=newline)

@@ -48,7 +48,7 @@ def test_reproduce_quick_runs(tmp_path, capsys):
     result = json.loads((out / "eval" / "itd3-env1.json").read_text())
     assert result["tests"] == 30 and len(result["per_model"]) == 2
     assert 0.0 <= result["crash_rate"] <= 1.0
-    assert (out / "logs" / "itd3-env1" / "seed_1" / "episodes.csv").is_file()
+    assert (out / "logs" / "itd3-env1" / "seed_1" / "episodes.csv.gz").is_file()  # compact_log
     figures = {p.name for p in (out / "figures").glob("*.png")}
     assert {"fig08-training-starts-env1.png", "fig09-reward-env1.png", "fig10-itd3-env1.png"} <= figures
     assert (ship / "itd3-env1" / "policy.npz").is_file()

@@ -25,6 +25,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
 from parafoil_rl.experiments.paper_cases import Flight
+from parafoil_rl.files import open_text
 from parafoil_rl.sim.scenario import Scenario
 
 COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf")
@@ -285,11 +286,13 @@ def t95(dof: int) -> float:
 
 
 def read_returns(run_dir: str | Path) -> np.ndarray:
-    """The `return` column of a run folder's episodes.csv (or of that csv file), in episode order."""
+    """The `return` column of a run folder's episodes.csv (or of that csv file), in episode order.
+
+    A gzipped log (episodes.csv.gz, as committed under results/logs) is read the same way."""
     path = Path(run_dir)
     if path.is_dir():
         path = path / "episodes.csv"
-    with path.open(newline="") as f:
+    with open_text(path, newline="") as f:
         rows = list(csv.DictReader(f))
     if rows and "return" not in rows[0]:
         raise ValueError(f"{path}: no 'return' column")
