@@ -28,22 +28,7 @@ import argparse
 import math
 from pathlib import Path
 
-from parafoil_rl.experiments.flights import (
-    _short,
-    check_start,
-    load_for,
-    plan_mpc,
-    plan_ocp,
-    plan_policy,
-    result_dict,
-    write_outputs,
-)
-from parafoil_rl.experiments.paper_cases import heading_toward
-from parafoil_rl.policy.store import (
-    default_planner_name,
-)
-from parafoil_rl.sim.disturbance import load_disturbance
-from parafoil_rl.sim.scenario import load_scenario
+from parafoil_rl.experiments.flights import plan_flight, write_outputs
 
 
 def configure_cli(p) -> None:
@@ -110,51 +95,23 @@ def run_cli(args) -> int:
         replay.check_animation_path(args.animate)
     if args.html and Path(args.html).suffix.lower() not in (".html", ".htm"):
         raise ValueError(f"--html {args.html}: the file must end in .html")
-    if args.shield and args.planner != "policy":
-        raise ValueError("--shield works with --planner policy only (the OCP flies an open-loop plan); drop --shield")
-    if args.shield and args.disturbance:
-        raise ValueError("--shield with --disturbance: not supported (the shield would read the hidden truth)")
-    if not 0 <= args.seed <= 2**32 - 1:
-        raise ValueError(f"--seed must lie in 0..{2**32 - 1}, got {args.seed}")
-    if args.replan_every is not None and not 1 <= args.replan_every <= 1000:
-        raise ValueError(f"--replan-every must lie in 1..1000 seconds, got {args.replan_every}")
-    disturbance = load_disturbance(args.disturbance)  # a bad file fails before any flight
-    use_shield = args.planner == "policy" and args.shield is not False and disturbance.is_calm
-    scenario = load_scenario(args.scenario)
     x, y = args.start
-    check_start(scenario, x, y, 0.0 if args.heading is None else args.heading)
-    heading = heading_toward(x, y, scenario.target) if args.heading is None else args.heading
-    check_start(scenario, x, y, heading)
-    heading = heading % 360.0
-    start = (x, y, math.radians(heading))
-    planner = None
-    model = args.model or default_planner_name(scenario)
-    if args.planner == "policy" or args.ocp_guess == "policy":
-        planner = load_for(model, scenario, args.any_scenario)
-    if args.planner == "policy":
-        flight, timing = plan_policy(planner, scenario, start, use_shield, disturbance, args.seed)
-        label, source = _short(model) + (" + shield" if use_shield else ""), planner.source
-    elif args.planner == "mpc" or not disturbance.is_calm:  # under a disturbance the OCP plan is flown in it
-        from parafoil_rl.planners import mpc
-
-        every = (args.replan_every or mpc.REPLAN_EVERY) if args.planner == "mpc" else None
-        flight, timing = plan_mpc(scenario, start, disturbance, args.seed, every)
-        label, source = (
-            args.planner,
-            f"parafoil_rl.planners.mpc (replan every {every} s)" if every else "ocp, open loop",
-        )
-    else:
-        flight, timing = plan_ocp(scenario, start, args.ocp_guess, planner)
-        label, source = "ocp", f"parafoil_rl.planners.ocp (guess: {timing.get('guess')})"
-    result = result_dict(
-        flight, scenario, model if args.planner == "policy" else args.planner, args.planner, heading, timing, source
+    planned = plan_flight(
+        args.scenario,
+        x,
+        y,
+        args.heading,
+        planner=args.planner,
+        model=args.model,
+        shield=args.shield,
+        disturbance=args.disturbance,
+        seed=args.seed,
+        replan_every=args.replan_every,
+        ocp_guess=args.ocp_guess,
+        any_scenario=args.any_scenario,
     )
-    result["disturbance"] = {"name": disturbance.name, "source": disturbance.source, "seed": args.seed}
-    how = "" if args.heading is not None else " (toward the target)"
-    where = "" if disturbance.is_calm else f", disturbance {disturbance.name} (seed {args.seed})"
-    title = f"{scenario.name}: start ({x:g}, {y:g}), heading {heading:g}°{how}, planner {label}{where}"
-    paths = write_outputs(args.out, flight, result, scenario, title)
-    flight.label = label
+    flight, scenario, title, timing = planned.flight, planned.scenario, planned.title, planned.timing
+    paths = write_outputs(args.out, flight, planned.result, scenario, title)
     if args.animate:
         paths.append(replay.animate([flight], scenario, args.animate))
     if args.html:
@@ -174,7 +131,7 @@ def run_cli(args) -> int:
         )
     )
     print(f"  flight time    {flight.t[-1]:.1f} s, {len(flight.t) - 1} decisions")
-    if use_shield:
+    if planned.shield:
         print(f"  shield         on, overrode {timing['shield_overrides']} of {len(flight.t) - 1} decisions")
     pt = timing["plan_time_s"]
     extra = ""

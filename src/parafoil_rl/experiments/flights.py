@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import math
@@ -19,15 +20,17 @@ import jax
 import numpy as np
 
 from parafoil_rl.evaluation import rollout
-from parafoil_rl.experiments.paper_cases import Flight, flights_from_rollout
+from parafoil_rl.experiments.paper_cases import Flight, flights_from_rollout, heading_toward
 from parafoil_rl.policy.store import (
+    default_planner_name,
     flight_params,
     load_planner,
     outside_ranges,
     scenario_mismatch,
 )
 from parafoil_rl.sim import env
-from parafoil_rl.sim.scenario import Scenario
+from parafoil_rl.sim.disturbance import load_disturbance
+from parafoil_rl.sim.scenario import Scenario, load_scenario
 
 COLUMNS = ("t", "x", "y", "z", "heading", "action", "overridden")
 
@@ -221,7 +224,7 @@ def write_outputs(out_dir: str | Path, flight: Flight, result: dict, scenario: S
     try:
         (tmp / names[0]).write_text(trajectory_csv(flight))
         (tmp / names[1]).write_text(json.dumps(result, indent=1, allow_nan=False))
-        plot_case(flight, scenario, tmp / names[2], title=title, labels=[_short(result["model"])])
+        plot_case(flight, scenario, tmp / names[2], title=title, labels=[short_model_name(result["model"])])
         for n in names:
             os.replace(tmp / n, out / n)
     finally:
@@ -229,7 +232,78 @@ def write_outputs(out_dir: str | Path, flight: Flight, result: dict, scenario: S
     return [out / n for n in names]
 
 
-def _short(model: str) -> str:
+def short_model_name(model: str) -> str:
     """A shipped name as it is; a path as its last two parts (for titles and legends)."""
     parts = Path(model).parts
     return model if len(parts) <= 2 else str(Path(*parts[-2:]))
+
+
+@dataclasses.dataclass
+class PlannedFlight:
+    """One planned flight: the flight, its JSON-ready result, a title and what flew it."""
+
+    flight: Flight
+    scenario: Scenario
+    result: dict[str, Any]
+    title: str
+    label: str
+    shield: bool
+    timing: dict[str, Any]
+
+
+def plan_flight(
+    scenario: Scenario | str,
+    x: float,
+    y: float,
+    heading_deg: float | None = None,
+    *,
+    planner: str = "policy",
+    model: str | None = None,
+    shield: bool | None = None,
+    disturbance=None,
+    seed: int = 0,
+    replan_every: int | None = None,
+    ocp_guess: str = "geometric",
+    any_scenario: bool = False,
+) -> PlannedFlight:
+    """Plan one flight from (x, y) at `heading_deg` (degrees CCW from +x; None: toward the target),
+    with `planner` "policy" (the trained `model`, default the shipped itd3-SCENARIO), "ocp" or "mpc".
+    `shield` (default: on for a policy in calm air) flies the policy through the safety shield.
+    What `parafoil-rl plan` prints and writes."""
+    if shield and planner != "policy":
+        raise ValueError("--shield works with --planner policy only (the OCP flies an open-loop plan); drop --shield")
+    if shield and disturbance:
+        raise ValueError("--shield with --disturbance: not supported (the shield would read the hidden truth)")
+    if replan_every is not None and not 1 <= replan_every <= 1000:
+        raise ValueError(f"--replan-every must lie in 1..1000 seconds, got {replan_every}")
+    disturbance = load_disturbance(disturbance)  # a bad file fails before any flight
+    use_shield = planner == "policy" and shield is not False and disturbance.is_calm
+    scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    check_start(scenario, x, y, 0.0 if heading_deg is None else heading_deg)
+    heading = heading_toward(x, y, scenario.target) if heading_deg is None else heading_deg
+    check_start(scenario, x, y, heading)
+    heading = heading % 360.0
+    start = (x, y, math.radians(heading))
+    policy = None
+    model = model or default_planner_name(scenario)
+    if planner == "policy" or ocp_guess == "policy":
+        policy = load_for(model, scenario, any_scenario)
+    if planner == "policy":
+        flight, timing = plan_policy(policy, scenario, start, use_shield, disturbance, seed)
+        label, source = short_model_name(model) + (" + shield" if use_shield else ""), policy.source
+    elif planner == "mpc" or not disturbance.is_calm:  # under a disturbance the OCP plan is flown in it
+        from parafoil_rl.planners import mpc
+
+        every = (replan_every or mpc.REPLAN_EVERY) if planner == "mpc" else None
+        flight, timing = plan_mpc(scenario, start, disturbance, seed, every)
+        label, source = planner, f"parafoil_rl.planners.mpc (replan every {every} s)" if every else "ocp, open loop"
+    else:
+        flight, timing = plan_ocp(scenario, start, ocp_guess, policy)
+        label, source = "ocp", f"parafoil_rl.planners.ocp (guess: {timing.get('guess')})"
+    result = result_dict(flight, scenario, model if planner == "policy" else planner, planner, heading, timing, source)
+    result["disturbance"] = {"name": disturbance.name, "source": disturbance.source, "seed": seed}
+    how = "" if heading_deg is not None else " (toward the target)"
+    where = "" if disturbance.is_calm else f", disturbance {disturbance.name} (seed {seed})"
+    title = f"{scenario.name}: start ({x:g}, {y:g}), heading {heading:g}°{how}, planner {label}{where}"
+    flight.label = label
+    return PlannedFlight(flight, scenario, result, title, label, use_shield, timing)
