@@ -170,7 +170,7 @@ def draw_worst(run: dict, rows: list[dict]) -> list[Path]:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from parafoil_rl.experiments.plots import draw_scenario
+    from parafoil_rl.sim.render import draw_scenario
 
     index = {s.name: i for i, s in enumerate(run["scenarios"])}
     (OUT / "worst").mkdir(parents=True, exist_ok=True)

@@ -40,7 +40,7 @@ def _draw(scenario, path: Path) -> Path:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from parafoil_rl.experiments.plots import draw_scenario
+    from parafoil_rl.sim.render import draw_scenario
 
     fig = Figure(figsize=(5, 5), dpi=100)
     FigureCanvasAgg(fig)

@@ -45,7 +45,7 @@ def simulate(scenario, starts: int = 4, seed: int = 0):
 def plot(scenario, starts, roll, path: Path, title: str = "") -> Path:
     from matplotlib.figure import Figure
 
-    from parafoil_rl.experiments.plots import draw_scenario
+    from parafoil_rl.sim.render import draw_scenario
 
     fig = Figure(figsize=(6, 6))  # object API: no pyplot state, the process's backend is untouched
     ax = fig.add_subplot(111)

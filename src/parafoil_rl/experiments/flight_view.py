@@ -52,7 +52,7 @@ def animate(flights: Sequence[Flight], scenario: Scenario, out: str | Path, fps:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from parafoil_rl.experiments.plots import draw_scenario
+    from parafoil_rl.sim.render import draw_scenario
 
     out = check_animation_path(out)
     if not flights:

@@ -175,7 +175,7 @@ class _Canvas:
         self.canvas = FigureCanvasAgg(self.fig)
 
     def draw(self, paths, points=None) -> np.ndarray:
-        from parafoil_rl.experiments.plots import draw_scenario
+        from parafoil_rl.sim.render import draw_scenario
 
         self.fig.clear()
         ax = self.fig.add_subplot(111)
