@@ -214,7 +214,7 @@ def draw_worst(run: dict, rows: list[dict]) -> list[Path]:
 
 def ship(model: str, seed: int, result: dict, dest_root: Path) -> Path:
     """Copy the picked seed to DEST/itd3-general with reproduce's manifest fields."""
-    from parafoil_rl.experiments.reproduce import _check_case
+    from parafoil_rl.experiments.reproduce import check_case
     from parafoil_rl.learn.training_run import git_commit
     from parafoil_rl.policy import checkpoint as ckpt
 
@@ -240,7 +240,7 @@ def ship(model: str, seed: int, result: dict, dest_root: Path) -> Path:
             "metrics_note": f"held-out sampled scenarios: {result['scenarios']} x {result['starts']} starts",
         }
     )
-    manifest["check_case"] = _check_case(Path(model) / "policy", "env1")
+    manifest["check_case"] = check_case(Path(model) / "policy", "env1")
     dest = dest_root / "itd3-general"
     dest.mkdir(parents=True, exist_ok=True)
     return ckpt.save(dest / "policy", planner.params, manifest)

@@ -280,7 +280,7 @@ def _copy_logs(g: Group, runs: Path, out: Path) -> None:
         policy_json = out / "policies" / g.name / f"seed_{s}" / "policy.json"
         if policy_json.exists():  # a case the tests fly again (the JSON's checksum covers only the npz)
             manifest = json.loads(policy_json.read_text())
-            manifest["check_case"] = _check_case(src / "policy", g.scenario)
+            manifest["check_case"] = check_case(src / "policy", g.scenario)
             manifest["group"] = g.name
             policy_json.write_text(json.dumps(manifest, indent=2))
 
@@ -667,13 +667,13 @@ def ship(
                 "metrics_seed": TEST_SEED,
             }
         )
-        manifest["check_case"] = _check_case(src, scenario_name)
+        manifest["check_case"] = check_case(src, scenario_name)
         ckpt.save(dest / "policy", planner.params, manifest)
         shipped.append(name)
     return shipped
 
 
-def _check_case(policy_stem: Path, scenario_name: str) -> dict[str, Any]:
+def check_case(policy_stem: Path, scenario_name: str) -> dict[str, Any]:
     """The paper case start this planner lands best, recorded so a test can fly it again."""
     from parafoil_rl.experiments import paper_cases
     from parafoil_rl.policy.store import load_planner
