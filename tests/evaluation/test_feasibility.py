@@ -70,3 +70,13 @@ def test_share_on_random_starts_is_a_few_percent():
 
 def test_empty_input():
     assert feasibility.unavoidable(np.zeros((0, 3)), P1).shape == (0,)
+
+
+def test_the_feasibility_command_reports_the_share_and_refuses_bad_input(capsys):
+    from parafoil_rl.app.cli import main
+
+    assert main(["feasibility", "--scenario", "env1", "--starts", "300", "--seed", "1"]) == 0
+    line = capsys.readouterr().out.strip()
+    assert line.startswith("env1: ") and "/300 unavoidable" in line and "95% CI" in line
+    assert main(["feasibility", "--starts", "0"]) == 2
+    assert "--starts must be >= 1" in capsys.readouterr().err

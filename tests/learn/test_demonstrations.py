@@ -84,9 +84,9 @@ def test_train_refuses_demonstrations_of_another_run_in_one_line(demos, open_tom
 
 def test_the_demonstrations_command_writes_a_file_and_refuses_bad_input(open_toml, tmp_path, capsys):
     out = tmp_path / "d"
-    assert demonstrations.main(["--scenario", str(open_toml), "--flights", "1", "--out", str(out)]) == 0
+    assert cli_main(["demonstrations", "--scenario", str(open_toml), "--flights", "1", "--out", str(out)]) == 0
     manifest = json.loads(out.with_suffix(".json").read_text())
     assert manifest["kind"] == "ocp_demonstrations" and manifest["summary"]["flights"] == 1
     capsys.readouterr()
-    assert demonstrations.main(["--scenario", str(open_toml), "--flights", "0", "--out", str(out)]) == 2
+    assert cli_main(["demonstrations", "--scenario", str(open_toml), "--flights", "0", "--out", str(out)]) == 2
     assert "--flights must be >= 1" in capsys.readouterr().err

@@ -25,6 +25,11 @@ COMMANDS = {
     "reproduce": ("parafoil_rl.app.reproduce", "regenerate the paper comparison: training, tables, figures"),
     "export": ("parafoil_rl.app.export", "write a trained planner as ONNX, checked with onnxruntime"),
     "simulate": ("parafoil_rl.app.simulate", "fly a simple geometric guidance law from a few starts and plot it"),
+    "demonstrations": (
+        "parafoil_rl.app.demonstrations",
+        "fly the OCP from training starts: demonstrations for the replay buffer",
+    ),
+    "feasibility": ("parafoil_rl.app.feasibility", "measure the share of starts from which a crash cannot be avoided"),
     "scenarios": ("parafoil_rl.app.scenarios", "sample scenarios from the generalist's distribution, or draw one"),
 }
 

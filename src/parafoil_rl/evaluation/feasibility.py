@@ -213,45 +213,35 @@ def measure(scenario: str, n: int = 20_000, seed: int = 0) -> dict:
     }
 
 
-def main(argv=None) -> int:
-    import argparse
-
-    ap = argparse.ArgumentParser(description="Measure the unavoidable share of uniform random starts.")
-    ap.add_argument("--scenario", action="append", default=None)
-    ap.add_argument("--starts", type=int, default=20_000)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument(
-        "--validate", type=int, default=0, help="random-search check of this many labelled starts per class"
-    )
-    args = ap.parse_args(argv)
-    for sc in args.scenario or ["env1", "env2"]:
-        r = measure(sc, args.starts, args.seed)
-        print(
+def report(scenarios, starts: int = 20_000, seed: int = 0, validate: int = 0):
+    """The lines of `parafoil-rl feasibility`: each scenario's unavoidable share with its Wilson CI
+    and, with `validate`, the random-search and longer-horizon checks of the labels."""
+    for sc in scenarios:
+        r = measure(sc, starts, seed)
+        yield (
             f"{sc}: {r['unavoidable']}/{r['starts']} unavoidable = {100 * r['share']:.2f}% "
-            f"[95% CI {100 * r['lo']:.2f}, {100 * r['hi']:.2f}] in {r['seconds']:.2f} s",
-            flush=True,
+            f"[95% CI {100 * r['lo']:.2f}, {100 * r['hi']:.2f}] in {r['seconds']:.2f} s"
         )
-        if args.validate:
+        if validate:
             params = env.make_params(sc)
-            rng = np.random.default_rng(args.seed)
+            rng = np.random.default_rng(seed)
             lab, st = r["labels"], r["start_array"]
-            un = rng.permutation(np.nonzero(lab)[0])[: args.validate]
-            esc = random_search_escapes(st[un], params, jax.random.PRNGKey(args.seed + 1))
-            print(
-                f"  random search (4096 seqs x 60 s) escapes from {int(esc.sum())}/{un.size} starts labelled unavoidable",
-                flush=True,
-            )
+            un = rng.permutation(np.nonzero(lab)[0])[:validate]
+            esc = random_search_escapes(st[un], params, jax.random.PRNGKey(seed + 1))
+            yield f"  random search (4096 seqs x 60 s) escapes from {int(esc.sum())}/{un.size} starts labelled unavoidable"
             if esc.any():
-                print("  disagreements:", st[un][esc].round(2).tolist())
+                yield f"  disagreements: {st[un][esc].round(2).tolist()}"
             long = unavoidable(st, params, final_circles=3)
             changed = int((long & ~lab).sum())
-            print(
+            yield (
                 f"  horizon x3 final circles: {int(long.sum())} unavoidable ({changed} more than with one circle, "
-                f"{int((~long & lab).sum())} fewer)",
-                flush=True,
+                f"{int((~long & lab).sum())} fewer)"
             )
-    return 0
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())
+if __name__ == "__main__":  # `python -m parafoil_rl.evaluation.feasibility`: the `feasibility` command
+    import sys
+
+    from parafoil_rl.app.cli import main
+
+    raise SystemExit(main(["feasibility", *sys.argv[1:]]))

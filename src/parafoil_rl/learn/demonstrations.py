@@ -20,7 +20,6 @@ on another scenario, or with another start distribution, refuses it.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -201,43 +200,9 @@ def prefill(buffer, demos: Demonstrations):
     )
 
 
-def main(argv=None) -> int:
-    from parafoil_rl.learn import agents
-    from parafoil_rl.sim.scenario import load_scenario
+if __name__ == "__main__":  # `python -m parafoil_rl.learn.demonstrations`: the `demonstrations` command
+    import sys
 
-    p = argparse.ArgumentParser(
-        prog="python -m parafoil_rl.learn.demonstrations", description=__doc__.split("\n\n")[0].strip()
-    )
-    p.add_argument("--scenario", default="env1", help="scenario name or TOML path (default env1)")
-    p.add_argument("--algo", default="itd3", help="the config whose training starts are used (default itd3)")
-    p.add_argument("--flights", type=int, default=400, help="OCP flights (default 400)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the starts (default 0)")
-    p.add_argument(
-        "--margin", type=float, default=0.05, help="the OCP's extra clearance from zones and edges, m (default 0.05)"
-    )
-    p.add_argument("--out", required=True, help="output stem: writes OUT.npz and OUT.json")
-    args = p.parse_args(argv)
-    try:
-        if args.flights < 1:
-            raise ValueError(f"--flights must be >= 1, got {args.flights}")
-        if not 0.0 <= args.margin <= 50.0:
-            raise ValueError(f"--margin must lie in [0, 50] m, got {args.margin}")
-        scenario = load_scenario(args.scenario)
-        config = agents.load_config(args.algo)
-        tty = sys.stderr.isatty()
+    from parafoil_rl.app.cli import main
 
-        def progress(i, n):
-            if tty:
-                print(f"\r  OCP demonstrations {i}/{n}", end="" if i < n else "\n", file=sys.stderr, flush=True)
-
-        demos, summary = make(scenario, config, args.flights, args.seed, progress, args.margin)
-        path = save(args.out, demos, scenario, config, summary)
-    except ValueError as exc:
-        print(f"demonstrations: error: {exc}", file=sys.stderr)
-        return 2
-    print(f"wrote {path} and its .npz: {summary}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(main(["demonstrations", *sys.argv[1:]]))
