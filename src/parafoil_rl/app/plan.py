@@ -15,7 +15,7 @@ normalised turn command in [-1, 1] flown from that row's state, empty/null on th
 and plan.png (path, 3-D path, control input, yaw). The JSON also holds landing_point,
 landing_error_m, outcome, plan_time_s (wall), cpu_time_s and what was timed. Files are replaced only once all three
 are written; on any error nothing is written. --animate FILE.gif (or .mp4 with ffmpeg) and
---html FILE.html also write a replay of the flight (app/replay.py).
+--html FILE.html also write a replay of the flight (experiments/flight_view.py).
 
 Time taken (plan_time_s): for a policy, the wall time of one full-trajectory rollout (every
 decision until landing) after a JIT warm-up call, the compile time reported separately; for the
