@@ -157,3 +157,46 @@ def open_text(path: str | Path, newline: str | None = None) -> IO[str]:
     if gz.exists():
         return gzip.open(gz, "rt", newline=newline)
     raise FileNotFoundError(errno.ENOENT, f"no such file, nor its gzipped copy {gz.name}", str(path))
+
+
+class InputError(ValueError):
+    """An input file that cannot (or must not) be read; the message names the path."""
+
+
+def read_limited(path: str | Path, limit: int, what: str = "file") -> bytes:
+    """The bytes of the regular file `path`, refused in one line naming it when it is missing, not a
+    regular file (a FIFO or a device would block or never end), or larger than `limit` bytes."""
+    path = Path(path)
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such {what}") from None
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: cannot be read ({getattr(exc, 'strerror', None) or exc})") from None
+    if not stat.S_ISREG(mode):
+        kind = "a folder" if stat.S_ISDIR(mode) else "not a regular file"
+        raise InputError(f"{path}: is {kind}; a {what} must be a regular file")
+    try:
+        with open(path, "rb") as f:
+            data = f.read(limit + 1)  # never more than the limit, whatever the size on disk says
+    except OSError as exc:
+        raise InputError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    if len(data) > limit:
+        raise InputError(f"{path}: larger than {limit:,} bytes; a {what} may hold at most that")
+    return data
+
+
+TEMPORARY_PATTERNS = (".*.tmp*", "*.tmp[0-9]*")  # atomic_output's names, and the package's older ones
+
+
+def sweep_temporaries(folder: str | Path) -> list[Path]:
+    """Remove the temporary files that a killed writer left in `folder` (not its subfolders); the
+    names removed. Call it only where no other writer is active (a locked run folder)."""
+    folder = Path(folder)
+    removed = []
+    for pattern in TEMPORARY_PATTERNS:
+        for p in folder.glob(pattern):
+            if p.is_file() and not p.is_symlink():
+                p.unlink(missing_ok=True)
+                removed.append(p)
+    return removed

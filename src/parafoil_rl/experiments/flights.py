@@ -26,6 +26,7 @@ from parafoil_rl.policy.store import (
     flight_params,
     load_planner,
     outside_ranges,
+    resolve,
     scenario_mismatch,
 )
 from parafoil_rl.sim import env
@@ -58,9 +59,10 @@ def check_start(scenario: Scenario, x: float, y: float, heading_deg: float) -> N
 
 def load_for(model: str, scenario: Scenario, any_scenario: bool = False):
     """load_planner, refusing (unless any_scenario) a policy trained on a scenario of other content."""
+    stem = resolve(model)  # outside the filter: a shipped name shadowing a local folder is said
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        planner = load_planner(model, scenario)
+        planner = load_planner(stem, scenario)
     problem = scenario_mismatch(planner.manifest, scenario, model)
     if problem and not any_scenario:
         raise ValueError(f"{problem} (pass --any-scenario to fly it anyway)")

@@ -20,6 +20,7 @@ from parafoil_rl.policy import checkpoint as ckpt
 from parafoil_rl.policy import networks as nets
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import Scenario, world_difference, world_of
+from parafoil_rl.sim.validate import shadowed_warning
 
 SHIPPED_DIR = "zoo"
 
@@ -77,6 +78,7 @@ def resolve(name_or_path: str | Path) -> Path:
     """A shipped name -> its policy stem; a run folder or a policy file -> its stem."""
     text = str(name_or_path)
     if text in shipped_names():
+        shadowed_warning(text, "planner")
         return Path(str(resources.files("parafoil_rl") / SHIPPED_DIR / text / "policy"))
     path = Path(text)
     if path.is_dir():

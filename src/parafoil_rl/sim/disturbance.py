@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 
 from parafoil_rl.sim.scenario import ScenarioError
-from parafoil_rl.sim.validate import fail, is_regular_file, number, read_toml, within
+from parafoil_rl.sim.validate import data_file, fail, number, read_toml, shadowed_warning, within
 
 SHIPPED = ("calm", "moderate", "strong")
 TRUNCATE = 3.0  # per-flight relative errors are clipped to +- TRUNCATE std
@@ -90,11 +90,9 @@ class Disturbance:
 def disturbance_path(name_or_path: str | Path) -> Path:
     text = str(name_or_path)
     if text in SHIPPED:
+        shadowed_warning(text, "disturbance")
         return Path(str(resources.files("parafoil_rl.sim") / "disturbances" / f"{text}.toml"))
-    path = Path(text)
-    if not is_regular_file(path):
-        raise DisturbanceError(f"disturbance '{text}': no such file (shipped disturbances: {', '.join(SHIPPED)})")
-    return path
+    return data_file(text, "disturbance", DisturbanceError, f"shipped disturbances: {', '.join(SHIPPED)}")
 
 
 def load_disturbance(name_or_path: str | Path | Disturbance | None) -> Disturbance:

@@ -29,7 +29,7 @@ import numpy as np
 
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import Scenario, ScenarioError, Zone, scenario_from_dict
-from parafoil_rl.sim.validate import fail, is_regular_file, number, read_toml
+from parafoil_rl.sim.validate import data_file, fail, number, read_toml
 
 MAX_ZONES = 6  # zone slots of a sampled scenario: the largest zones_max a ranges file may ask for
 ZONE_TRIES = 64  # rejection draws per zone centre (a centre too near the target is drawn again)
@@ -90,10 +90,7 @@ class Ranges:
 def ranges_path(name_or_path: str | Path | None) -> Path:
     if name_or_path is None or str(name_or_path) == "default":
         return Path(str(resources.files("parafoil_rl.sim") / "scenario_ranges.toml"))
-    path = Path(name_or_path)
-    if not is_regular_file(path):
-        raise ScenarioError(f"scenario ranges '{name_or_path}': no such file")
-    return path
+    return data_file(str(name_or_path), "scenario ranges", ScenarioError)
 
 
 def load_ranges(name_or_path: str | Path | None = None) -> Ranges:

@@ -17,11 +17,13 @@ from typing import Any
 from parafoil_rl.sim.validate import (  # noqa: F401  (ScenarioError, read_toml: public here too)
     ScenarioError,
     check_keys,
+    data_file,
     fail,
     file_name,
     is_regular_file,
     number,
     read_toml,
+    shadowed_warning,
     within,
 )
 
@@ -134,11 +136,9 @@ def scenario_path(name_or_path: str | Path) -> Path:
     """Resolve a shipped scenario name (`env1`) or a file path to a path that exists."""
     text = str(name_or_path)
     if text in SHIPPED:
+        shadowed_warning(text, "scenario")
         return Path(str(resources.files("parafoil_rl.sim") / "scenarios" / f"{text}.toml"))
-    path = Path(text)
-    if not is_regular_file(path):
-        raise ScenarioError(f"scenario '{text}': no such file (shipped scenarios: {', '.join(SHIPPED)})")
-    return path
+    return data_file(text, "scenario", ScenarioError, f"shipped scenarios: {', '.join(SHIPPED)}")
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:

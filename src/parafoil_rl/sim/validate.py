@@ -7,9 +7,13 @@ Every failure is one line that names the file (or flag), the field and the probl
 from __future__ import annotations
 
 import math
+import os
 import tomllib
+import warnings
 from pathlib import Path
 from typing import Any, NoReturn
+
+from parafoil_rl.files import InputError, read_limited
 
 MAX_FILE_BYTES = 1_000_000  # a data file larger than this is refused before parsing
 SEED_MAX = 2**32 - 1  # what a JAX PRNG key holds
@@ -31,16 +35,19 @@ def read_toml(path: Path, kind: str, error: type[ScenarioError] = ScenarioError,
     """A TOML file of at most MAX_FILE_BYTES, parsed; every failure is one `error` line naming the
     file (scenario, disturbance and ranges files share this)."""
     try:
-        size = path.stat().st_size
-        if size > MAX_FILE_BYTES:
-            raise error(
-                f"{path}: {size / 1e6:.1f} MB; a {kind} file may hold at most {MAX_FILE_BYTES // 1000} kB{hint}"
-            )
-        return tomllib.loads(path.read_text(encoding="utf-8"))
+        data = read_limited(path, MAX_FILE_BYTES, f"{kind} file")
+    except InputError as exc:
+        if "larger than" in str(exc):
+            raise error(f"{path}: a {kind} file may hold at most {MAX_FILE_BYTES // 1000} kB{hint}") from None
+        raise error(str(exc)) from None
+    try:
+        return tomllib.loads(data.decode("utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise error(f"{path}: not valid TOML: {exc}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise error(f"{path}: cannot be read: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except RecursionError:
+        raise error(f"{path}: nested too deeply to be a {kind} file") from None
 
 
 def fail(source: str, field_name: str, problem: str) -> NoReturn:
@@ -96,6 +103,33 @@ def file_name(source: str, field_name: str, value: Any) -> str:
         shown = ", ".join(repr(c) for c in bad) or "a leading '.'"
         fail(source, field_name, f"{value!r} cannot be part of a file name ({shown}); use letters, digits, - and _")
     return value
+
+
+def shadowed_warning(name: str, kind: str) -> None:
+    """Warn when the shipped `name` is used although a file or folder of that name exists here: a
+    shipped name wins over a relative path; `./NAME` picks the local one."""
+    if os.path.lexists(name):
+        warnings.warn(
+            f"{kind} '{name}': the shipped {kind} of that name is used, not ./{name} (give ./{name} to use it)",
+            stacklevel=3,
+        )
+
+
+def data_file(text: str, kind: str, error: type[ValueError], shipped_hint: str = "") -> Path:
+    """The regular file `text` names, or one `error` line saying why not (missing, a folder, a FIFO
+    or a device: "no such file" only when there is none)."""
+    path = Path(text)
+    if is_regular_file(path):
+        return path
+    try:
+        present = os.path.lexists(path)
+    except (OSError, ValueError):
+        present = False
+    hint = f" ({shipped_hint})" if shipped_hint else ""
+    if not present:
+        raise error(f"{kind} '{text}': no such file{hint}")
+    what = "a folder" if path.is_dir() else "not a regular file"
+    raise error(f"{kind} '{text}': is {what}; give a TOML file{hint}")
 
 
 def check_seed(seed: int, flag: str = "--seed") -> int:

@@ -1,0 +1,113 @@
+"""Hostile inputs, grouped by class: files that are not regular files, names that would escape the
+output folder, shadowed names, output targets that must not be replaced. Each refusal is one line
+naming the file or flag, with exit code 2, and nothing is written."""
+
+from __future__ import annotations
+
+import os
+import stat
+from pathlib import Path
+
+import pytest
+
+from parafoil_rl import files
+from parafoil_rl.app.cli import main
+
+
+@pytest.fixture
+def fifo(tmp_path) -> Path:
+    path = tmp_path / "pipe.toml"
+    os.mkfifo(path)
+    return path
+
+
+# --- inputs that are not regular files: refused at once, never read (a FIFO would block) ---------
+
+
+@pytest.mark.parametrize("flag", ["--scenario", "--disturbance"])
+def test_a_fifo_or_device_as_an_input_file_is_refused_without_blocking(flag, fifo, capsys):
+    for target in (str(fifo), "/dev/zero"):
+        assert main(["plan", "--start", "100", "100", flag, target]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and target in err and "not a regular file" in err
+
+
+def test_a_folder_as_a_scenario_is_not_called_missing(tmp_path, capsys):
+    assert main(["plan", "--start", "100", "100", "--scenario", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "is a folder" in err and "no such file" not in err
+
+
+def test_a_deeply_nested_toml_names_its_file(tmp_path, capsys):
+    path = tmp_path / "deep.toml"
+    path.write_text("a = " + "[" * 600 + "]" * 600 + "\n")
+    assert main(["plan", "--start", "100", "100", "--scenario", str(path)]) == 2
+    assert f"{path}: nested too deeply" in capsys.readouterr().err
+
+
+def test_read_limited_never_reads_past_its_limit(tmp_path):
+    big = tmp_path / "big.toml"
+    big.write_bytes(b"x" * 101)
+    with pytest.raises(files.InputError, match="larger than 100 bytes"):
+        files.read_limited(big, 100)
+    assert files.read_limited(big, 101) == b"x" * 101
+
+
+# --- names: a shipped name shadowing a local folder is said -------------------------------------
+
+
+def test_a_local_folder_named_like_a_shipped_planner_gets_a_warning(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "itd3-env1").mkdir()
+    from parafoil_rl.policy.store import resolve
+
+    with pytest.warns(UserWarning, match=r"shipped planner of that name is used, not \./itd3-env1"):
+        stem = resolve("itd3-env1")
+    assert "zoo" in str(stem)
+
+
+# --- outputs: a device, a FIFO or a folder is never replaced; a symlink is written through ------
+
+
+def test_an_output_that_is_not_a_regular_file_is_refused_and_left_alone(tmp_path, fifo):
+    for target in (Path("/dev/null"), fifo, tmp_path):
+        before = os.stat(target).st_mode
+        with pytest.raises(files.OutputError, match="refusing to replace|is a folder"):
+            files.atomic_write(target, "{}")
+        assert os.stat(target).st_mode == before and not stat.S_ISREG(os.stat(target).st_mode)
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary left
+
+
+def test_evaluate_json_to_a_device_fails_before_the_work(capsys):
+    assert main(["evaluate", "--tests", "5", "--json", "/dev/full"]) == 2
+    err = capsys.readouterr().err
+    assert "--json /dev/full" in err and "not a regular file" in err
+    assert stat.S_ISCHR(os.stat("/dev/full").st_mode)
+
+
+def test_a_symlink_output_is_written_through(tmp_path):
+    real = tmp_path / "real.json"
+    real.write_text("old")
+    link = tmp_path / "link.json"
+    link.symlink_to(real)
+    files.write_json(link, {"a": float("nan"), "b": [1, float("inf")]})
+    assert link.is_symlink() and real.read_text() == '{\n  "a": null,\n  "b": [\n    1,\n    null\n  ]\n}\n'
+
+
+def test_two_writers_of_one_target_use_their_own_temporaries(tmp_path):
+    target = tmp_path / "out.onnx"
+    with files.atomic_output(target) as a, files.atomic_output(target) as b:
+        assert a != b and a.suffix == b.suffix == ".onnx"
+        a.write_text("a")
+        b.write_text("b")
+    assert (
+        target.read_text() == "a" and sorted
+    )  # the last to finish (the outer one) wins, whole(p.name for p in tmp_path.iterdir()) == ["out.onnx"]
+
+
+def test_sweep_removes_what_a_killed_writer_left(tmp_path):
+    (tmp_path / ".state.abcd1234.tmp.npz").write_text("x")
+    (tmp_path / "state.npz.tmp4242").write_text("x")
+    (tmp_path / "state.npz").write_text("keep")
+    removed = files.sweep_temporaries(tmp_path)
+    assert len(removed) == 2 and sorted(p.name for p in tmp_path.iterdir()) == ["state.npz"]
