@@ -1,6 +1,7 @@
 # Two commands do all the set-up on a fresh machine (see README):
 #   make demo   creates .venv, installs the package, runs the main job on the shipped defaults
 #   make test   creates .venv, installs the package with test extras, runs the test suite
+#   make test-fast   the inner loop: the suite less the tests marked slow
 #   make lint   ruff check and ruff format --check (CI runs it before the tests)
 VENV ?= .venv
 PYTHON ?= python3
@@ -11,12 +12,15 @@ $(VENV)/.installed: pyproject.toml
 	$(VENV)/bin/pip install --quiet -e ".[test]"
 	touch $@
 
-.PHONY: demo test lint
+.PHONY: demo test test-fast lint
 demo: $(VENV)/.installed
 	$(VENV)/bin/parafoil-rl demo
 
 test: $(VENV)/.installed
 	$(VENV)/bin/python -m pytest
+
+test-fast: $(VENV)/.installed
+	$(VENV)/bin/python -m pytest -m "not slow"
 
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check src tests benchmarks

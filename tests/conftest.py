@@ -12,6 +12,14 @@ from parafoil_rl.sim.scenario import load_scenario
 OPEN_TOML = Path(__file__).parent / "data" / "open.toml"  # also read by benchmarks/reliability.py
 
 
+def pytest_collection_modifyitems(config, items):
+    """Everything under tests/e2e carries the e2e marker (the command line and the whole stack)."""
+    e2e = Path(__file__).parent / "e2e"
+    for item in items:
+        if e2e in Path(item.fspath).parents:
+            item.add_marker(pytest.mark.e2e)
+
+
 @pytest.fixture(scope="session")
 def open_toml(tmp_path_factory) -> Path:
     """A copy of tests/data/open.toml: 400 x 400 m, no zones, no wind, 120 m (33-step flights)."""

@@ -39,6 +39,7 @@ def _plan(argv, capsys):
     return rc, cap.out, cap.err
 
 
+@pytest.mark.slow
 def test_plan_writes_csv_json_png_consistent(policy_env1, tmp_path, capsys):
     out = tmp_path / "out"
     rc, stdout, err = _plan(
@@ -238,6 +239,7 @@ def test_find_failure_prefers_avoidable_crash_then_worst_landing():
     assert (f.kind, f.index) == ("crash", 1)
 
 
+@pytest.mark.slow
 def test_plan_ocp_same_output(tmp_path, capsys):
     out = tmp_path / "ocp"
     rc, stdout, err = _plan(

@@ -14,6 +14,7 @@ def _blocks(lang: str) -> list[str]:
     return re.findall(rf"```{lang}\n(.*?)```", README.read_text(), flags=re.S)
 
 
+@pytest.mark.slow
 def test_readme_python_snippets_run():
     blocks = _blocks("python")
     assert blocks, "the README shows no Python"

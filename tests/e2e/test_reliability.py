@@ -120,6 +120,7 @@ def _same_run(a: Path, b: Path) -> None:
     assert strip(a / "episodes.csv") == strip(b / "episodes.csv")
 
 
+@pytest.mark.slow
 def test_a_kill_between_the_renames_of_a_checkpoint_resumes_bit_identically(finished_run, tmp_path, monkeypatch):
     """The fault hook stops the run between the two renames of its 3rd state checkpoint (a kill
     there); the resumed run ends exactly where the unbroken one did."""
@@ -159,6 +160,7 @@ def test_a_kill_between_the_last_state_and_policy_saves_still_gives_the_final_po
     _same_run(finished_run / "run", run)
 
 
+@pytest.mark.slow
 def test_sigkill_at_a_random_instant_then_resume_is_bit_identical(finished_run, tmp_path):
     cache = tmp_path / "jaxcache"
     run = tmp_path / "random"
@@ -197,6 +199,7 @@ def test_a_second_writer_is_refused_naming_the_pid(tmp_path, open_toml):
 # --- loud numerics ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_divergence_stops_training_and_keeps_the_last_finite_checkpoint(tmp_path, open_toml):
     import dataclasses
 
@@ -228,6 +231,7 @@ def test_non_finite_action_or_state_is_invalid_never_landed():
     assert int(info["outcome"]) == env.INVALID
 
 
+@pytest.mark.slow
 def test_nan_weights_are_reported_as_invalid_crashes(tmp_path, capsys):
     cfg = tiny("itd3")
     actor = nets.init_actor(jax.random.PRNGKey(1), env.OBS_SIZE, cfg.hidden)
@@ -290,6 +294,7 @@ def test_resume_refuses_a_checkpoint_of_another_algorithm(finished_run, tmp_path
     assert "was written with" in _last_line(capsys.readouterr().err)
 
 
+@pytest.mark.slow
 def test_resume_takes_an_option_the_checkpoint_predates_as_its_default(finished_run, tmp_path, capsys):
     import shutil
 
@@ -484,6 +489,7 @@ def test_planners_are_matched_by_content_not_name(tmp_path, capsys):
 # --- SIGTERM to reproduce / train --seeds ends its children ------------------------------------
 
 
+@pytest.mark.slow
 def test_sigterm_terminates_the_children(tmp_path):
     script = (
         "import sys, time\n"
@@ -514,6 +520,7 @@ def test_sigterm_terminates_the_children(tmp_path):
         pytest.fail("the child outlived its parent's SIGTERM")
 
 
+@pytest.mark.slow
 def test_sigterm_starts_no_queued_child(tmp_path):
     """A pool of one worker with three queued jobs (as `reproduce` runs them): after SIGTERM the
     running child ends and the two queued ones never start."""

@@ -34,6 +34,7 @@ _batch = jax.jit(lambda s, a: shield.shield_batch(s, a, P1, CFG1))
 _step = jax.jit(jax.vmap(env.step, in_axes=(None, 0, 0, None)))
 
 
+@pytest.mark.slow
 def test_inductive_step_holds_on_10000_states_against_adversaries():
     """The soundness argument's step: from a state with an escape, whatever the planner asks,
     the shielded successor has not crashed and still has an escape (10,000 random states)."""
@@ -58,6 +59,7 @@ def test_inductive_step_holds_on_10000_states_against_adversaries():
         assert np.array_equal(np.asarray(flown)[same], np.asarray(actions)[same])  # kept actions untouched
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("policy,pp", [(zone_seeking_policy, None), (random_policy, jax.random.PRNGKey(5))])
 def test_shielded_adversary_never_crashes_from_avoidable_starts(policy, pp):
     """Whole flights (the inductive test above covers 10,000 states; flights are dearer)."""
@@ -87,6 +89,7 @@ def _fly_const(c, starts, shielded):
     return rollout.to_numpy(rollout.fly(constant_policy, jnp.float32(c), P1, np.asarray(starts, np.float32), shielded))
 
 
+@pytest.mark.slow
 def test_start_that_escapes_only_turning_right():
     """Near the west edge heading north: the left circle leaves the area, the right one does not.
     A planner that always turns left crashes alone and lands shielded."""
@@ -121,6 +124,7 @@ def test_unavoidable_start_still_crashes_and_is_reported_unavoidable():
     assert m["unavoidable_crash_rate"] == 1.0 and m["avoidable_crash_rate"] == 0.0
 
 
+@pytest.mark.slow
 def test_single_decision_matches_batch():
     st = _states(64, seed=4)
     actions = jax.random.uniform(jax.random.PRNGKey(1), (64,), minval=-1.0, maxval=1.0)
@@ -132,6 +136,7 @@ def test_single_decision_matches_batch():
         assert float(f1) == float(flown[i]) and bool(o1) == bool(over[i])
 
 
+@pytest.mark.slow
 def test_gymnasium_wrapper_overrides_a_straight_line_into_a_zone():
     from parafoil_rl.wrappers import Shield
 
@@ -152,12 +157,14 @@ def _cli(*args):
     )
 
 
+@pytest.mark.slow
 def test_plan_shield_refused_with_ocp(tmp_path):
     r = _cli("plan", "--start", "150", "150", "--planner", "ocp", "--shield", "--out", str(tmp_path))
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "--shield" in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.slow
 def test_plan_and_evaluate_with_shield_end_to_end(tmp_path):
     r = _cli("plan", "--scenario", "env1", "--start", "30", "200", "--heading", "0", "--out", str(tmp_path))
     assert r.returncode == 0, r.stderr

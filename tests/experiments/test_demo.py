@@ -24,6 +24,7 @@ def make_policy(stem, scenario_name, seed=0, algo="itd3", **config_overrides):
     checkpoint.save(stem, actor, trainer.policy_manifest(config, scenario, 0))
 
 
+@pytest.mark.slow
 def test_demo_end_to_end(tmp_path, capsys, monkeypatch):
     import numpy as np
 
@@ -102,6 +103,7 @@ def test_demo_missing_planners_clear_error(tmp_path, capsys, monkeypatch):
     assert rc == 2 and "itd3-env1, itd3-env2" in err
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not {"itd3-env1", "itd3-env2"} <= set(trained.shipped_names()), reason="no shipped planners yet")
 def test_demo_on_shipped_planners(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("PARAFOIL_NO_JAX_CACHE", "1")

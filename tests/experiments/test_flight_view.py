@@ -23,6 +23,7 @@ def _flight(n=12, label="test", x0=100.0):
     return Flight(t, x, y, 500 - 3.7 * t, heading, action, "landed", (x[-1], y[-1]), 42.0, label=label)
 
 
+@pytest.mark.slow
 def test_animation_has_one_frame_per_step(tmp_path):
     from PIL import Image
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from parafoil_rl.app.cli import main as cli_main
 from parafoil_rl.experiments import reproduce
 
@@ -19,6 +21,7 @@ def test_quick_plan_covers_the_paper_comparison_and_ablation():
     assert stds == {0.4, 1.0, 2.0} and all(len(g.seeds) >= 3 for g in full if g.name.startswith("td3-std"))
 
 
+@pytest.mark.slow
 def test_reproduce_quick_runs(tmp_path, capsys):
     out, runs, ship = tmp_path / "out", tmp_path / "runs", tmp_path / "ship"
     rc = cli_main(

@@ -12,7 +12,7 @@ import pytest
 
 from parafoil_rl.app.cli import main as cli_main
 from parafoil_rl.evaluation import rollout
-from parafoil_rl.learn import agents, loop
+from parafoil_rl.learn import agents
 from parafoil_rl.learn import training_run as trainer
 from parafoil_rl.policy import checkpoint as ckpt
 from parafoil_rl.policy import networks as nets
@@ -118,6 +118,7 @@ def test_config_errors_are_clear():
         agents.load_config("sac")
 
 
+@pytest.mark.slow
 def test_ddpg_update_changes_actor_every_step_td3_every_third():
     obs_size = env.OBS_SIZE
     batch = agents.Batch(
@@ -146,6 +147,7 @@ def _returns(planner_apply, planner_params, params, starts):
     return np.asarray(rollout.fly(planner_apply, planner_params, params, starts).returns)
 
 
+@pytest.mark.slow
 def test_short_training_beats_random_policy(open_scenario, tmp_path):
     cfg = tiny_config("td3", episodes=150, warmup_steps=1000)
     trainer.train(cfg, open_scenario, tmp_path / "run", progress=False)
@@ -162,10 +164,11 @@ def test_short_training_beats_random_policy(open_scenario, tmp_path):
     assert trained > rand + 8.0, (trained, rand)  # deterministic: same seed, same numbers
 
 
+@pytest.mark.slow
 def test_same_seed_same_numbers_and_resume_is_exact(tmp_path):
     params = env.make_params("env1")
     cfg = tiny_config("itd3", episodes=1000)
-    init, run = loop.make_train(cfg, params, chunk_steps=200)
+    init, run = trainer.make_parafoil_train(cfg, params, chunk_steps=200)
     a, _ = run(init(jax.random.PRNGKey(3)))
     b, _ = run(init(jax.random.PRNGKey(3)))
     np.testing.assert_array_equal(a.learner.actor[0]["w"], b.learner.actor[0]["w"])
@@ -183,13 +186,14 @@ def test_same_seed_same_numbers_and_resume_is_exact(tmp_path):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 
 
+@pytest.mark.slow
 def test_train_cli_resume_continues_to_the_same_parameters(tmp_path, open_scenario):
     """An interrupted run resumed with --resume ends where an unbroken run of the same seed ends."""
     cfg = tiny_config("td3", episodes=16)
     trainer.train(cfg, open_scenario, tmp_path / "full", progress=False, chunk_steps=256, checkpoint_every=8)
     half = agents.config_from_dict({**cfg.to_dict(), "episodes": 16})
     # run to the first checkpoint only, by training 8 episodes' worth of chunks then stopping
-    init, run = loop.make_train(half, env.make_params(open_scenario), 256)
+    init, run = trainer.make_parafoil_train(half, env.make_params(open_scenario), 256)
     state = init(jax.random.PRNGKey(half.seed))
     while int(state.episodes) < 8:
         state, _ = run(state)
@@ -271,6 +275,7 @@ def test_pendulum_port_matches_gymnasium():
     assert math.isfinite(float(state.theta))
 
 
+@pytest.mark.slow
 def test_evaluate_cli_writes_the_table_row_json(saved_policy, tmp_path, capsys):
     stem, _ = saved_policy
     out = tmp_path / "eval.json"

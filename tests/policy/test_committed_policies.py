@@ -35,6 +35,7 @@ def test_committed_policy_flies_its_check_case(path):
     assert flight.landing_error == pytest.approx(case["landing_error_m"], abs=0.01)
 
 
+@pytest.mark.slow
 def test_evaluate_on_a_group_folder_aggregates_every_seed(tmp_path):
     from parafoil_rl.app.cli import main
 

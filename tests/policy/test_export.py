@@ -11,6 +11,7 @@ pytest.importorskip("jax2onnx")
 from parafoil_rl.app import cli  # noqa: E402
 
 
+@pytest.mark.slow
 def test_export_round_trip_within_tolerance(tmp_path, capsys):
     out = tmp_path / "planner.onnx"
     assert cli.main(["export", "--model", "itd3-env2", "--out", str(out)]) == 0

@@ -106,6 +106,7 @@ def test_the_estimator_converges_to_a_constant_wind():
     assert float(s.estimate.sink_rate) == pytest.approx(float(p.vehicle.sink_rate), rel=1e-4)
 
 
+@pytest.mark.slow
 def test_the_same_seed_gives_every_planner_the_same_disturbance():
     p = _params("env2", load_disturbance("moderate"))
     starts = rollout.random_starts(jax.random.PRNGKey(2), 16, p)
@@ -148,6 +149,7 @@ def test_the_true_wind_does_not_leak_into_the_observation():
     assert obs[i] == pytest.approx(float(s.estimate.wind[0]) / float(p.vehicle.airspeed), rel=1e-6)
 
 
+@pytest.mark.slow
 def test_per_flight_errors_are_truncated_and_sized_into_the_rollout():
     p = _params("env1", Disturbance(sink_rate_rel_std=0.2, airspeed_rel_std=0.2))
     fds = jax.vmap(lambda k: dm.draw(k, p.disturbance))(jax.random.split(jax.random.PRNGKey(0), 20000))
@@ -200,6 +202,7 @@ def test_evaluate_refuses_a_bad_disturbance_file_in_one_line(tmp_path, capsys):
     assert len(lines) == 1 and "gust_time_constant" in lines[0] and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_gym_env_flies_a_disturbance_and_pickles_it():
     import pickle
 

@@ -244,6 +244,7 @@ def test_vector_env_autoresets_on_the_next_step():
     assert float(r2[1]) != 0.0
 
 
+@pytest.mark.slow
 def test_vector_env_seeding_pickling_and_bad_input():
     import pickle
 

@@ -125,6 +125,7 @@ def test_K_and_M_configurable():
 # The paper's reward is unchanged, bit for bit
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["env1", "env2"])
 def test_paper_reward_unchanged_since_before_the_precision_reward(name):
     """Rewards of 64 random flights recorded with the code before the precision reward existed."""

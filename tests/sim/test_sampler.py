@@ -19,6 +19,7 @@ def _draw(n, seed, ranges):
     return jax.jit(jax.vmap(lambda k: sampler.sample_params(k, ranges)))(keys)
 
 
+@pytest.mark.slow
 def test_10000_draws_respect_every_range_and_constraint():
     r = sampler.load_ranges()
     p = _draw(10_000, 0, r)
@@ -51,6 +52,7 @@ def test_10000_draws_respect_every_range_and_constraint():
     assert not np.array_equal(np.asarray(_draw(50, 1, r).zones), zones[:50])
 
 
+@pytest.mark.slow
 def test_a_sampled_scenario_written_and_read_back_gives_identical_params(tmp_path):
     r = sampler.load_ranges()
     for s in sampler.sample_scenarios(20, 3, r):
@@ -62,6 +64,7 @@ def test_a_sampled_scenario_written_and_read_back_gives_identical_params(tmp_pat
         assert not sampler.load_ranges().problems(load_scenario(path))
 
 
+@pytest.mark.slow
 def test_a_draw_flies_like_its_file(tmp_path):
     """The sampled EnvParams (6 zone slots) and the file's (its own zones) fly the same flight."""
     r = sampler.load_ranges()
@@ -126,6 +129,7 @@ def test_bad_ranges_files_are_refused(tmp_path):
             sampler.load_ranges(path)
 
 
+@pytest.mark.slow
 def test_a_generalist_trains_on_new_scenarios_and_plans_any_valid_one(tmp_path, capsys):
     """Training with scenario_ranges draws a new scenario per episode; the policy it writes flies a
     scenario file the suite writes without --any-scenario, and warns for one outside the ranges."""
@@ -189,6 +193,7 @@ def test_a_generalist_trains_on_new_scenarios_and_plans_any_valid_one(tmp_path, 
     assert "outside the planner's training ranges: area x extent 2000 m" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_default_params_first_built_under_jit_stay_concrete():
     """env.default_params built lazily inside a jit trace (the sampler's template) must not leak
     tracers: a fresh process samples first, then needs concrete params."""
