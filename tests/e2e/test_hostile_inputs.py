@@ -111,3 +111,59 @@ def test_sweep_removes_what_a_killed_writer_left(tmp_path):
     (tmp_path / "state.npz").write_text("keep")
     removed = files.sweep_temporaries(tmp_path)
     assert len(removed) == 2 and sorted(p.name for p in tmp_path.iterdir()) == ["state.npz"]
+
+
+# --- manifests and arrays: one schema, one line naming the file and the field ---------------------
+
+
+def _copy_shipped(tmp_path, edit) -> Path:
+    import json
+    import shutil
+
+    from parafoil_rl.policy.store import resolve
+
+    stem = resolve("itd3-env1")
+    folder = tmp_path / "model"
+    folder.mkdir()
+    shutil.copy(stem.with_suffix(".npz"), folder / "policy.npz")
+    manifest = json.loads(stem.with_suffix(".json").read_text())
+    edit(manifest)
+    (folder / "policy.json").write_text(json.dumps(manifest))
+    return folder
+
+
+@pytest.mark.parametrize(
+    "edit, words",
+    [
+        (lambda m: m["scenario"].update(reward="x"), "field 'reward': must be a table"),
+        (lambda m: m["scenario"].update(name="../../x"), "field 'name'"),
+        (lambda m: m.update(hidden="big"), "field 'hidden'"),
+    ],
+)
+def test_a_wrong_typed_manifest_field_is_one_line(tmp_path, capsys, edit, words):
+    folder = _copy_shipped(tmp_path, edit)
+    assert main(["plan", "--model", str(folder), "--start", "100", "100", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and str(folder) in err and words in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_complex_or_text_array_is_refused_not_cast(tmp_path):
+    import numpy as np
+
+    from parafoil_rl.policy import checkpoint as ckpt
+
+    good = {"w": np.zeros((2, 3), np.float32)}
+    for bad in (np.zeros((2, 3), np.complex64), np.full((2, 3), "a")):
+        ckpt.save(tmp_path / "p", {"w": bad}, {"kind": "test"})
+        with pytest.raises(ckpt.CheckpointError, match=r"array \['w'\] has dtype"):
+            ckpt.load(tmp_path / "p", good)
+
+
+def test_the_same_model_twice_counts_once_with_a_warning(capsys):
+    from parafoil_rl.evaluation.evaluate import expand_models
+    from parafoil_rl.policy.store import resolve
+
+    json_path = str(resolve("itd3-env1").with_suffix(".json"))
+    with pytest.warns(UserWarning, match="counted once"):
+        assert expand_models(["itd3-env1", json_path, "itd3-env1"]) == ["itd3-env1"]

@@ -14,7 +14,7 @@ import numpy as np
 
 from parafoil_rl.evaluation import metrics, rollout, shield
 from parafoil_rl.evaluation.feasibility import unavoidable
-from parafoil_rl.policy.store import TrainedPlanner, load_planner
+from parafoil_rl.policy.store import TrainedPlanner, load_planner, resolve
 from parafoil_rl.sim import disturbance as disturbance_model
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import Scenario
@@ -70,13 +70,31 @@ def run_tests(
 
 
 def expand_models(models: list[str]) -> list[str]:
-    """A run folder holding seed_N sub-folders stands for all its seeds."""
-    out = []
+    """A run folder holding seed_N sub-folders stands for all its seeds. The same policy given
+    twice (by any spelling of its path) counts once, with a warning: a repeat is not a new seed
+    and would narrow the confidence intervals."""
+    import warnings
+
+    out, seen = [], {}
     for m in models:
         p = Path(m)
         seeds = sorted(p.glob("seed_*/policy.json")) if p.is_dir() and not (p / "policy.json").exists() else []
-        out += [str(s.parent) for s in seeds] or [m]
+        for one in [str(s.parent) for s in seeds] or [m]:
+            key = _identity(one)
+            if key in seen:
+                warnings.warn(f"--model {one}: the same policy as {seen[key]}; counted once", stacklevel=2)
+                continue
+            seen[key] = one
+            out.append(one)
     return out
+
+
+def _identity(model: str) -> str:
+    """One key per policy file, whatever the spelling (name, folder, stem, .json or .npz path)."""
+    try:
+        return str(resolve(model).resolve())
+    except ValueError:  # not found: load_planner says so in its own words later
+        return model
 
 
 def evaluate(

@@ -194,5 +194,7 @@ def load(path_stem: str | Path, template, pad: tuple[str, ...] = ()) -> tuple[An
                 a = full
         if a.shape != ref.shape:
             raise CheckpointError(f"checkpoint {stem}: array {k} has shape {a.shape}, expected {ref.shape}")
+        if a.dtype.kind != ref.dtype.kind:  # complex, text or object arrays never cast silently
+            raise CheckpointError(f"checkpoint {stem}: array {k} has dtype {a.dtype}, expected {ref.dtype}")
         out.append(a.astype(ref.dtype))
     return jax.tree_util.tree_unflatten(treedef, out), manifest

@@ -19,7 +19,7 @@ import numpy as np
 from parafoil_rl.policy import checkpoint as ckpt
 from parafoil_rl.policy import networks as nets
 from parafoil_rl.sim import env
-from parafoil_rl.sim.scenario import Scenario, world_difference, world_of
+from parafoil_rl.sim.scenario import Scenario, ScenarioError, scenario_from_dict, world_difference, world_of
 from parafoil_rl.sim.validate import shadowed_warning
 
 SHIPPED_DIR = "zoo"
@@ -124,6 +124,10 @@ def check_manifest(manifest: dict, label: str) -> None:
             world_of(scenario)
         except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
             raise ckpt.CheckpointError(f"model {label}: manifest field 'scenario' is malformed ({exc!r})") from None
+        try:  # the whole table (reward, vehicle, ...) by the scenario files' own rules
+            scenario_from_dict({k: v for k, v in scenario.items() if k != "source"}, f"model {label} manifest")
+        except ScenarioError as exc:
+            raise ckpt.CheckpointError(f"model {label}: manifest field 'scenario' is invalid: {exc}") from None
 
 
 def load_planner(name_or_path: str | Path, scenario: Scenario | None = None) -> TrainedPlanner:
