@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from parafoil_rl.app import cli
-from parafoil_rl.app.train import Job, run_jobs
+from parafoil_rl.experiments.sweeps import Job, run_jobs
 
 TINY = ["--set", "warmup_steps=64", "--set", "batch_size=32", "--set", "buffer_size=1000", "--set", "hidden=[8,8]"]
 

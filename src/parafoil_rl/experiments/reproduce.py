@@ -163,7 +163,7 @@ def train_all(
 ) -> None:
     """Every unfinished seed of every group in one pool, so no core idles between groups.
     Finished seeds are skipped; interrupted ones resume from their last checkpoint."""
-    from parafoil_rl.app.train import run_jobs, seed_job
+    from parafoil_rl.experiments.sweeps import run_jobs, seed_job
 
     jobs = []
     for g in groups:
@@ -789,8 +789,8 @@ def _evaluate_all(groups: list[Group], runs: Path, out: Path, tests: int, extra:
 
 def reproduce(o: ReproduceOptions) -> Path:
     """Train (unless `skip_train`), evaluate, plot and write the comparison; returns results.md."""
-    from parafoil_rl.app.train import parse_overrides
     from parafoil_rl.experiments.processes import children_die_with_me
+    from parafoil_rl.learn.settings import parse_overrides
     from parafoil_rl.learn.training_run import git_commit
 
     groups = plan_groups(o.quick)

@@ -1,0 +1,199 @@
+"""Seed sweeps: several training runs, one process each, on a local pool or as Ray tasks.
+
+`train --seeds` and `reproduce` run their seeds through `run_jobs`, with XLA pinned to one
+thread per process; each job trains (or resumes) one run folder and appends its output to
+RUN_DIR/train.log.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import NamedTuple
+
+from parafoil_rl.experiments.processes import children_die_with_me, start_child
+from parafoil_rl.learn import agents
+from parafoil_rl.learn.training_run import has_checkpoint
+from parafoil_rl.sim.scenario import Scenario
+
+ONE_THREAD_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false"  # XLA CPU: run each op on one thread
+
+
+class Job(NamedTuple):
+    """One training process: a label for the progress line, its command, its run folder."""
+
+    label: str
+    cmd: list[str]
+    run_dir: Path
+    episodes: int
+
+
+def seed_job(
+    algo: str,
+    scenario: Scenario,
+    seed: int,
+    run_dir: Path,
+    episodes: int,
+    overrides: list[str],
+    config: str | None = None,
+    checkpoint_every: int = 500,
+    reward: str | None = None,
+) -> Job:
+    """The job that trains (or, if `run_dir` holds a checkpoint, resumes) one seed."""
+    base = [
+        sys.executable,
+        "-m",
+        "parafoil_rl.app.cli",
+        "train",
+        "--no-progress",
+        "--checkpoint-every",
+        str(checkpoint_every),
+    ]
+    if has_checkpoint(run_dir):
+        return Job(f"{run_dir} (resume)", base + ["--resume", str(run_dir)], run_dir, episodes)
+    cmd = base + [
+        "--algo",
+        algo,
+        "--scenario",
+        scenario.source if Path(scenario.source).is_file() else scenario.name,
+        "--seed",
+        str(seed),
+        "--out",
+        str(run_dir),
+        "--episodes",
+        str(episodes),
+    ]
+    if config:
+        cmd += ["--config", config]
+    if reward:
+        cmd += ["--reward", reward]
+    for item in overrides:
+        cmd += ["--set", item]
+    return Job(str(run_dir), cmd, run_dir, episodes)
+
+
+def run_job(cmd: list[str], run_dir: str, xla_flags: str = ONE_THREAD_XLA_FLAGS) -> int:
+    """Run one training process to the end and return its exit status: the one task function that
+    both the local pool and Ray run. Its output is appended to RUN_DIR/train.log. `cmd[0]` (the
+    interpreter) is replaced by this machine's, so the same job runs on any Ray worker that has
+    parafoil-rl installed; RUN_DIR must be on storage that the worker and the driver share."""
+    run_dir_path = Path(run_dir)
+    run_dir_path.mkdir(parents=True, exist_ok=True)
+    child_env = dict(os.environ, XLA_FLAGS=(os.environ.get("XLA_FLAGS", "") + " " + xla_flags).strip())
+    with open(run_dir_path / "train.log", "a") as log:
+        # its own process group, so that children_die_with_me() can end it and what it started
+        return start_child([sys.executable, *cmd[1:]], stdout=log, stderr=subprocess.STDOUT, env=child_env).wait()
+
+
+def run_jobs(
+    jobs: list[Job], workers: int, progress: bool = True, desc: str = "training", ray_address: str | None = None
+) -> list[Job]:
+    """Run training processes, each with XLA pinned to one thread, with one progress bar over
+    all their episodes. Returns the jobs that failed (see their train.log).
+
+    Locally (`ray_address` None, the default) `workers` run at a time, from a
+    `concurrent.futures` thread pool that waits on the processes. With `ray_address` each job
+    is a Ray task (one CPU each; Ray decides how many run at once, `workers` is not used):
+    "" starts or joins a local Ray instance (or the cluster in RAY_ADDRESS), anything else is
+    passed to `ray.init(address=...)` (e.g. "auto" or "ray://head:10001"). Either way the
+    run folders, logs and resumability are the same."""
+    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor
+    from concurrent.futures import wait as wait_futures
+
+    from tqdm import tqdm
+
+    bar = tqdm(
+        total=sum(j.episodes for j in jobs),
+        unit="ep",
+        desc=desc,
+        disable=None if progress else True,
+        dynamic_ncols=True,
+    )
+    failed: list[Job] = []
+
+    def episodes_logged(job: Job) -> int:
+        try:
+            with (job.run_dir / "episodes.csv").open() as f:
+                return max(sum(1 for _ in f) - 1, 0)
+        except OSError:
+            return 0
+
+    def finished(job: Job, returncode: int) -> None:
+        if returncode != 0:
+            failed.append(job)
+        status = "done" if returncode == 0 else f"FAILED (exit {returncode}, see {job.run_dir}/train.log)"
+        bar.write(f"  {job.label}: {status}")
+
+    def tick(running: int, waiting: int) -> None:
+        bar.update(sum(episodes_logged(j) for j in jobs) - bar.n)
+        bar.set_postfix(running=running, left=waiting)
+
+    if ray_address is None:
+        with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+            pending = {pool.submit(run_job, job.cmd, str(job.run_dir)): job for job in jobs}
+            while pending:
+                ready, _ = wait_futures(list(pending), timeout=2, return_when=FIRST_COMPLETED)
+                for fut in ready:
+                    finished(pending.pop(fut), fut.result())
+                running = min(len(pending), workers)
+                tick(running, len(pending) - running)
+    else:
+        ray = import_ray()
+        if not ray.is_initialized():
+            ray.init(address=ray_address or None, log_to_driver=False)
+        task = ray.remote(num_cpus=1)(run_job)
+        pending = {task.remote(job.cmd, str(job.run_dir)): job for job in jobs}
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=2)
+            for ref in ready:
+                job = pending.pop(ref)
+                try:
+                    rc = int(ray.get(ref))
+                except Exception as exc:  # a lost worker or node: the run stays resumable
+                    bar.write(f"  {job.label}: Ray task failed ({exc.__class__.__name__}: {exc})")
+                    rc = -1
+                finished(job, rc)
+            tick(len(pending), 0)  # Ray queues what its cluster cannot run yet
+    bar.update(sum(episodes_logged(j) for j in jobs) - bar.n)
+    bar.close()
+    return failed
+
+
+def import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError("--ray needs Ray; install the extra: pip install 'parafoil-rl[ray]'") from None
+    return ray
+
+
+def train_seeds(args, base: agents.AgentConfig, scenario: Scenario, out: Path) -> int:
+    """`train --seeds`: one process per seed, `--workers` at a time (default: the cores)."""
+    workers = args.workers or os.cpu_count() or 1
+    where = f"as Ray tasks ({args.ray or 'local Ray'})" if args.ray is not None else f"{workers} at a time"
+    print(f"training {base.algo} on {scenario.name}, seeds {list(args.seeds)}, {where} -> {out}/seed_N")
+    jobs = [
+        seed_job(
+            base.algo,
+            scenario,
+            seed,
+            out / f"seed_{seed}",
+            base.episodes,
+            args.overrides,
+            args.config,
+            args.checkpoint_every,
+            args.reward,
+        )
+        for seed in args.seeds
+    ]
+    with children_die_with_me():
+        failed = run_jobs(
+            jobs,
+            workers,
+            progress=not args.no_progress,
+            desc=f"{base.algo} {scenario.name} {len(jobs)} seeds",
+            ray_address=args.ray,
+        )
+    return 1 if failed else 0
