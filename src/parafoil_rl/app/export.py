@@ -31,31 +31,12 @@ def run_cli(args) -> int:
     from parafoil_rl.sim import env
     from parafoil_rl.sim.scenario import load_scenario
 
-    out = Path(args.out)
-    if out.suffix != ".onnx":
-        raise ValueError(f"--out must end in .onnx, got {out}")
-    if out.is_dir():
-        raise ValueError(f"--out {out} is a folder")
-    if args.check_samples < 1:
-        raise ValueError(f"--check-samples must be >= 1, got {args.check_samples}")
-    if not args.tolerance > 0:
-        raise ValueError(f"--tolerance must be > 0, got {args.tolerance}")
     planner = load_planner(args.model)
     scenario = load_scenario(args.scenario or planner.manifest.get("scenario", {}).get("name") or "env1")
-    tmp = out.with_name(f".{out.stem}.check.onnx")
-    try:
-        export.to_onnx(planner.params, tmp)
-        obs = export.sample_observations(env.make_params(scenario), args.check_samples, args.seed)
-        report = export.verify(tmp, planner.params, obs)
-        if report["max_abs_error"] > args.tolerance:
-            raise RuntimeError(
-                f"ONNX check failed: max |a_onnx - a_jax| = {report['max_abs_error']:.3g} over {report['n']} observations "
-                f"> --tolerance {args.tolerance:g}; nothing written"
-            )
-        tmp.replace(out)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    out = Path(args.out)
+    report = export.export_checked(
+        planner, out, env.make_params(scenario), args.check_samples, args.tolerance, args.seed
+    )
     report.update(model=planner.source, scenario=scenario.name, out=str(out), seed=args.seed)
     print(
         f"wrote {out}: max |a_onnx - a_jax| = {report['max_abs_error']:.2e} over {report['n']} observations "

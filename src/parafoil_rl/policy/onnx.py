@@ -15,7 +15,6 @@ states drawn over the scenario. Needs the `onnx` extra: `pip install "parafoil-r
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
@@ -23,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from parafoil_rl import files
 from parafoil_rl.policy import networks as nets
 from parafoil_rl.sim import env
 
@@ -52,15 +52,8 @@ def to_onnx(actor_params, path: str | Path) -> Path:
         output_names=[OUTPUT],
     )
     onnx.checker.check_model(model)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
+    with files.atomic_output(path) as tmp:
         onnx.save(model, str(tmp))
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 
@@ -112,3 +105,31 @@ def verify(path: str | Path, actor_params, observations: np.ndarray, latency_cal
         "latency_calls": int(latency_calls),
         "onnxruntime": ort.__version__,
     }
+
+
+MAX_CHECK_SAMPLES = 1_000_000  # observations compared by export_checked (34 float32 each: 136 MB at most)
+
+
+def export_checked(
+    planner, out: str | Path, params: env.EnvParams, samples: int = 10_000, tolerance: float = 1e-5, seed: int = 0
+) -> dict:
+    """Write `planner` as ONNX to `out` only once onnxruntime agrees with JAX within `tolerance` on
+    `samples` observations of `params`' scenario; the check's report (errors, latency). On a failed
+    check nothing is written (RuntimeError)."""
+    out = Path(out)
+    if out.suffix != ".onnx":
+        raise ValueError(f"--out must end in .onnx, got {out}")
+    if not 1 <= samples <= MAX_CHECK_SAMPLES:
+        raise ValueError(f"--check-samples must lie in 1..{MAX_CHECK_SAMPLES:,}, got {samples}")
+    if not tolerance > 0:
+        raise ValueError(f"--tolerance must be > 0, got {tolerance}")
+    files.check_output_file(out, "--out")
+    with files.atomic_output(out) as tmp:  # a unique temporary: two exports to one path never collide
+        to_onnx(planner.params, tmp)
+        report = verify(tmp, planner.params, sample_observations(params, samples, seed))
+        if report["max_abs_error"] > tolerance:
+            raise RuntimeError(
+                f"ONNX check failed: max |a_onnx - a_jax| = {report['max_abs_error']:.3g} over {report['n']} observations "
+                f"> --tolerance {tolerance:g}; nothing written"
+            )
+    return report
