@@ -167,3 +167,11 @@ def test_the_same_model_twice_counts_once_with_a_warning(capsys):
     json_path = str(resolve("itd3-env1").with_suffix(".json"))
     with pytest.warns(UserWarning, match="counted once"):
         assert expand_models(["itd3-env1", json_path, "itd3-env1"]) == ["itd3-env1"]
+
+
+def test_plan_into_an_unusable_out_fails_before_the_flight(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["plan", "--start", "100", "100", "--out", str(blocker / "sub")]) == 2
+    err = capsys.readouterr()
+    assert f"--out {blocker / 'sub'}: cannot be created" in err.err and "outcome" not in err.out

@@ -28,7 +28,7 @@ import argparse
 import math
 from pathlib import Path
 
-from parafoil_rl.experiments.flights import plan_flight, write_outputs
+from parafoil_rl.experiments.flights import check_output_folder, plan_flight, write_outputs
 
 
 def configure_cli(p) -> None:
@@ -95,6 +95,7 @@ def run_cli(args) -> int:
         replay.check_animation_path(args.animate)
     if args.html and Path(args.html).suffix.lower() not in (".html", ".htm"):
         raise ValueError(f"--html {args.html}: the file must end in .html")
+    check_output_folder(args.out)  # before the flight: a read-only --out fails at once
     x, y = args.start
     planned = plan_flight(
         args.scenario,

@@ -20,13 +20,13 @@ from __future__ import annotations
 import html
 import json
 import math
-import os
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
+from parafoil_rl import files
 from parafoil_rl.experiments.paper_cases import Flight
 from parafoil_rl.sim.scenario import Scenario
 
@@ -105,13 +105,8 @@ def animate(flights: Sequence[Flight], scenario: Scenario, out: str | Path, fps:
     anim = FuncAnimation(fig, draw, frames=n_frames, interval=1000 / fps, blit=False)
     writer = PillowWriter(fps=fps) if out.suffix.lower() == ".gif" else FFMpegWriter(fps=fps)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.stem}.tmp{os.getpid()}{out.suffix}")
-    try:
+    with files.atomic_output(out) as tmp:
         anim.save(str(tmp), writer=writer, dpi=dpi)
-        os.replace(tmp, out)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return out
 
 
@@ -262,11 +257,5 @@ def write_html(flights: Sequence[Flight], scenario: Scenario, out: str | Path, t
         raise ValueError(f"--html {out}: the file must end in .html")
     text = html_page(flights, scenario, title)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.stem}.tmp{os.getpid()}.html")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, out)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    files.atomic_write(out, text)
     return out

@@ -6,7 +6,6 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
-import json
 import math
 import os
 import shutil
@@ -19,6 +18,7 @@ from typing import Any
 import jax
 import numpy as np
 
+from parafoil_rl import files
 from parafoil_rl.evaluation import rollout
 from parafoil_rl.experiments.paper_cases import Flight, flights_from_rollout, heading_toward
 from parafoil_rl.policy.store import (
@@ -215,18 +215,33 @@ def trajectory_csv(flight: Flight) -> str:
     return buf.getvalue()
 
 
+def check_output_folder(out_dir: str | Path) -> Path:
+    """`out_dir` once it is (or can be made) a writable folder; refused before any flight, not
+    after. Nothing is created here."""
+    out = Path(out_dir)
+    existing = next((p for p in (out, *out.parents) if p.exists()), Path("."))
+    if not existing.is_dir():
+        where = "exists and is not a folder" if existing == out else f"cannot be created ({existing} is not a folder)"
+        raise files.OutputError(f"--out {out}: {where}")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise files.OutputError(f"--out {out}: {existing} is not writable")
+    return out
+
+
 def write_outputs(out_dir: str | Path, flight: Flight, result: dict, scenario: Scenario, title: str) -> list[Path]:
     """Write trajectory.csv, trajectory.json and plan.png into out_dir; all three or none."""
     from parafoil_rl.experiments.plots import plot_case
 
-    out = Path(out_dir)
+    out = check_output_folder(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".plan-", dir=out))
     names = ("trajectory.csv", "trajectory.json", "plan.png")
     try:
         (tmp / names[0]).write_text(trajectory_csv(flight))
-        (tmp / names[1]).write_text(json.dumps(result, indent=1, allow_nan=False))
+        (tmp / names[1]).write_text(files.to_json(result, indent=1))
         plot_case(flight, scenario, tmp / names[2], title=title, labels=[short_model_name(result["model"])])
+        for n in names:
+            files.check_output_file(out / n, "--out")  # never replace a folder or device of that name
         for n in names:
             os.replace(tmp / n, out / n)
     finally:

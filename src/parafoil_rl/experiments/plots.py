@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import csv
 import math
-import os
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
 
+from parafoil_rl import files
 from parafoil_rl.experiments.paper_cases import Flight
 from parafoil_rl.files import open_text
 from parafoil_rl.sim.render import draw_scenario
@@ -40,14 +40,8 @@ OUTCOME_TEXT = {
 
 def _save(fig: Figure, out: str | Path, dpi: int = 110) -> Path:
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.stem}.tmp{os.getpid()}.png")
-    try:
+    with files.atomic_output(out) as tmp:
         fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
-        os.replace(tmp, out)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return out
 
 
