@@ -262,3 +262,34 @@ def test_vector_env_seeding_pickling_and_bad_input():
         v1.reset(options={"start": np.tile([100.0, 200.0, 0.0], (8, 1))})
     with pytest.raises(ValueError, match="unknown reset option"):
         v1.reset(options={"bogus": 1})
+
+
+@pytest.mark.parametrize("bad, words", [("x", "number"), ([0.1, 0.2], "single number"), (float("nan"), "finite")])
+def test_the_single_env_refuses_a_bad_action_in_one_valueerror(bad, words):
+    e = gym.make("parafoil_rl/Env1-v0")
+    e.reset(seed=0)
+    with pytest.raises(ValueError, match=words):
+        e.step(bad)
+
+
+@pytest.mark.parametrize(
+    "bad, words",
+    [(np.zeros((3, 1)), r"shape \(4, 1\) or \(4,\)"), (np.array([0.0, np.nan, 0.0, 0.0]), "finite"), ("x", "numbers")],
+)
+def test_the_vector_env_refuses_what_the_single_env_refuses(bad, words):
+    v = gym.make_vec("parafoil_rl/Env1-v0", num_envs=4, vectorization_mode="vector_entry_point")
+    v.reset(seed=0)
+    with pytest.raises(ValueError, match=words):
+        v.step(bad)
+    obs, *_ = v.step(np.zeros((4, 1), np.float32))  # and it still steps
+    assert np.isfinite(np.asarray(obs)).all()
+
+
+@pytest.mark.parametrize("bad", [np.zeros(2), "abc", np.array([1 + 2j])])
+def test_the_functional_step_refuses_a_wrong_shape_or_type_at_trace_time(bad):
+    from parafoil_rl import env
+
+    p = env.make_params("env1")
+    _, s = env.reset(jax.random.PRNGKey(0), p)
+    with pytest.raises(ValueError, match="action must be"):
+        env.step(None, s, bad, p)

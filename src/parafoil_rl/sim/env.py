@@ -14,6 +14,7 @@ also check for it and raise `ValueError` before it gets here.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import gymnasium.spaces
@@ -308,6 +309,21 @@ def _mismatch(x, y, z, params: EnvParams, wind=None, sink_rate=None):
     return glide_mismatch(x, y, z, params.target, wind, params.vehicle.airspeed, sink_rate, params.wind_aware)
 
 
+def _scalar_action(action) -> jax.Array:
+    """The action as a float32 scalar; one ValueError at trace time for a wrong shape or type
+    (the same words as the Gymnasium envs). A NaN cannot be refused inside jit: the Gymnasium
+    envs refuse it before the step."""
+    try:
+        shape, dtype = jnp.shape(action), jnp.result_type(action)
+    except TypeError:
+        raise ValueError(f"action must be a real number, got {type(action).__name__}") from None
+    if math.prod(shape) != 1:
+        raise ValueError(f"action must be a single number (shape (1,) or ()), got shape {shape}")
+    if not (jnp.issubdtype(dtype, jnp.floating) or jnp.issubdtype(dtype, jnp.integer)):
+        raise ValueError(f"action must be a real number, got dtype {dtype}")
+    return jnp.reshape(action, ()).astype(jnp.float32)
+
+
 def step(key, state: EnvState, action, params: EnvParams):
     """Advance one decision period. Returns (obs, next_state, reward, done, info).
 
@@ -321,7 +337,7 @@ def step(key, state: EnvState, action, params: EnvParams):
     else:  # the flight's hidden truth (sim/disturbance.py), held over the step
         vehicle = disturbance_model.true_vehicle(params.vehicle, state.disturbance, dp)
         wind = disturbance_model.true_wind(params.wind, state.z, state.disturbance, dp)
-    raw = jnp.reshape(action, ()).astype(jnp.float32)
+    raw = _scalar_action(action)
     a = jnp.clip(raw, -1.0, 1.0)
     h = step_duration(state.z, vehicle)
     # this step reaches z = 0; the 1 mm absorbs float32 drift of z when z0 is a multiple of v_z dt

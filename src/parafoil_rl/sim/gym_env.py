@@ -311,7 +311,10 @@ class ParafoilEnv(FunctionalJaxEnv):
 
     @staticmethod
     def _action(action: Any) -> np.float32:
-        a = np.asarray(action, dtype=np.float64)
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"action must be a number, got {type(action).__name__} {action!r:.40}") from None
         if a.size != 1:
             raise ValueError(f"action must be a single number (shape (1,) or ()), got shape {a.shape}")
         value = float(a.reshape(()))
@@ -537,10 +540,29 @@ class ParafoilVectorEnv(FunctionalJaxVectorEnv):
     def step(self, action):
         if getattr(self, "state", None) is None:
             raise RuntimeError("call reset() before step()")
+        action = self._actions(action)
         obs, reward, terminated, truncated, info, self.state, self.steps, self.prev_done, self.rng = self._step(
             self.state, self.steps, self.prev_done, action, self.rng
         )
         return obs, reward, terminated, truncated, info
+
+    def _actions(self, action):
+        """`action` once it is num_envs finite numbers ((num_envs, 1) or (num_envs,)): the same
+        ValueError as the single env's, never a JAX TypeError or a NaN flown."""
+        n = self.num_envs
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"actions must be numbers, got {type(action).__name__}") from None
+        if a.shape not in ((n, 1), (n,)):
+            raise ValueError(f"actions must have shape ({n}, 1) or ({n},), got {a.shape}")
+        if not np.isfinite(a).all():
+            bad = int(np.argmin(np.isfinite(a).reshape(n)))
+            raise ValueError(
+                f"actions must be finite, got {a.reshape(n)[bad]} for env {bad} "
+                "(NaN/inf actions are rejected; out-of-range finite actions are clipped to [-1, 1])"
+            )
+        return action if isinstance(action, jax.Array) and action.dtype == jnp.float32 else a.astype(np.float32)
 
     def render(self):
         """A top view with every env's current position (RGB uint8 array), on a private Agg canvas."""
