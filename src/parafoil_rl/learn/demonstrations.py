@@ -1,6 +1,6 @@
 """Optimal-control demonstrations in the replay buffer: learning guided by the OCP.
 
-    python -m parafoil_rl.learn.demonstrations --scenario env1 --flights 400 --out demos/env1
+    parafoil-rl demonstrations --scenario env1 --flights 400 --out demos/env1
     parafoil-rl train --scenario env1 --set demonstrations=demos/env1
 
 Why: a learned planner's last metres are where it is weakest (docs/results.md), and the OCP
@@ -29,11 +29,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from parafoil_rl.files import read_limited
 from parafoil_rl.policy import checkpoint as ckpt
 from parafoil_rl.sim.scenario import ScenarioError, same_scenario, scenario_from_dict
 from parafoil_rl.sim.validate import is_regular_file
 
 KIND = "ocp_demonstrations"
+
+
+MAX_MANIFEST_BYTES = 10_000_000  # a manifest is a few kB; a larger one is not ours
+MAX_BYTES = 4 * 2**30  # demonstrations loaded at most (about 14 M transitions of 34 features)
 
 
 class Demonstrations(NamedTuple):
@@ -145,13 +150,21 @@ def load(path: str | Path, scenario, config, obs_size: int) -> Demonstrations:
     if stem.suffix in (".npz", ".json"):
         stem = stem.with_suffix("")
     try:  # the array shapes the manifest states; the load below checks them and the checksums
-        head = json.loads(stem.with_suffix(".json").read_text(encoding="utf-8"))
+        head = json.loads(read_limited(stem.with_suffix(".json"), MAX_MANIFEST_BYTES, "manifest").decode("utf-8"))
         n, size = int(head["summary"]["transitions"]), int(head["obs_size"])
     except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError):
         hint = ""
         if not is_regular_file(stem.with_suffix(".json")):
-            hint = f" (make it: python -m parafoil_rl.learn.demonstrations --scenario {scenario.name} --out {stem})"
+            hint = f" (make it: parafoil-rl demonstrations --scenario {scenario.name} --out {stem})"
         raise ValueError(f"demonstrations {path}: no readable manifest {stem.with_suffix('.json')}{hint}") from None
+    if size != obs_size:
+        raise ValueError(f"demonstrations {path}: observations of size {size}, the run's are {obs_size}")
+    need = n * (2 * size + 3) * 4  # bytes of the arrays about to be allocated
+    if not 1 <= n or need > MAX_BYTES:
+        raise ValueError(
+            f"demonstrations {path}: the manifest claims {n:,} transitions ({need / 2**30:.1f} GiB); "
+            f"at least 1 and at most {MAX_BYTES / 2**30:.0f} GiB are loaded"
+        )
     vec = np.zeros((n,), np.float32)
     template = Demonstrations(np.zeros((n, size), np.float32), vec, vec, vec, np.zeros((n, size), np.float32))
     try:
@@ -175,8 +188,6 @@ def load(path: str | Path, scenario, config, obs_size: int) -> Demonstrations:
             f"this run trains from {_starts_record(config)}"
         )
     demos = Demonstrations(*(np.asarray(a, np.float32) for a in arrays))
-    if size != obs_size:
-        raise ValueError(f"demonstrations {path}: observations of size {demos.obs.shape[-1]}, the run's are {obs_size}")
     if not all(np.all(np.isfinite(a)) for a in demos):
         raise ValueError(f"demonstrations {path}: non-finite values")
     return demos
