@@ -27,12 +27,14 @@ def configure_cli(p) -> None:
 
 def run_cli(args) -> int:
     from parafoil_rl.policy import onnx as export
-    from parafoil_rl.policy.store import load_planner
+    from parafoil_rl.policy.store import load_planner, trained_scenario
     from parafoil_rl.sim import env
     from parafoil_rl.sim.scenario import load_scenario
 
     planner = load_planner(args.model)
-    scenario = load_scenario(args.scenario or planner.manifest.get("scenario", {}).get("name") or "env1")
+    scenario = load_scenario(args.scenario) if args.scenario else trained_scenario(planner.manifest)
+    if scenario is None:
+        raise ValueError(f"--model {args.model}: its manifest names no scenario; give --scenario for the check's states")
     out = Path(args.out)
     report = export.export_checked(
         planner, out, env.make_params(scenario), args.check_samples, args.tolerance, args.seed

@@ -145,6 +145,14 @@ def load_planner(name_or_path: str | Path, scenario: Scenario | None = None) -> 
     return TrainedPlanner(apply=actor_apply, params=params, manifest=manifest, source=str(stem))
 
 
+def trained_scenario(manifest: dict) -> Scenario | None:
+    """The scenario a policy was trained on, rebuilt from its manifest (None when it names none)."""
+    data = manifest.get("scenario")
+    if not isinstance(data, dict):
+        return None
+    return scenario_from_dict({k: v for k, v in data.items() if k != "source"}, "the policy's manifest")
+
+
 def scenario_mismatch(manifest: dict, scenario: Scenario, label: str) -> str | None:
     """Why the policy's training scenario differs from `scenario` by content (area, target,
     altitude, wind, zones, vehicle; never the [reward] table or the name alone), or None.
