@@ -175,3 +175,10 @@ def test_plan_into_an_unusable_out_fails_before_the_flight(tmp_path, capsys):
     assert main(["plan", "--start", "100", "100", "--out", str(blocker / "sub")]) == 2
     err = capsys.readouterr()
     assert f"--out {blocker / 'sub'}: cannot be created" in err.err and "outcome" not in err.out
+
+
+@pytest.mark.parametrize("name", ["../../x", "/abs/x", "nul\x00x", ".."])
+def test_a_ship_name_is_never_a_path(tmp_path, capsys, name):
+    argv = ["reproduce", "--only", "itd3-env1", "--skip-train", "--runs", str(tmp_path / "runs")]
+    assert main([*argv, "--ship", str(tmp_path / "ship"), "--ship-as", f"itd3-env1={name}"]) == 2
+    assert "--ship-as" in capsys.readouterr().err and not (tmp_path / "ship").exists()

@@ -35,6 +35,7 @@ from parafoil_rl.files import write_json
 from parafoil_rl.learn import agents
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import load_scenario
+from parafoil_rl.sim.validate import file_name
 
 VALIDATION_SEED, VALIDATION_TESTS = 7, 500
 TEST_SEED = 123
@@ -741,6 +742,7 @@ def _check_options(o: ReproduceOptions, groups: list[Group]) -> None:
             raise ValueError(
                 f"--ship-as {item}: needs --ship DIR and GROUP=NAME with GROUP one of the groups run (--only)"
             )
+        file_name("--ship-as", "NAME", name)  # it becomes the folder SHIP/NAME: never a path
 
 
 def _select_groups(o: ReproduceOptions, groups: list[Group], runs: Path) -> list[Group]:
