@@ -24,7 +24,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from parafoil_rl.experiments.demo import SCENARIOS, enable_compile_cache, run_demo
+from parafoil_rl.experiments.compile_cache import enable_compile_cache
+from parafoil_rl.experiments.demo import SCENARIOS, run_demo
 
 
 def configure_cli(p) -> None:

@@ -616,20 +616,3 @@ def run_demo(
         f"PNG figures in {out}/)"
     )
     return out
-
-
-def enable_compile_cache() -> str | None:
-    """Keep JAX's compiled programs on disk (~/.cache/parafoil-rl/jax, or $XDG_CACHE_HOME), so a
-    second `demo` skips most of the JIT compile. Off with PARAFOIL_NO_JAX_CACHE=1; an explicit
-    JAX_COMPILATION_CACHE_DIR wins. Returns the folder used, or None."""
-    if os.environ.get("PARAFOIL_NO_JAX_CACHE") or os.environ.get("JAX_COMPILATION_CACHE_DIR"):
-        return os.environ.get("JAX_COMPILATION_CACHE_DIR")
-    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    folder = base / "parafoil-rl" / "jax"
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        jax.config.update("jax_compilation_cache_dir", str(folder))
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
-    except Exception:  # an unwritable home or an old JAX: just compile every time
-        return None
-    return str(folder)
