@@ -90,6 +90,9 @@ def main(argv: list[str] | None = None) -> int:
     warnings.showwarning = one_line_warning  # the CLI's warnings are one line, like its errors
     try:
         check_seeds(args)
+        from parafoil_rl.experiments.compile_cache import enable_compile_cache
+
+        enable_compile_cache()  # every command: a second run loads its compiled programs from disk
         return int(args._run(args) or 0)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

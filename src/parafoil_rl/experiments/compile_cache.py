@@ -20,7 +20,7 @@ def enable_compile_cache() -> str | None:
     try:
         folder.mkdir(parents=True, exist_ok=True)
         jax.config.update("jax_compilation_cache_dir", str(folder))
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)  # small programs too: a cache read is cheaper than their compile
     except Exception:  # an unwritable home or an old JAX: just compile every time
         return None
     return str(folder)
