@@ -7,7 +7,7 @@ hierarchical bootstrap (metrics.aggregate).
 
     parafoil-rl evaluate --model itd3-env1 --scenario env1 --tests 1000 --seed 123
     parafoil-rl evaluate --model runs/itd3-env1/seed_0 runs/itd3-env1/seed_1 --json out.json
-    parafoil-rl evaluate --model td3-env1 --shield --compare-shield   # with the safety shield, and without
+    parafoil-rl evaluate --model td3-paper-env1 --shield --compare-shield   # with the safety shield, and without
     parafoil-rl evaluate --model itd3-env1 --disturbance moderate     # wind it does not know (docs/robustness.md)
     parafoil-rl evaluate --model mpc --disturbance moderate --tests 200   # a baseline: guidance, ocp or mpc
 
