@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from parafoil_rl.evaluation import programs
 from parafoil_rl.evaluation.shield import ShieldConfig, config_for, shield_batch
 from parafoil_rl.sim import env
 
@@ -112,7 +113,15 @@ def fly(
         )
     cfg = config_for(params) if shield else None
     states = starts_to_states(starts, params, disturbance_keys)
-    return rollout(policy, policy_params, params, states, env.max_steps(params), cfg)
+    n_steps = env.max_steps(params)
+    qualname = getattr(policy, "__qualname__", "<unnamed>")
+    if "<" in qualname:  # a lambda or a closure: its name does not say what it computes, so trace it
+        return rollout(policy, policy_params, params, states, n_steps, cfg)
+    name = f"rollout|{policy.__module__}.{qualname}|{n_steps}|{cfg}"
+    fields = dict.fromkeys(Rollout._fields[1:], 0)
+    out_tree = jax.tree_util.tree_structure(Rollout(states=states, **fields))  # the scan keeps the states' structure
+    run = lambda pp, p, s: rollout(policy, pp, p, s, n_steps, cfg)
+    return programs.call(name, run, (policy_params, params, states), out_tree)
 
 
 def to_numpy(r: Rollout) -> Rollout:

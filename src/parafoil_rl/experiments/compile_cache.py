@@ -8,6 +8,8 @@ from pathlib import Path
 
 import jax
 
+from parafoil_rl.evaluation import programs
+
 
 def enable_compile_cache() -> str | None:
     """Keep JAX's compiled programs on disk (~/.cache/parafoil-rl/jax, or $XDG_CACHE_HOME), so a
@@ -20,7 +22,10 @@ def enable_compile_cache() -> str | None:
     try:
         folder.mkdir(parents=True, exist_ok=True)
         jax.config.update("jax_compilation_cache_dir", str(folder))
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)  # small programs too: a cache read is cheaper than their compile
+        programs.enable(folder.parent / "programs")  # and the traced programs: no trace either
+        jax.config.update(
+            "jax_persistent_cache_min_compile_time_secs", 0.0
+        )  # small programs too: a cache read is cheaper than their compile
     except Exception:  # an unwritable home or an old JAX: just compile every time
         return None
     return str(folder)
