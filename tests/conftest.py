@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 from pathlib import Path
 
 import pytest
 
 from parafoil_rl.sim.scenario import load_scenario
+
+# Tests monkeypatch functions that a stored program would bypass: traced programs stay off in the
+# suite, except where tests/evaluation/test_programs.py turns them on.
+os.environ["PARAFOIL_NO_PROGRAM_CACHE"] = "1"
 
 OPEN_TOML = Path(__file__).parent / "data" / "open.toml"  # also read by benchmarks/reliability.py
 
