@@ -34,7 +34,9 @@ def run_cli(args) -> int:
     planner = load_planner(args.model)
     scenario = load_scenario(args.scenario) if args.scenario else trained_scenario(planner.manifest)
     if scenario is None:
-        raise ValueError(f"--model {args.model}: its manifest names no scenario; give --scenario for the check's states")
+        raise ValueError(
+            f"--model {args.model}: its manifest names no scenario; give --scenario for the check's states"
+        )
     out = Path(args.out)
     report = export.export_checked(
         planner, out, env.make_params(scenario), args.check_samples, args.tolerance, args.seed
