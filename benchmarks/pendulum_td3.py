@@ -69,7 +69,7 @@ def main() -> int:
                 "seed": seed,
             },
         )
-        init, run = loop.make_train(cfg, pendulum_env.PendulumParams(), chunk, env=pendulum_env)
+        init, run = loop.make_train(cfg, pendulum_env, pendulum_env.PendulumParams(), chunk)
         t = time.perf_counter()
         state = init(jax.random.PRNGKey(seed))
         for _ in range(args.steps // chunk):

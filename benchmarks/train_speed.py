@@ -29,7 +29,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 from _common import cpu_name  # noqa: E402
 
-from parafoil_rl.learn import agents, loop  # noqa: E402
+from parafoil_rl.learn import agents, training_run  # noqa: E402
 from parafoil_rl.learn import buffer as replay  # noqa: E402
 from parafoil_rl.sim import env  # noqa: E402
 
@@ -48,7 +48,7 @@ def _rates(n: int, t0) -> tuple[float, float]:
 def ours(algo: str, steps: int, chunk: int = 4096) -> tuple[float, float]:
     params = env.make_params("env1")
     cfg = agents.load_config(algo, {"warmup_steps": 1000, "episodes": 10**6})
-    init, run = loop.make_train(cfg, params, chunk)
+    init, run = training_run.make_parafoil_train(cfg, params, chunk)
     state = init(jax.random.PRNGKey(0))
     state, _ = run(state)  # compile, and fill past the warm-up
     jax.block_until_ready(state)

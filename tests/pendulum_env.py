@@ -1,7 +1,7 @@
 """Gymnasium's Pendulum-v1 as a functional JAX environment, for the learner's sanity check.
 
 A line-for-line port of gymnasium/envs/classic_control/pendulum.py (g = 10), with the same
-functional interface as `env.py`, so `train.make_train` runs TD3 on it unchanged. The test
+functional interface as `env.py`, so `learn.loop.make_train` runs TD3 on it unchanged. The test
 suite checks it against Gymnasium's own Pendulum-v1 step by step; the benchmark
 `benchmarks/pendulum_td3.py` checks our TD3 against the return the Stable-Baselines3 zoo
 publishes for TD3 on Pendulum-v1.

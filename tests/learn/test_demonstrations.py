@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from parafoil_rl.app.cli import main as cli_main
-from parafoil_rl.learn import agents, demonstrations, loop
+from parafoil_rl.learn import agents, demonstrations, training_run
 from parafoil_rl.sim import env
 
 FULL_HEIGHT = {"start_altitude_min": 1.0, "start_reachable": False}  # every flight from 120 m: all reachable
@@ -60,14 +60,14 @@ def test_demonstrations_round_trip_and_are_refused_elsewhere(demos, open_scenari
 def test_a_run_with_demonstrations_starts_with_them_in_its_buffer(demos, open_scenario):
     d, _, _, config = demos
     tiny = agents.load_config("itd3", {**FULL_HEIGHT, "buffer_size": 2000, "warmup_steps": 256, "hidden": [8]})
-    init, _ = loop.make_train(tiny, env.make_params(open_scenario), 16, demonstrations=d)
+    init, _ = training_run.make_parafoil_train(tiny, env.make_params(open_scenario), 16, demonstrations=d)
     ts = init(jax.random.PRNGKey(0))
     n = d.action.size
     assert int(ts.buffer.size) == n and int(ts.buffer.ptr) == n
     np.testing.assert_array_equal(np.asarray(ts.buffer.obs[:n]), d.obs)
     np.testing.assert_array_equal(np.asarray(ts.buffer.reward[:n]), d.reward)
     assert not np.any(np.asarray(ts.buffer.obs[n:]))
-    plain, _ = loop.make_train(tiny, env.make_params(open_scenario), 16)
+    plain, _ = training_run.make_parafoil_train(tiny, env.make_params(open_scenario), 16)
     assert int(plain(jax.random.PRNGKey(0)).buffer.size) == 0
 
 

@@ -21,7 +21,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # pendulum_env lives in tests/
 import pendulum_env  # noqa: E402
 
-from parafoil_rl.learn import agents, loop  # noqa: E402
+from parafoil_rl.learn import agents, loop, training_run  # noqa: E402
 from parafoil_rl.sim import env  # noqa: E402
 
 REFERENCE = Path(__file__).resolve().parents[1] / "data" / "train_reference.npz"
@@ -41,9 +41,9 @@ RUNS = {
 
 
 def _make(cfg, scenario):
-    if scenario is None:
-        return loop.make_train(cfg, pendulum_env.PendulumParams(), CHUNK, env=pendulum_env)
-    return loop.make_train(cfg, env.make_params(scenario), CHUNK)
+    if scenario is None:  # the same loop, on another functional env
+        return loop.make_train(cfg, pendulum_env, pendulum_env.PendulumParams(), CHUNK)
+    return training_run.make_parafoil_train(cfg, env.make_params(scenario), CHUNK)
 
 
 def run(name: str) -> dict[str, np.ndarray]:

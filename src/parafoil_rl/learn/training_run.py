@@ -17,7 +17,7 @@ import subprocess
 import time
 import warnings
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -27,7 +27,7 @@ from parafoil_rl import __version__
 from parafoil_rl.learn import agents
 from parafoil_rl.learn.loop import CHUNK_STEPS, TrainState, make_train
 from parafoil_rl.policy import checkpoint as ckpt
-from parafoil_rl.sim import env
+from parafoil_rl.sim import env, randomization
 from parafoil_rl.sim.scenario import Scenario
 
 LOG_FIELDS = (
@@ -98,9 +98,76 @@ def git_commit() -> str:
         return "unknown"
 
 
+def training_distribution(config: agents.AgentConfig) -> randomization.TrainingDistribution:
+    """What the training flights of `config` draw at reset (exploring starts, disturbance, scenario)."""
+    return randomization.TrainingDistribution(
+        start_altitude_min=config.start_altitude_min,
+        start_reachable=config.start_reachable,
+        disturbance=config.disturbance,
+        disturbance_levels=(config.disturbance_level_min, config.disturbance_level_max),
+        scenario_ranges=config.scenario_ranges,
+    )
+
+
+def make_parafoil_train(
+    config: agents.AgentConfig, params: env.EnvParams, chunk_steps: int = CHUNK_STEPS, demonstrations=None
+):
+    """`loop.make_train` on the parafoil env: the training flights of `config` around the scenario
+    `params` (`sim.randomization.training_env`), through the safety shield with `config.shield`."""
+    train_env, train_params = randomization.training_env(params, training_distribution(config))
+    shield = _shield(config, train_params)
+    return make_train(config, train_env, train_params, chunk_steps, demonstrations=demonstrations, action_filter=shield)
+
+
+def _shield(config: agents.AgentConfig, params: env.EnvParams):
+    """The action filter of shielded exploration (docs/shield.md), or None without `config.shield`."""
+    if not config.shield:
+        return None
+    if config.disturbance:
+        raise ValueError("shield = true with a disturbance is not supported (the shield would read the hidden truth)")
+    if config.scenario_ranges:
+        raise ValueError("shield = true with a scenario distribution is not supported (its settings are per scenario)")
+    from parafoil_rl.evaluation import shield as safety  # the shield flies env.step, like rollout
+
+    cfg = safety.config_for(params)
+    return lambda state, action, p: safety.shield_action(state, action, p, cfg)[0]
+
+
+class SavedState(NamedTuple):
+    """A `TrainState` as checkpoints hold it (the layout of every checkpoint so far): with a
+    scenario distribution, the episode's scenario is saved beside the env state, as `env_params`."""
+
+    learner: Any
+    buffer: Any
+    env_state: Any
+    obs: Any
+    key: Any
+    steps: Any
+    episodes: Any
+    ep_return: Any
+    ep_length: Any
+    ep_sigma: Any
+    ep_start: Any
+    env_params: Any = None
+
+
+def to_saved(state: TrainState) -> SavedState:
+    es = state.env_state
+    if isinstance(es, randomization.EpisodeScenario):
+        return SavedState(*state._replace(env_state=es.state), env_params=es.params)
+    return SavedState(*state)
+
+
+def from_saved(saved: SavedState) -> TrainState:
+    es = saved.env_state
+    if saved.env_params is not None:
+        es = randomization.EpisodeScenario(es, saved.env_params)
+    return TrainState(*saved[:-1])._replace(env_state=es)
+
+
 def _state_template(config: agents.AgentConfig, params: env.EnvParams):
-    init, _ = make_train(config, params, chunk_steps=1)
-    return jax.eval_shape(init, jax.random.PRNGKey(0))
+    init, _ = make_parafoil_train(config, params, chunk_steps=1)
+    return to_saved(jax.eval_shape(init, jax.random.PRNGKey(0)))
 
 
 def _template_arrays(template):
@@ -119,7 +186,7 @@ def load_train_state(run_dir: Path, config: agents.AgentConfig, params: env.EnvP
     state, manifest = ckpt.load(Path(run_dir) / "checkpoint" / "state", template, pad=(".buffer.",))
     if manifest.get("kind") != "train_state":
         raise ckpt.CheckpointError(f"{run_dir}/checkpoint/state is not a training-state checkpoint")
-    return jax.tree_util.tree_map(jnp.asarray, state), manifest
+    return from_saved(jax.tree_util.tree_map(jnp.asarray, state)), manifest
 
 
 @contextlib.contextmanager
@@ -371,7 +438,7 @@ def _train_locked(
                 f"demonstrations {config.demonstrations}: {demos.action.shape[0]} transitions fill the whole "
                 f"replay buffer ({config.buffer_size}); use fewer flights or a larger buffer_size"
             )
-    init, run_chunk = make_train(config, params, chunk_steps, demonstrations=demos)
+    init, run_chunk = make_parafoil_train(config, params, chunk_steps, demonstrations=demos)
     stats = _EpisodeStats()
     if resume:
         state, manifest = load_train_state(out, config, params)
@@ -601,7 +668,7 @@ def _write_config(
     ckpt.atomic_write(path, json.dumps(data, indent=2))
 
 
-def _trimmed(state: TrainState, keep: bool) -> TrainState:
+def _trimmed(state: SavedState, keep: bool) -> SavedState:
     """`state` with the replay buffer cut to its filled part (or emptied when not `keep`)."""
     n = int(state.buffer.size) if keep else 0
     b = state.buffer
@@ -631,7 +698,7 @@ def save_checkpoints(
     manifest = policy_manifest(config, scenario, episode, {"commit": git_commit()})
     ckpt.save(
         out / "checkpoint" / "state",
-        _trimmed(state, keep_buffer),
+        _trimmed(to_saved(state), keep_buffer),
         dict(
             manifest,
             kind="train_state",

@@ -1,0 +1,65 @@
+"""The training loop on the functional-env contract, and the parafoil env's training flights
+(`sim/randomization.py`): what a checkpoint holds, what the shield refuses."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+
+from parafoil_rl.learn import agents
+from parafoil_rl.learn import training_run as trainer
+from parafoil_rl.sim import env, randomization
+from parafoil_rl.sim.scenario import load_scenario
+
+
+def tiny(algo="td3", **kw):
+    base = {"episodes": 10**6, "warmup_steps": 64, "buffer_size": 1000, "batch_size": 32, "hidden": [8, 8]}
+    return agents.load_config(algo, {**base, **kw})
+
+
+def test_training_flights_are_drawn_by_the_env():
+    params = env.make_params("env1")
+    plain, p = randomization.training_env(params, trainer.training_distribution(tiny()))
+    assert isinstance(plain, randomization.Flights) and float(p.start_altitude_low) < float(params.altitude)
+    cfg = tiny(disturbance="moderate", disturbance_level_min=0.0, disturbance_level_max=2.0)
+    _, p = randomization.training_env(params, trainer.training_distribution(cfg))
+    assert p.disturbance is not None
+    draws, p = randomization.training_env(params, trainer.training_distribution(tiny(scenario_ranges="default")))
+    obs, state = draws.reset(jax.random.PRNGKey(0), p)
+    assert isinstance(state, randomization.EpisodeScenario) and obs.shape == (env.OBS_SIZE,)
+    _, other = draws.reset(jax.random.PRNGKey(1), p)
+    assert float(state.params.altitude) != float(other.params.altitude)  # a new scenario per reset
+    _, moved, _, _, _ = draws.step(None, state, 0.0, p)
+    assert float(moved.params.altitude) == float(state.params.altitude)  # ... kept to the flight's end
+
+
+def test_a_scenario_distribution_checkpoint_keeps_its_layout_and_resumes_exactly(tmp_path):
+    """The episode's scenario lives in the env state; checkpoints keep it beside the env state
+    as `env_params`, as every checkpoint so far did, so older runs resume."""
+    cfg = tiny(scenario_ranges="default")
+    params = env.make_params("env1")
+    init, run = trainer.make_parafoil_train(cfg, params, 128)
+    first, _ = run(init(jax.random.PRNGKey(0)))
+    trainer.save_checkpoints(tmp_path, first, cfg, load_scenario("env1"), int(first.episodes), 0.0)
+    with np.load(tmp_path / "checkpoint" / "state.npz") as z:
+        assert ".env_params.altitude" in z.files and ".env_state.x" in z.files
+    restored, _ = trainer.load_train_state(tmp_path, cfg, params)
+    for x, y in zip(jax.tree_util.tree_leaves(first), jax.tree_util.tree_leaves(restored)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    a, _ = run(first)
+    b, _ = run(restored)
+    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+@pytest.mark.parametrize(
+    "kw, words",
+    [
+        ({"disturbance": "moderate"}, "shield = true with a disturbance is not supported"),
+        ({"scenario_ranges": "default"}, "shield = true with a scenario distribution is not supported"),
+    ],
+)
+def test_the_shield_refuses_what_it_cannot_read(kw, words):
+    with pytest.raises(ValueError, match=words):
+        trainer.make_parafoil_train(tiny(shield=True, **kw), env.make_params("env1"))
