@@ -18,10 +18,12 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import glob
 import gzip
 import json
 import math
 import os
+import re
 import stat
 import tempfile
 from collections.abc import Callable, Iterator
@@ -72,7 +74,10 @@ def atomic_output(path: str | Path, hook: Callable[[str], None] | None = None) -
     """
     target = _target(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=f".tmp{target.suffix}", dir=target.parent)
+    _sweep(target.parent.glob(f".{glob.escape(target.stem)}.*.tmp{glob.escape(target.suffix)}"))  # a killed writer's
+    fd, tmp_name = tempfile.mkstemp(
+        prefix=f".{target.stem}.{os.getpid()}.", suffix=f".tmp{target.suffix}", dir=target.parent
+    )
     os.close(fd)
     tmp = Path(tmp_name)
     try:
@@ -189,14 +194,51 @@ def read_limited(path: str | Path, limit: int, what: str = "file") -> bytes:
 TEMPORARY_PATTERNS = (".*.tmp*", "*.tmp[0-9]*")  # atomic_output's names, and the package's older ones
 
 
-def sweep_temporaries(folder: str | Path) -> list[Path]:
-    """Remove the temporary files that a killed writer left in `folder` (not its subfolders); the
-    names removed. Call it only where no other writer is active (a locked run folder)."""
-    folder = Path(folder)
+def _writer_pid(path: Path) -> int | None:
+    """The PID in a temporary's name (`.STEM.PID.XXXXXXXX.tmpSUFFIX`, or the older `NAME.tmpPID`)."""
+    m = re.search(r"\.(\d+)\.[A-Za-z0-9_]{8}\.tmp", path.name) or re.search(r"\.(?:tmp|old-)(\d+)$", path.name)
+    return int(m.group(1)) if m else None
+
+
+def _alive(pid: int | None) -> bool:
+    if pid is None or pid == os.getpid():
+        return pid is not None
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process: alive
+        return True
+    return True
+
+
+def _sweep(paths) -> list[Path]:
     removed = []
-    for pattern in TEMPORARY_PATTERNS:
-        for p in folder.glob(pattern):
-            if p.is_file() and not p.is_symlink():
-                p.unlink(missing_ok=True)
-                removed.append(p)
+    for p in paths:
+        if p.is_file() and not p.is_symlink() and not _alive(_writer_pid(p)):
+            p.unlink(missing_ok=True)
+            removed.append(p)
     return removed
+
+
+def sweep_temporaries(folder: str | Path) -> list[Path]:
+    """Remove the temporary files that killed writers left in `folder` (not its subfolders): those
+    whose writer (the PID in the name) is no longer running, or that carry no PID; the names
+    removed. A live writer's temporary stays."""
+    folder = Path(folder)
+    return [p for pattern in TEMPORARY_PATTERNS for p in _sweep(folder.glob(pattern))]
+
+
+def temporary_folder(parent: str | Path, name: str) -> Path:
+    """A new folder `.NAME.PID.XXXXXXXX.tmpdir` in `parent` for output that is renamed into place
+    once whole; what killed writers left for NAME (such folders, and `.NAME.old-PID` ones moved
+    aside during a replace) is removed first."""
+    import shutil
+
+    parent = Path(parent)
+    parent.mkdir(parents=True, exist_ok=True)
+    stale = [*parent.glob(f".{glob.escape(name)}.*.tmpdir"), *parent.glob(f".{glob.escape(name)}.old-*")]
+    for old in stale:  # a killed writer's half-written folder, or the previous output it was replacing
+        if old.is_dir() and not old.is_symlink() and not _alive(_writer_pid(old)):
+            shutil.rmtree(old, ignore_errors=True)
+    return Path(tempfile.mkdtemp(prefix=f".{name}.{os.getpid()}.", suffix=".tmpdir", dir=parent))

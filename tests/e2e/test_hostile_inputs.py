@@ -105,12 +105,31 @@ def test_two_writers_of_one_target_use_their_own_temporaries(tmp_path):
     )  # the last to finish (the outer one) wins, whole(p.name for p in tmp_path.iterdir()) == ["out.onnx"]
 
 
-def test_sweep_removes_what_a_killed_writer_left(tmp_path):
-    (tmp_path / ".state.abcd1234.tmp.npz").write_text("x")
-    (tmp_path / "state.npz.tmp4242").write_text("x")
+def _dead_pid() -> int:
+    import subprocess
+    import sys
+
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid
+
+
+def test_sweep_removes_what_a_killed_writer_left_and_keeps_a_live_one(tmp_path):
+    dead = _dead_pid()
+    (tmp_path / f".state.{dead}.abcd1234.tmp.npz").write_text("x")
+    (tmp_path / f"state.npz.tmp{dead}").write_text("x")
+    live = tmp_path / f".state.{os.getpid()}.efgh5678.tmp.npz"
+    live.write_text("x")
     (tmp_path / "state.npz").write_text("keep")
     removed = files.sweep_temporaries(tmp_path)
-    assert len(removed) == 2 and sorted(p.name for p in tmp_path.iterdir()) == ["state.npz"]
+    assert len(removed) == 2 and sorted(p.name for p in tmp_path.iterdir()) == sorted([live.name, "state.npz"])
+
+
+def test_the_next_write_of_a_target_removes_a_killed_writers_temporary(tmp_path):
+    stale = tmp_path / f".report.{_dead_pid()}.abcd1234.tmp.json"
+    stale.write_text("half")
+    files.write_json(tmp_path / "report.json", {"ok": True})
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report.json"]
 
 
 # --- manifests and arrays: one schema, one line naming the file and the field ---------------------
@@ -182,3 +201,13 @@ def test_a_ship_name_is_never_a_path(tmp_path, capsys, name):
     argv = ["reproduce", "--only", "itd3-env1", "--skip-train", "--runs", str(tmp_path / "runs")]
     assert main([*argv, "--ship", str(tmp_path / "ship"), "--ship-as", f"itd3-env1={name}"]) == 2
     assert "--ship-as" in capsys.readouterr().err and not (tmp_path / "ship").exists()
+
+
+def test_a_killed_writers_folders_are_removed_by_the_next_one(tmp_path):
+    dead = _dead_pid()
+    (tmp_path / f".parafoil-report.{dead}.abcd1234.tmpdir").mkdir()
+    (tmp_path / f".parafoil-report.old-{dead}").mkdir()
+    live = tmp_path / f".parafoil-report.{os.getpid()}.efgh5678.tmpdir"
+    live.mkdir()
+    new = files.temporary_folder(tmp_path, "parafoil-report")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live.name, new.name])

@@ -25,7 +25,6 @@ import datetime as _dt
 import math
 import os
 import shutil
-import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -35,7 +34,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from parafoil_rl import __version__
+from parafoil_rl import __version__, files
 from parafoil_rl.evaluation import rollout
 from parafoil_rl.experiments import paper_cases, plots, report
 from parafoil_rl.policy import store as trained
@@ -582,7 +581,7 @@ def run_demo(
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / "report.json").exists())):
         raise ValueError(f"--out {out}: exists and is not an earlier demo report (no report.json); choose a new folder")
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    tmp = files.temporary_folder(out.parent, out.name)  # removes what a killed demo left
     try:
         sections = [run_scenario(s, per[s.name], tmp, tests, seed, log, ocp, shield, disturbance) for s in scens]
         rep = _report(command, per, sections)

@@ -9,7 +9,6 @@ import io
 import math
 import os
 import shutil
-import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -234,7 +233,7 @@ def write_outputs(out_dir: str | Path, flight: Flight, result: dict, scenario: S
 
     out = check_output_folder(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".plan-", dir=out))
+    tmp = files.temporary_folder(out, "plan")  # removes what a killed plan left
     names = ("trajectory.csv", "trajectory.json", "plan.png")
     try:
         (tmp / names[0]).write_text(trajectory_csv(flight))
