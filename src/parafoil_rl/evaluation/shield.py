@@ -22,8 +22,12 @@ docs/shield.md):
 prefixes (34 + 700 steps of env.step), and only the final circles differ. Without wind and
 actuator lag the final circle is checked in closed form (its disk inside the area and clear
 of every zone: the flown chords lie inside the disk, so the simulator's crash check cannot
-fire on it, and the circle repeats forever); with wind or lag the circles are flown with
-env.step for T_circle steps, as feasibility.py does.
+fire on it, and the circle repeats forever). In a constant wind without lag its ground track
+over its T_circle steps (or until landing) is a trochoid, also checked without env.step
+(`trochoid_clear`: the area's edges exactly, the zones through a polyline with a proven
+margin, so it never passes a circle that env.step would crash; docs/shield.md). With lag,
+or a disturbance, or `config_for(..., stepped=True)`, the circles are flown with env.step
+for T_circle steps, as feasibility.py does (`stepped_circles`, the reference).
 
 The check is staged from cheap to full: a few manoeuvres of the family (circle at once, or
 after a short straight leg) settle most states, and only the rest build the tree. Under
@@ -48,6 +52,13 @@ CANDIDATES = np.linspace(-1.0, 1.0, 9).astype(np.float32)  # includes -1, 0 and 
 STRAIGHT_MAX = 20  # steps of the straight leg, as feasibility.T2_CHOICES (here every length, not every other)
 CHEAP_STRAIGHT = 8  # the cheap stage: circle after 0 .. 8 straight steps
 CHUNK = 16  # vehicles per call of the full stage in shield_batch
+# The wind circles in closed form (`trochoid_circles`): samples per decision step of the
+# polyline that bounds the distance to a zone, the float32 allowance (m) added to every
+# clearance, and the altitude allowance (m) that makes the landing step never shorter than
+# env.step's (docs/shield.md, "Wind circles in closed form").
+TROCHOID_SUBSTEPS = 2
+FLOAT_MARGIN = 0.01
+Z_MARGIN = 0.01
 
 
 class ShieldConfig(NamedTuple):
@@ -55,16 +66,41 @@ class ShieldConfig(NamedTuple):
 
     circle_steps: int  # T_circle
     straight_max: int = STRAIGHT_MAX
-    analytic: bool = True  # final circles in closed form (no wind, no lag)
+    analytic: bool = True  # final circles in closed form (no wind, no lag): the disk test
     chunk: int = CHUNK
+    trochoid: bool = False  # wind, no lag: the circles' ground track (a trochoid) in closed form
+    substeps: int = TROCHOID_SUBSTEPS  # trochoid: polyline samples per step
+    revolutions: int = 2  # trochoid: a bound on the circle's turns within its circle_steps
 
 
-def config_for(params: env.EnvParams, straight_max: int = STRAIGHT_MAX, chunk: int = CHUNK) -> ShieldConfig:
-    """The shield's settings for `params` (needs concrete params, as env.max_steps does)."""
+def config_for(
+    params: env.EnvParams, straight_max: int = STRAIGHT_MAX, chunk: int = CHUNK, stepped: bool = False
+) -> ShieldConfig:
+    """The shield's settings for `params` (needs concrete params, as env.max_steps does).
+
+    Calm air, no lag: the closed-form disk test. Wind, no lag, no disturbance: the closed-form
+    trochoid test, or with `stepped` the circles flown with env.step (the reference; slower).
+    Actuator lag or a disturbance with wind: the circles flown with env.step."""
     v = params.vehicle
     tc = int(math.ceil(2.0 * math.pi / float(v.max_turn_rate) / float(v.dt) - 1e-9))  # feasibility.circle_steps
-    calm = not np.any(np.asarray(params.wind) != 0.0) and float(v.actuator_lag) == 0.0
-    return ShieldConfig(circle_steps=tc, straight_max=int(straight_max), analytic=bool(calm), chunk=int(chunk))
+    no_lag = float(v.actuator_lag) == 0.0
+    calm = not np.any(np.asarray(params.wind) != 0.0) and no_lag
+    trochoid = not calm and no_lag and params.disturbance is None and not stepped
+    return ShieldConfig(
+        circle_steps=tc,
+        straight_max=int(straight_max),
+        analytic=bool(calm),
+        chunk=int(chunk),
+        trochoid=bool(trochoid),
+        revolutions=revolutions_for(tc, params),
+    )
+
+
+def revolutions_for(n_steps: int, params: env.EnvParams) -> int:
+    """A static bound on the full turns of a full-rate circle flown for `n_steps` steps (concrete params)."""
+    v = params.vehicle
+    rate = float(v.max_turn_rate) + abs(float(v.yaw_rate_bias))
+    return int(math.floor(n_steps * float(v.dt) * rate / (2.0 * math.pi) * (1.0 + 1e-6))) + 1
 
 
 def _broadcast(state: env.EnvState, n: int) -> env.EnvState:
@@ -107,41 +143,186 @@ def _circle_clear(state: env.EnvState, direction, params: env.EnvParams):
     return inside & jnp.all(clear, axis=0) & (jnp.abs(rate) > 1e-6)
 
 
-def _circles(states: env.EnvState, params: env.EnvParams, cfg: ShieldConfig):
-    """(survive, score) of circling left then right from each of `states` (L,): arrays (2, L).
+def stepped_circles(states: env.EnvState, params: env.EnvParams, n_steps: int):
+    """The reference: (survive, score) (2, L) of the full-rate circles left then right from each
+    of `states` (L,), flown with env.step for `n_steps` steps (or until landing).
 
     survive: the circle (or the landing, or an earlier landing) completes without a crash.
     score: the time of the crash when there is one (the fallback picks the longest survival),
     +inf when it survives."""
-    flying, landed = _flying(states), _landed(states)
     dirs = jnp.asarray([1.0, -1.0], jnp.float32)
+    n = states.x.shape[0]
+    both = jax.tree_util.tree_map(lambda a: jnp.concatenate([a, a]), states)
+    final = jax.tree_util.tree_map(lambda a: a[-1], _fly(both, jnp.repeat(dirs, n), n_steps, params))
+    survive = (_flying(final) | _landed(final)).reshape(2, n)
+    score = jnp.where(survive, jnp.inf, final.time.reshape(2, n))
+    return survive, score
+
+
+def circle_window(z, params: env.EnvParams, n_steps: int):
+    """The length (s) of a flight of `n_steps` steps from altitude `z`, or less when it lands
+    first; never shorter than env.step's flight, which lands at or before z / v_z (its landing
+    step is cut at z / v_z, or called up to 1 mm early and flown for dt): (z + Z_MARGIN) / v_z."""
+    v = params.vehicle
+    return jnp.clip((z + Z_MARGIN) / v.sink_rate, 0.0, n_steps * v.dt)
+
+
+def _trochoid(x, y, phi, rate, t, params: env.EnvParams):
+    """Ground positions at times `t` of the full-rate circle at turn rate `rate` (bias included)
+    from (x, y, phi): centre c = p - R (sin phi, -cos phi), R = v / rate, p(t) = c + w t +
+    R (sin(phi + rate t), -cos(phi + rate t)). All arguments broadcast."""
+    radius = params.vehicle.airspeed / rate
+    ang = phi + rate * t
+    px = x - radius * jnp.sin(phi) + params.wind[0] * t + radius * jnp.sin(ang)
+    py = y + radius * jnp.cos(phi) + params.wind[1] * t - radius * jnp.cos(ang)
+    return px, py
+
+
+def _edge_extremes(x, y, phi, rate, t_end, params: env.EnvParams, revolutions: int):
+    """(min x, max x, min y, max y) of the trochoid over [0, t_end], exactly: the extremes of a
+    coordinate lie at an end of the window or where its ground velocity w + v (cos, sin)(heading)
+    vanishes, at a heading psi with cos psi = -w_x / v (x) or sin psi = -w_y / v (y), so where
+    the offset from the centre, R (sin psi, -cos psi), is known without a sin/cos. Every such
+    time in the window is a candidate (`revolutions` bounds the turns in the window,
+    `revolutions_for`); a candidate past the window is replaced by the window's start."""
+    v = params.vehicle.airspeed
+    w = params.wind
+    radius = v / rate
+    cen_x, cen_y = x - radius * jnp.sin(phi), y + radius * jnp.cos(phi)
+    end_x, end_y = _trochoid(x, y, phi, rate, t_end, params)
+    cos_x = jnp.clip(-w[0] / v, -1.0, 1.0)  # x' = 0: cos psi = -w_x / v, sin psi = +-sqrt(1 - cos^2)
+    sin_y = jnp.clip(-w[1] / v, -1.0, 1.0)  # y' = 0: sin psi = -w_y / v, cos psi = +-sqrt(1 - sin^2)
+    root_x, root_y = jnp.arccos(cos_x), jnp.arcsin(sin_y)
+    other_x, other_y = jnp.sqrt(1.0 - cos_x * cos_x), jnp.sqrt(1.0 - sin_y * sin_y)
+    period = 2.0 * jnp.pi / jnp.abs(rate)
+    two_pi = 2.0 * jnp.pi
+    lo_x, hi_x = jnp.minimum(x, end_x), jnp.maximum(x, end_x)
+    lo_y, hi_y = jnp.minimum(y, end_y), jnp.maximum(y, end_y)
+    for psi, sin_psi, cos_psi in (
+        (root_x, other_x, cos_x),
+        (-root_x, -other_x, cos_x),
+        (root_y, sin_y, other_y),
+        (jnp.pi - root_y, sin_y, -other_y),
+    ):
+        d = jnp.sign(rate) * (psi - phi)
+        base = (d - two_pi * jnp.floor(d / two_pi)) / jnp.abs(rate)  # the first time the heading is psi
+        for n in range(revolutions):
+            t = base + n * period
+            inside = t <= t_end
+            px = jnp.where(inside, cen_x + w[0] * t + radius * sin_psi, x)
+            py = jnp.where(inside, cen_y + w[1] * t - radius * cos_psi, y)
+            lo_x, hi_x = jnp.minimum(lo_x, px), jnp.maximum(hi_x, px)
+            lo_y, hi_y = jnp.minimum(lo_y, py), jnp.maximum(hi_y, py)
+    return lo_x, hi_x, lo_y, hi_y
+
+
+def trochoid_clear(
+    state: env.EnvState, direction, params: env.EnvParams, n_steps: int, substeps: int, revolutions: int
+):
+    """Whether the full-rate circle turning `direction` (+1 left, -1 right) from `state` (any batch
+    shape) stays in the area and out of every zone over its `n_steps` steps (or until landing)
+    in the scenario's constant wind, without env.step; and the time into the circle of the end
+    of the first step where it may crash (the whole window when only the exact edge test fails).
+
+    Sound against env.step (docs/shield.md): edges by the exact extremes of the path (env.step
+    tests the ends of its chords, which lie on the path); zones by the chords between samples
+    of the path every dt / `substeps` (the path lies within v |rate| (dt / substeps)^2 / 8 of
+    them), the same bound for env.step's own chords, and FLOAT_MARGIN on top.
+
+    The samples are walked in a `fori_loop` over the steps, the heading turned by rotation (no
+    sin/cos in the loop), elementwise over the batch, as env.step's crash check is."""
+    v = params.vehicle
+    rate = jnp.broadcast_to(direction * v.max_turn_rate + v.yaw_rate_bias, jnp.shape(state.x))
+    turning = jnp.abs(rate) > 1e-6
+    rate = jnp.where(turning, rate, 1.0)  # no circle without a turn rate: never clear (below)
+    t_end = circle_window(state.z, params, n_steps)
+    radius = v.airspeed / rate
+    c0, s0 = jnp.cos(state.heading), jnp.sin(state.heading)
+    cx, cy = state.x - radius * s0, state.y + radius * c0
+    wx, wy = params.wind[0], params.wind[1]
+    end_x, end_y = _trochoid(state.x, state.y, state.heading, rate, t_end, params)
+    sub_dt = v.dt / substeps
+    cr, sr = jnp.cos(rate * sub_dt), jnp.sin(rate * sub_dt)
+    sag = jnp.abs(rate) * v.airspeed / 8.0 * (sub_dt**2 + (v.dt / env.N_SUBSTEPS) ** 2)
+    a = params.area
+    edge_m = FLOAT_MARGIN + jnp.abs(rate) * v.airspeed / 8.0 * sub_dt**2
+    zones = [(params.zones[j, 0], params.zones[j, 1], params.zones[j, 2]) for j in range(params.zones.shape[0])]
+    reach = [(r + sag + FLOAT_MARGIN) ** 2 for _, _, r in zones]
+
+    def body(j, carry):
+        ax, ay, ca, sa, hit, first = carry
+        bad = jnp.zeros(jnp.shape(hit), bool)
+        for m in range(1, substeps + 1):
+            ca, sa = ca * cr - sa * sr, sa * cr + ca * sr  # heading + rate * t
+            t = (j * substeps + m).astype(jnp.float32) * sub_dt
+            late = t >= t_end
+            bx = jnp.where(late, end_x, cx + wx * t + radius * sa)
+            by = jnp.where(late, end_y, cy + wy * t - radius * ca)
+            abx, aby = bx - ax, by - ay
+            inv = 1.0 / jnp.maximum(abx * abx + aby * aby, 1e-12)
+            for (zx, zy, r), m2 in zip(zones, reach):
+                qx, qy = zx - ax, zy - ay
+                u = jnp.clip((qx * abx + qy * aby) * inv, 0.0, 1.0)
+                qx, qy = qx - u * abx, qy - u * aby
+                bad = bad | ((qx * qx + qy * qy < m2) & (r > 0.0))
+            hit = hit | bad
+            bad = bad | (bx < a[0] + edge_m) | (bx > a[1] - edge_m) | (by < a[2] + edge_m) | (by > a[3] - edge_m)
+            ax, ay = bx, by
+        first = jnp.where(bad & (first == n_steps), j, first)
+        return ax, ay, ca, sa, hit, first
+
+    one = jnp.ones_like(cx)
+    init = (state.x * one, state.y * one, c0 * one, s0 * one, jnp.zeros(cx.shape, bool), jnp.full(cx.shape, n_steps))
+    _, _, _, _, hit, first = jax.lax.fori_loop(0, n_steps, body, init)
+    lo_x, hi_x, lo_y, hi_y = _edge_extremes(state.x, state.y, state.heading, rate, t_end, params, revolutions)
+    inside = (lo_x >= a[0] + FLOAT_MARGIN) & (hi_x <= a[1] - FLOAT_MARGIN)
+    inside = inside & (lo_y >= a[2] + FLOAT_MARGIN) & (hi_y <= a[3] - FLOAT_MARGIN)
+    finite = jnp.isfinite(lo_x) & jnp.isfinite(hi_x) & jnp.isfinite(lo_y) & jnp.isfinite(hi_y)
+    clear = inside & finite & turning & ~hit
+    crash_t = jnp.minimum((first + 1).astype(jnp.float32) * v.dt, t_end)
+    return clear, crash_t
+
+
+def trochoid_circles(states: env.EnvState, params: env.EnvParams, n_steps: int, substeps: int, revolutions: int):
+    """`stepped_circles` in closed form (wind, no lag): (survive, score) (2, L), via `trochoid_clear`."""
+    flying, landed = _flying(states), _landed(states)
+    res = [trochoid_clear(states, d, params, n_steps, substeps, revolutions) for d in (1.0, -1.0)]
+    clear = jnp.stack([c for c, _ in res])
+    crash_t = jnp.stack([t for _, t in res])
+    survive = landed[None] | (flying[None] & clear)
+    score = jnp.where(survive, jnp.inf, states.time[None] + jnp.where(flying[None], crash_t, 0.0))
+    return survive, score
+
+
+def _circles(states: env.EnvState, params: env.EnvParams, cfg: ShieldConfig):
+    """(survive, score) of circling left then right from each of `states` (L,): arrays (2, L),
+    as `stepped_circles` (calm air: the disk test, which needs no crash time: half a circle)."""
     if cfg.analytic:
+        flying, landed = _flying(states), _landed(states)
         clear = jnp.stack([_circle_clear(states, d, params) for d in (1.0, -1.0)])
         survive = landed[None] | (flying[None] & clear)
         # no crash time for a circle checked in closed form: half a circle past its start
         partial = states.time[None] + jnp.where(flying[None], 0.5 * cfg.circle_steps * params.vehicle.dt, 0.0)
         score = jnp.where(survive, jnp.inf, partial)
         return survive, score
-    n = states.x.shape[0]
-    both = jax.tree_util.tree_map(lambda a: jnp.concatenate([a, a]), states)
-    final = jax.tree_util.tree_map(lambda a: a[-1], _fly(both, jnp.repeat(dirs, n), cfg.circle_steps, params))
-    survive = (_flying(final) | _landed(final)).reshape(2, n)
-    score = jnp.where(survive, jnp.inf, final.time.reshape(2, n))
-    return survive, score
+    if cfg.trochoid:
+        return trochoid_circles(states, params, cfg.circle_steps, cfg.substeps, cfg.revolutions)
+    return stepped_circles(states, params, cfg.circle_steps)
 
 
 def cheap_ok(state: env.EnvState, params: env.EnvParams, cfg: ShieldConfig):
     """True when one of a few manoeuvres of the family escapes from `state` (circle after 0 ..
-    CHEAP_STRAIGHT straight steps; with wind or lag: after 0 or CHEAP_STRAIGHT steps). False
-    proves nothing (the full family may still escape); a crashed state is never ok."""
-    if cfg.analytic:
+    CHEAP_STRAIGHT straight steps; with lag, or the wind circles flown with env.step: after 0 or
+    CHEAP_STRAIGHT steps). False proves nothing (the full family may still escape); a crashed
+    state is never ok."""
+    if cfg.analytic or cfg.trochoid:
 
         def after_straight(s):
             line = _fly(_broadcast(s, 1), jnp.zeros((1,), jnp.float32), CHEAP_STRAIGHT, params)
             pts = jax.tree_util.tree_map(lambda s0, t: jnp.concatenate([s0[None], t[:, 0]]), s, line)
             return jnp.any(_circles(pts, params, cfg)[0])
 
-        # a circle at once needs no step of env.step: two disk tests (a real branch for one vehicle)
+        # a circle at once needs no step of env.step: two closed-form tests (a real branch for one vehicle)
         at_once = jnp.any(_circles(_broadcast(state, 1), params, cfg)[0])
         return jax.lax.cond(at_once, lambda s: jnp.bool_(True), after_straight, state)
     line = _fly(_broadcast(state, 1), jnp.zeros((1,), jnp.float32), CHEAP_STRAIGHT, params)
