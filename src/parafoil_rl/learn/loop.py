@@ -120,9 +120,9 @@ def _make_init(config: agents.AgentConfig, env, params, obs_size: int):
     return init
 
 
-def _make_live_step(config: agents.AgentConfig, env, params, action_filter):
-    """One env step: act, store, learn, and start a new episode where this one ended."""
-    log_start = getattr(env, "log_start", _no_start)
+def _make_act(config: agents.AgentConfig, env, params, action_filter):
+    """act(ts, k_act, k_rand) -> (mean action, action flown, its sigma, warm-up?): the behaviour policy
+    (uniform random during the warm-up), through `action_filter` if any."""
     preview = config.exploration == "reward_preview"
 
     def act(ts: TrainState, k_act, k_rand):
@@ -134,6 +134,14 @@ def _make_live_step(config: agents.AgentConfig, env, params, action_filter):
         if action_filter is not None:
             action = action_filter(ts.env_state, action, params)
         return mean_action, action, sigma, warm
+
+    return act
+
+
+def _make_live_step(config: agents.AgentConfig, env, params, action_filter):
+    """One env step: act, store, learn, and start a new episode where this one ended."""
+    log_start = getattr(env, "log_start", _no_start)
+    act = _make_act(config, env, params, action_filter)
 
     def live_step(ts: TrainState):
         key, k_act, k_rand, k_update, k_reset = jax.random.split(ts.key, 5)

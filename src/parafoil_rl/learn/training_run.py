@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
 import hashlib
 import io
 import json
@@ -16,6 +17,7 @@ import os
 import subprocess
 import time
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -377,50 +379,82 @@ def periodic_eval(actor, params: env.EnvParams, tests: int) -> dict[str, float]:
     return {k: m[k] for k in EVAL_FIELDS[2:]}
 
 
+@dataclass(frozen=True)
+class RunOptions:
+    """How one training run is driven: its folder, checkpoints, logs and evaluations (what it
+    learns is the `AgentConfig`; where it flies is the `Scenario`). `train` takes these as
+    keywords too, e.g. `train(config, scenario, out, resume=True)`."""
+
+    resume: bool = False
+    """Continue the run in the folder from `checkpoint/state` (bit for bit as if never interrupted),
+    up to `config.episodes`, which may exceed the run's first budget (an extension)."""
+    checkpoint_every: int = 500
+    """Episodes between checkpoints (`checkpoint/state` and `policy`); the last episode always writes one."""
+    progress: bool = True
+    """Show a progress bar (only on a terminal, never in a pipe or a log)."""
+    command: str = ""
+    """The command line that started (or resumed) the run, recorded in config.json."""
+    chunk_steps: int = CHUNK_STEPS
+    """Env steps per compiled chunk: logs and checkpoints happen between chunks; results do not depend on it."""
+    keep_buffer: bool = False
+    """Keep the replay buffer in the final checkpoint (a larger folder, but the run can be extended).
+    A run started with it keeps it through its resumes."""
+    eval_every: int = 0
+    """Episodes between deterministic evaluations on fixed validation starts, logged to eval.csv (0: none)."""
+    eval_tests: int = 100
+    """Validation starts per periodic evaluation."""
+
+
 def train(
     config: agents.AgentConfig,
     scenario: Scenario,
     out_dir: str | Path,
     *,
-    resume: bool = False,
-    checkpoint_every: int = 500,
-    progress: bool = True,
-    command: str = "",
-    chunk_steps: int = CHUNK_STEPS,
-    keep_buffer: bool = False,
-    eval_every: int = 0,
-    eval_tests: int = 100,
+    options: RunOptions | None = None,
+    **changes: Any,
 ) -> dict[str, Any]:
     """Train one seed; writes logs, checkpoints and the final policy into `out_dir`. Returns a summary.
 
+    The run is driven by `options` (a `RunOptions`; default: its defaults), with any of its
+    fields given as keywords (`resume=True`, `chunk_steps=256`, ...) taking precedence.
     The run folder is locked for the duration (a second writer is refused). With `resume`, the
     run continues from `checkpoint/state` (bit for bit as if never interrupted) up to
     `config.episodes`, which may be larger than the run's first budget (an extension).
     Raises `TrainingDiverged` at the first non-finite loss, parameter or action.
     """
+    o = dataclasses.replace(options or RunOptions(), **changes)
     out = Path(out_dir)
     with run_lock(out):
-        return _train_locked(
-            config,
-            scenario,
-            out,
-            resume,
-            checkpoint_every,
-            progress,
-            command,
-            chunk_steps,
-            keep_buffer,
-            eval_every,
-            eval_tests,
-        )
+        return _train_locked(config, scenario, out, o)
 
 
-def _train_locked(
-    config, scenario, out, resume, checkpoint_every, progress, command, chunk_steps, keep_buffer, eval_every, eval_tests
-):
-    from tqdm import tqdm
-
+def _train_locked(config: agents.AgentConfig, scenario: Scenario, out: Path, o: RunOptions) -> dict[str, Any]:
     params = env.make_params(scenario)
+    _check_run_folder(out, o.resume)
+    demos = _demonstrations(config, scenario, o.resume)
+    init, run_chunk = make_parafoil_train(config, params, o.chunk_steps, demonstrations=demos)
+    if o.resume:
+        state, wall_offset, stats = _resume(out, config, scenario, params)
+        # an extension must be able to train too; a finished run has nothing left to check
+        warning = check_budget(config, params, int(state.steps)) if config.episodes > int(state.episodes) else None
+    else:
+        warning = check_budget(config, params)  # before any compile: refuse early
+        state, wall_offset, stats = init(jax.random.PRNGKey(config.seed)), 0.0, _EpisodeStats()
+    if warning:
+        warnings.warn(warning, stacklevel=3)
+    if o.resume:  # a run started with keep_buffer keeps it through its resumes
+        o = dataclasses.replace(o, keep_buffer=o.keep_buffer or _started_with_keep_buffer(out))
+    _write_config(out, config, scenario, o)
+    driver = _Driver(out, config, scenario, o, state, stats, wall_offset)
+    try:
+        while driver.episodes_done < config.episodes:
+            driver.run(run_chunk)
+    finally:
+        driver.close()
+    return driver.summary()
+
+
+def _check_run_folder(out: Path, resume: bool) -> None:
     if not resume and has_checkpoint(out):
         raise ValueError(f"{out} already holds a run; use --resume {out} or another --out")
     if resume and not has_checkpoint(out):
@@ -428,194 +462,252 @@ def _train_locked(
             f"{out} has no checkpoint to resume from (stopped before its first one?); "
             f"start it again with train --out {out}"
         )
-    demos = None
-    if config.demonstrations and not resume:  # a resumed run has them in its checkpointed buffer
-        from parafoil_rl.learn import demonstrations
 
-        demos = demonstrations.load(config.demonstrations, scenario, config, env.OBS_SIZE)
-        if demos.action.shape[0] >= config.buffer_size:
-            raise ValueError(
-                f"demonstrations {config.demonstrations}: {demos.action.shape[0]} transitions fill the whole "
-                f"replay buffer ({config.buffer_size}); use fewer flights or a larger buffer_size"
-            )
-    init, run_chunk = make_parafoil_train(config, params, chunk_steps, demonstrations=demos)
-    stats = _EpisodeStats()
-    if resume:
-        state, manifest = load_train_state(out, config, params)
-        wall_offset = float(manifest.get("wall_s", 0.0))
-        saved_cfg = manifest.get("config")
-        if isinstance(saved_cfg, dict):
-            # an option added after the checkpoint was written counts as its default (the run did not use it)
-            saved_cfg = {**agents.AgentConfig().to_dict(), **saved_cfg}
-        if isinstance(saved_cfg, dict) and _config_key(saved_cfg) != _config_key(config.to_dict()):
-            diff = [k for k in _config_key(config.to_dict()) if saved_cfg.get(k) != getattr(config, k, None)]
-            diff = [k for k in diff if not (k == "hidden" and list(saved_cfg.get(k, [])) == list(config.hidden))]
-            if diff:
-                k = diff[0]
-                raise ValueError(
-                    f"{out}/checkpoint/state was written with {k}={saved_cfg.get(k)!r}, the run resumes with "
-                    f"{k}={getattr(config, k)!r}" + (f" (and {len(diff) - 1} more)" if len(diff) > 1 else "")
-                )
-        if manifest.get("buffer") == "dropped" and int(manifest.get("episode", 0)) < config.episodes:
-            raise ValueError(
-                f"{out} finished without its replay buffer, so it cannot be extended to {config.episodes} episodes "
-                f"(train with --keep-buffer to keep it)"
-            )
-        if int(manifest.get("episode", 0)) > config.episodes:
-            raise ValueError(
-                f"--episodes {config.episodes} is fewer than the {manifest.get('episode')} episodes {out} has done"
-            )
-        stats = _EpisodeStats(manifest.get("log_carry"))
-        # a kill between the state and the policy save leaves the policy one checkpoint behind
-        try:
-            policy_episode = ckpt.read_manifest(out / "policy").get("episode")
-        except ckpt.CheckpointError:
-            policy_episode = None
-        if policy_episode != int(state.episodes):
-            policy = policy_manifest(config, scenario, int(state.episodes), {"commit": git_commit()})
-            ckpt.save(out / "policy", state.learner.actor, policy)
-    else:
-        warning = check_budget(config, params)  # before any compile: refuse early
-        state, wall_offset = init(jax.random.PRNGKey(config.seed)), 0.0
-    if resume:  # an extension must be able to train too; a finished run has nothing left to check
-        warning = check_budget(config, params, int(state.steps)) if config.episodes > int(state.episodes) else None
-    if warning:
-        warnings.warn(warning, stacklevel=3)
-    if resume:  # a run started with keep_buffer keeps it through its resumes
-        try:
-            keep_buffer = keep_buffer or bool(json.loads((out / "config.json").read_text()).get("keep_buffer"))
-        except (OSError, ValueError, AttributeError):
-            pass
-    _write_config(out, config, scenario, command, chunk_steps, resume, keep_buffer)
-    episodes_done = int(state.episodes)
-    last_ckpt = episodes_done if resume else None
 
-    csv_path, eval_path = out / "episodes.csv", out / "eval.csv"
-    for path, fields in ((csv_path, LOG_FIELDS), (eval_path, EVAL_FIELDS)):
-        rows = read_log(path, fields, episodes_done) if resume and path.exists() else []
-        if resume or path.exists():  # a fresh run never appends to an old log
-            _rewrite_log(path, fields, rows)
-    csv_file = csv_path.open("a", newline="")
-    writer = csv.DictWriter(csv_file, LOG_FIELDS, lineterminator="\n")
-    if csv_path.stat().st_size == 0:
-        writer.writeheader()
+def _demonstrations(config: agents.AgentConfig, scenario: Scenario, resume: bool):
+    """The demonstrations to write into a fresh run's buffer (a resumed run has them in its checkpoint)."""
+    if not config.demonstrations or resume:
+        return None
+    from parafoil_rl.learn import demonstrations
+
+    demos = demonstrations.load(config.demonstrations, scenario, config, env.OBS_SIZE)
+    if demos.action.shape[0] >= config.buffer_size:
+        raise ValueError(
+            f"demonstrations {config.demonstrations}: {demos.action.shape[0]} transitions fill the whole "
+            f"replay buffer ({config.buffer_size}); use fewer flights or a larger buffer_size"
+        )
+    return demos
+
+
+def _resume(out: Path, config: agents.AgentConfig, scenario: Scenario, params: env.EnvParams):
+    """(state, wall time so far, episode stats) of the run in `out`, once it may go on with `config`."""
+    state, manifest = load_train_state(out, config, params)
+    wall_offset = float(manifest.get("wall_s", 0.0))
+    _check_resumable(out, config, manifest)
+    stats = _EpisodeStats(manifest.get("log_carry"))
+    # a kill between the state and the policy save leaves the policy one checkpoint behind
     try:
-        from tensorboardX import SummaryWriter
+        policy_episode = ckpt.read_manifest(out / "policy").get("episode")
+    except ckpt.CheckpointError:
+        policy_episode = None
+    if policy_episode != int(state.episodes):
+        policy = policy_manifest(config, scenario, int(state.episodes), {"commit": git_commit()})
+        ckpt.save(out / "policy", state.learner.actor, policy)
+    return state, wall_offset, stats
 
-        tb = SummaryWriter(str(out / "tb"), purge_step=episodes_done + 1 if resume else None)
-    except ImportError:  # pragma: no cover - tensorboardX is a core dependency
-        tb = None
 
-    recent: list[tuple[float, int, float]] = []  # (return, outcome, landing error) of the last 100
-    bar = tqdm(
-        total=config.episodes,
-        initial=episodes_done,
-        disable=None if progress else True,  # None: only on a terminal, never in a pipe or a log
-        unit="ep",
-        desc=f"{config.algo} {scenario.name} seed {config.seed}",
-        dynamic_ncols=True,
-    )
-    t0 = time.perf_counter()
-    steps_before = int(state.steps)
-    next_ckpt = (episodes_done // checkpoint_every + 1) * checkpoint_every
-    next_eval = (episodes_done // eval_every + 1) * eval_every if eval_every else None
-    eval_params = env.make_params(scenario)
+def _check_resumable(out: Path, config: agents.AgentConfig, manifest: dict) -> None:
+    """Refuse a resume whose config differs from the checkpoint's (but for the budget), or that
+    would extend a run whose buffer was dropped, or shorten one."""
+    saved_cfg = manifest.get("config")
+    if isinstance(saved_cfg, dict):
+        # an option added after the checkpoint was written counts as its default (the run did not use it)
+        saved_cfg = {**agents.AgentConfig().to_dict(), **saved_cfg}
+    if isinstance(saved_cfg, dict) and _config_key(saved_cfg) != _config_key(config.to_dict()):
+        diff = [k for k in _config_key(config.to_dict()) if saved_cfg.get(k) != getattr(config, k, None)]
+        diff = [k for k in diff if not (k == "hidden" and list(saved_cfg.get(k, [])) == list(config.hidden))]
+        if diff:
+            k = diff[0]
+            raise ValueError(
+                f"{out}/checkpoint/state was written with {k}={saved_cfg.get(k)!r}, the run resumes with "
+                f"{k}={getattr(config, k)!r}" + (f" (and {len(diff) - 1} more)" if len(diff) > 1 else "")
+            )
+    if manifest.get("buffer") == "dropped" and int(manifest.get("episode", 0)) < config.episodes:
+        raise ValueError(
+            f"{out} finished without its replay buffer, so it cannot be extended to {config.episodes} episodes "
+            f"(train with --keep-buffer to keep it)"
+        )
+    if int(manifest.get("episode", 0)) > config.episodes:
+        raise ValueError(
+            f"--episodes {config.episodes} is fewer than the {manifest.get('episode')} episodes {out} has done"
+        )
+
+
+def _started_with_keep_buffer(out: Path) -> bool:
     try:
-        while episodes_done < config.episodes:
-            chunk_t0, chunk_steps0 = time.perf_counter(), int(state.steps)
-            updates0 = int(state.learner.updates)
-            state, log = run_chunk(state)
-            log = jax.tree_util.tree_map(np.asarray, log)
-            learner_ok = bool(_all_finite(state.learner))
-            wall = wall_offset + time.perf_counter() - t0
-            live = int(np.sum(log.length > 0))
-            sps = live / max(time.perf_counter() - chunk_t0, 1e-9)
-            bad = _divergence(log, learner_ok)
-            stop = bad[0] if bad else len(log.done)
-            prev = 0
-            for i in np.flatnonzero(log.done[:stop]):
-                stats.add(log, prev, i + 1)
-                prev = i + 1
-                episodes_done += 1
-                row = {
-                    "episode": episodes_done,
-                    "step": chunk_steps0 + i + 1,
-                    "return": float(log.ret[i]),
-                    "length": int(log.length[i]),
-                    "outcome": env.OUTCOMES[int(log.outcome[i])],
-                    "landing_error": float(log.landing_error[i]),
-                    "sigma_mean": float(log.sigma_mean[i]),
-                    "start_x": float(log.start[i, 0]),
-                    "start_y": float(log.start[i, 1]),
-                    "start_heading": float(log.start[i, 2]),
-                    "wall_s": round(wall, 2),
-                    "updates": updates0 + int(np.sum(log.updated[: i + 1])) * config.updates_per_step,
-                    **stats.row(),
-                    "steps_per_s": round(sps, 1),
-                }
-                writer.writerow(row)
-                if tb is not None:
-                    _tb_episode(tb, row, int(log.outcome[i]), episodes_done)
-                recent = (recent + [(row["return"], int(log.outcome[i]), row["landing_error"])])[-100:]
-            stats.add(log, prev, len(log.done))
-            csv_file.flush()
-            if bad:
-                i, what = bad
-                kept = (
-                    f"the last finite checkpoint (episode {last_ckpt}) is kept"
-                    if last_ckpt is not None
-                    else "no checkpoint had been written"
-                )
-                raise TrainingDiverged(
-                    f"training diverged: non-finite {what} at step {chunk_steps0 + i + 1} (episode {episodes_done + 1}); "
-                    f"stopped, {kept}. Lower the learning rates or check the config"
-                )
-            bar.update(episodes_done - bar.n)
-            if recent:
-                errs = [e for _, o, e in recent if o == env.LANDED]
-                bar.set_postfix(
-                    ret=f"{np.mean([r for r, _, _ in recent]):.1f}",
-                    err=f"{np.mean(errs):.1f}m" if errs else "-",
-                    crash=f"{np.mean([o != env.LANDED for _, o, _ in recent]):.0%}",
-                    sps=f"{sps:,.0f}",
-                )
-            if next_eval is not None and episodes_done >= next_eval:
-                result = periodic_eval(state.learner.actor, eval_params, eval_tests)
-                _append_eval(eval_path, {"episode": episodes_done, "step": int(state.steps), **result})
-                if tb is not None:
-                    for k, v in result.items():
-                        tb.add_scalar(f"eval/{k}", v, episodes_done)
-                next_eval = (episodes_done // eval_every + 1) * eval_every
-            if episodes_done >= next_ckpt or episodes_done >= config.episodes:
-                final = episodes_done >= config.episodes
-                save_checkpoints(
-                    out,
-                    state,
-                    config,
-                    scenario,
-                    episodes_done,
-                    wall,
-                    keep_buffer=keep_buffer or not final,
-                    log_carry=stats.carry(),
-                )
-                last_ckpt = episodes_done
-                next_ckpt = (episodes_done // checkpoint_every + 1) * checkpoint_every
-    finally:
-        bar.close()
-        csv_file.close()
-        if tb is not None:
-            tb.close()
-    elapsed = time.perf_counter() - t0
-    summary = {
-        "episodes": episodes_done,
-        "steps": int(state.steps),
-        "gradient_updates": int(state.learner.updates),
-        "wall_s": wall_offset + elapsed,
-        "steps_per_s": (int(state.steps) - steps_before) / max(elapsed, 1e-9),
-        "replay_buffer": "kept" if keep_buffer else "dropped",
-    }
-    ckpt.atomic_write(out / "train_summary.json", json.dumps(summary, indent=2))
-    return summary
+        return bool(json.loads((out / "config.json").read_text()).get("keep_buffer"))
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+class _RunLogs:
+    """The run folder's logs, open for appending: episodes.csv, eval.csv and TensorBoard. A
+    resumed run's logs are cut back to its checkpoint first; a fresh run never appends to old ones."""
+
+    def __init__(self, out: Path, resume: bool, episodes_done: int):
+        self.csv_path, self.eval_path = out / "episodes.csv", out / "eval.csv"
+        for path, fields in ((self.csv_path, LOG_FIELDS), (self.eval_path, EVAL_FIELDS)):
+            rows = read_log(path, fields, episodes_done) if resume and path.exists() else []
+            if resume or path.exists():
+                _rewrite_log(path, fields, rows)
+        self.csv_file = self.csv_path.open("a", newline="")
+        self.writer = csv.DictWriter(self.csv_file, LOG_FIELDS, lineterminator="\n")
+        if self.csv_path.stat().st_size == 0:
+            self.writer.writeheader()
+        try:
+            from tensorboardX import SummaryWriter
+
+            self.tb = SummaryWriter(str(out / "tb"), purge_step=episodes_done + 1 if resume else None)
+        except ImportError:  # pragma: no cover - tensorboardX is a core dependency
+            self.tb = None
+
+    def episode(self, row: dict, code: int, episode: int) -> None:
+        self.writer.writerow(row)
+        if self.tb is not None:
+            _tb_episode(self.tb, row, code, episode)
+
+    def evaluation(self, row: dict, result: dict[str, float], episode: int) -> None:
+        _append_eval(self.eval_path, row)
+        if self.tb is not None:
+            for k, v in result.items():
+                self.tb.add_scalar(f"eval/{k}", v, episode)
+
+    def flush(self) -> None:
+        self.csv_file.flush()
+
+    def close(self) -> None:
+        self.csv_file.close()
+        if self.tb is not None:
+            self.tb.close()
+
+
+class _Driver:
+    """Runs one run's chunks and does what falls between them: the episode log and progress bar,
+    the stop at a divergence, the periodic evaluations and the checkpoints."""
+
+    def __init__(self, out: Path, config, scenario: Scenario, o: RunOptions, state: TrainState, stats, wall_offset):
+        from tqdm import tqdm
+
+        self.out, self.config, self.scenario, self.o = out, config, scenario, o
+        self.state, self.stats, self.wall_offset = state, stats, wall_offset
+        self.episodes_done = int(state.episodes)
+        self.last_ckpt = self.episodes_done if o.resume else None
+        self.logs = _RunLogs(out, o.resume, self.episodes_done)
+        self.recent: list[tuple[float, int, float]] = []  # (return, outcome, landing error) of the last 100
+        self.bar = tqdm(
+            total=config.episodes,
+            initial=self.episodes_done,
+            disable=None if o.progress else True,  # None: only on a terminal, never in a pipe or a log
+            unit="ep",
+            desc=f"{config.algo} {scenario.name} seed {config.seed}",
+            dynamic_ncols=True,
+        )
+        self.t0 = time.perf_counter()
+        self.steps_before = int(state.steps)
+        self.next_ckpt = (self.episodes_done // o.checkpoint_every + 1) * o.checkpoint_every
+        self.next_eval = (self.episodes_done // o.eval_every + 1) * o.eval_every if o.eval_every else None
+        self.eval_params = env.make_params(scenario)
+
+    def run(self, run_chunk) -> None:
+        """One chunk, then its episodes' log rows, the progress bar, an evaluation and a checkpoint when due."""
+        chunk_t0, steps0 = time.perf_counter(), int(self.state.steps)
+        updates0 = int(self.state.learner.updates)
+        self.state, log = run_chunk(self.state)
+        log = jax.tree_util.tree_map(np.asarray, log)
+        learner_ok = bool(_all_finite(self.state.learner))
+        wall = self.wall_offset + time.perf_counter() - self.t0
+        live = int(np.sum(log.length > 0))
+        sps = live / max(time.perf_counter() - chunk_t0, 1e-9)
+        bad = _divergence(log, learner_ok)
+        self._log_episodes(log, bad[0] if bad else len(log.done), steps0, updates0, wall, sps)
+        if bad:
+            self._stop(steps0 + bad[0] + 1, bad[1])
+        self._show_progress(sps)
+        self._evaluate_if_due()
+        self._checkpoint_if_due(wall)
+
+    def _log_episodes(self, log, stop: int, steps0: int, updates0: int, wall: float, sps: float) -> None:
+        prev = 0
+        for i in np.flatnonzero(log.done[:stop]):
+            self.stats.add(log, prev, i + 1)
+            prev = i + 1
+            self.episodes_done += 1
+            row = {
+                "episode": self.episodes_done,
+                "step": steps0 + i + 1,
+                "return": float(log.ret[i]),
+                "length": int(log.length[i]),
+                "outcome": env.OUTCOMES[int(log.outcome[i])],
+                "landing_error": float(log.landing_error[i]),
+                "sigma_mean": float(log.sigma_mean[i]),
+                "start_x": float(log.start[i, 0]),
+                "start_y": float(log.start[i, 1]),
+                "start_heading": float(log.start[i, 2]),
+                "wall_s": round(wall, 2),
+                "updates": updates0 + int(np.sum(log.updated[: i + 1])) * self.config.updates_per_step,
+                **self.stats.row(),
+                "steps_per_s": round(sps, 1),
+            }
+            self.logs.episode(row, int(log.outcome[i]), self.episodes_done)
+            self.recent = (self.recent + [(row["return"], int(log.outcome[i]), row["landing_error"])])[-100:]
+        self.stats.add(log, prev, len(log.done))
+        self.logs.flush()
+
+    def _stop(self, step: int, what: str) -> None:
+        kept = (
+            f"the last finite checkpoint (episode {self.last_ckpt}) is kept"
+            if self.last_ckpt is not None
+            else "no checkpoint had been written"
+        )
+        raise TrainingDiverged(
+            f"training diverged: non-finite {what} at step {step} (episode {self.episodes_done + 1}); "
+            f"stopped, {kept}. Lower the learning rates or check the config"
+        )
+
+    def _show_progress(self, sps: float) -> None:
+        self.bar.update(self.episodes_done - self.bar.n)
+        if self.recent:
+            errs = [e for _, o, e in self.recent if o == env.LANDED]
+            self.bar.set_postfix(
+                ret=f"{np.mean([r for r, _, _ in self.recent]):.1f}",
+                err=f"{np.mean(errs):.1f}m" if errs else "-",
+                crash=f"{np.mean([o != env.LANDED for _, o, _ in self.recent]):.0%}",
+                sps=f"{sps:,.0f}",
+            )
+
+    def _evaluate_if_due(self) -> None:
+        if self.next_eval is None or self.episodes_done < self.next_eval:
+            return
+        result = periodic_eval(self.state.learner.actor, self.eval_params, self.o.eval_tests)
+        row = {"episode": self.episodes_done, "step": int(self.state.steps), **result}
+        self.logs.evaluation(row, result, self.episodes_done)
+        self.next_eval = (self.episodes_done // self.o.eval_every + 1) * self.o.eval_every
+
+    def _checkpoint_if_due(self, wall: float) -> None:
+        if self.episodes_done < self.next_ckpt and self.episodes_done < self.config.episodes:
+            return
+        final = self.episodes_done >= self.config.episodes
+        save_checkpoints(
+            self.out,
+            self.state,
+            self.config,
+            self.scenario,
+            self.episodes_done,
+            wall,
+            keep_buffer=self.o.keep_buffer or not final,
+            log_carry=self.stats.carry(),
+        )
+        self.last_ckpt = self.episodes_done
+        self.next_ckpt = (self.episodes_done // self.o.checkpoint_every + 1) * self.o.checkpoint_every
+
+    def close(self) -> None:
+        self.bar.close()
+        self.logs.close()
+
+    def summary(self) -> dict[str, Any]:
+        """The run's summary, also written to train_summary.json."""
+        elapsed = time.perf_counter() - self.t0
+        steps = int(self.state.steps)
+        summary = {
+            "episodes": self.episodes_done,
+            "steps": steps,
+            "gradient_updates": int(self.state.learner.updates),
+            "wall_s": self.wall_offset + elapsed,
+            "steps_per_s": (steps - self.steps_before) / max(elapsed, 1e-9),
+            "replay_buffer": "kept" if self.o.keep_buffer else "dropped",
+        }
+        ckpt.atomic_write(self.out / "train_summary.json", json.dumps(summary, indent=2))
+        return summary
 
 
 def _tb_episode(tb, row: dict, code: int, episode: int) -> None:
@@ -642,13 +734,11 @@ def _append_eval(path: Path, row: dict) -> None:
         w.writerow(row)
 
 
-def _write_config(
-    out: Path, config, scenario: Scenario, command: str, chunk_steps: int, resume: bool, keep_buffer: bool
-) -> None:
+def _write_config(out: Path, config: agents.AgentConfig, scenario: Scenario, o: RunOptions) -> None:
     """config.json: the run's settings, its scenario by content and its fingerprint (atomically)."""
     path = out / "config.json"
     previous = {}
-    if resume and path.exists():
+    if o.resume and path.exists():
         try:
             previous = json.loads(path.read_text())
         except (OSError, ValueError):
@@ -658,13 +748,13 @@ def _write_config(
         "scenario": scenario.to_dict(),
         "package_version": __version__,
         "commit": git_commit(),
-        "command": previous.get("command", command),
-        "chunk_steps": chunk_steps,
-        "keep_buffer": keep_buffer,
+        "command": previous.get("command", o.command),
+        "chunk_steps": o.chunk_steps,
+        "keep_buffer": o.keep_buffer,
         "fingerprint": run_fingerprint(config, scenario),
     }
-    if resume:
-        data["resumed_by"] = [*previous.get("resumed_by", []), {"command": command, "commit": data["commit"]}]
+    if o.resume:
+        data["resumed_by"] = [*previous.get("resumed_by", []), {"command": o.command, "commit": data["commit"]}]
     ckpt.atomic_write(path, json.dumps(data, indent=2))
 
 
