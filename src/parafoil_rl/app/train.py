@@ -34,12 +34,11 @@ import json
 import sys
 from pathlib import Path
 
-from parafoil_rl.experiments.sweeps import import_ray, train_seeds
-from parafoil_rl.learn import agents
+from parafoil_rl.experiments import sweeps
+from parafoil_rl.learn import agents, settings
 from parafoil_rl.learn.loop import CHUNK_STEPS
-from parafoil_rl.learn.settings import check_seed, parse_overrides, resume_settings, with_reward_kind
-from parafoil_rl.learn.training_run import train
-from parafoil_rl.sim.scenario import REWARD_KINDS, load_scenario
+from parafoil_rl.learn.training_run import RunOptions, train
+from parafoil_rl.sim.scenario import REWARD_KINDS
 
 
 def add_ray_argument(p, what: str, folders: str) -> None:
@@ -99,6 +98,11 @@ def configure_cli(p) -> None:
     )
     p.add_argument("--out", help="run folder (default runs/ALGO-SCENARIO-seedN)")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its last checkpoint")
+    _add_run_arguments(p)
+
+
+def _add_run_arguments(p) -> None:
+    """The options of how a run is driven (`learn.training_run.RunOptions`)."""
     p.add_argument("--checkpoint-every", type=int, default=500, help="episodes between checkpoints (default 500)")
     p.add_argument(
         "--eval-every",
@@ -124,71 +128,57 @@ def configure_cli(p) -> None:
 
 
 def run_cli(args) -> int:
-    if args.checkpoint_every < 1:
-        raise ValueError(f"--checkpoint-every must be >= 1, got {args.checkpoint_every}")
-    if not 1 <= args.chunk_steps <= 1_000_000:
-        raise ValueError(f"--chunk-steps must lie in 1..1000000, got {args.chunk_steps}")
-    if args.eval_every < 0:
-        raise ValueError(f"--eval-every must be >= 0, got {args.eval_every}")
-    if args.eval_tests < 1:
-        raise ValueError(f"--eval-tests must be >= 1, got {args.eval_tests}")
-    if args.workers is not None and args.workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {args.workers}")
-    if args.ray is not None and not args.seeds:
-        raise ValueError("--ray runs the seeds of --seeds as Ray tasks; give --seeds")
-    if args.ray is not None:
-        import_ray()  # fail now, with the install hint, rather than after the set-up
-    if args.episodes is not None and args.episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
-    if args.seed is not None:
-        check_seed(args.seed)
-    for s in args.seeds or []:
-        check_seed(s, "--seeds")
-    command = "parafoil-rl train " + " ".join(sys.argv[2:]) if len(sys.argv) > 1 else ""
-    options = dict(
-        checkpoint_every=args.checkpoint_every,
-        progress=not args.no_progress,
-        command=command,
-        keep_buffer=args.keep_buffer,
-        eval_every=args.eval_every,
-        eval_tests=args.eval_tests,
-        chunk_steps=args.chunk_steps,
-    )
-    if args.resume:
-        config, scenario, saved_chunk = resume_settings(args)
-        if args.chunk_steps == CHUNK_STEPS:  # not given: the run's own
-            options["chunk_steps"] = saved_chunk or CHUNK_STEPS
-        summary = train(config, scenario, Path(args.resume), resume=True, **options)
+    request, options = _request(args), _options(args)
+    settings.check_run_options(options)
+    sweeps.check_sweep(args.workers, request.seeds, args.ray)
+    settings.check_request(request)
+    if request.resume:
+        config, scenario, saved_chunk = settings.resume_settings(request)
+        summary = train(config, scenario, Path(request.resume), options=settings.resume_options(options, saved_chunk))
         print(json.dumps(summary))
         return _report_updates(summary)
-
-    overrides = parse_overrides(args.overrides)
-    if args.episodes is not None:
-        overrides["episodes"] = args.episodes
-    if args.disturbance is not None:
-        overrides["disturbance"] = args.disturbance
-    if args.disturbance_levels is not None:
-        overrides["disturbance_level_min"], overrides["disturbance_level_max"] = args.disturbance_levels
-    scenario = with_reward_kind(load_scenario(args.scenario or "env1"), args.reward)
-    algo = args.algo or "itd3"
-    base = agents.load_config(algo, overrides, path=args.config)
-    if args.config is None and base.algo != algo:
-        raise ValueError(f"--algo {algo} conflicts with --set algo={base.algo}")
-    if args.seeds and args.seed is not None:
-        raise ValueError("give --seed or --seeds, not both")
-
-    if args.seeds:
-        out = Path(args.out or f"runs/{base.algo}-{scenario.name}")
-        return train_seeds(args, base, scenario, out)
-    config = agents.config_from_dict({**base.to_dict(), "seed": args.seed or 0})
-    out = Path(args.out or f"runs/{config.algo}-{scenario.name}-seed{config.seed}")
-    summary = train(config, scenario, out, **options)
+    base, scenario = settings.new_run_settings(request)
+    if request.seeds:
+        out = settings.run_dir(request, base, scenario)
+        return sweeps.train_seeds(base, scenario, out, request, options, workers=args.workers, ray=args.ray)
+    config = settings.seed_config(base, request.seed)
+    out = settings.run_dir(request, config, scenario)
+    summary = train(config, scenario, out, options=options)
     print(
         f"trained {config.algo} on {scenario.name}, seed {config.seed}: {summary['episodes']} episodes, "
         f"{summary['steps']} steps, {summary['gradient_updates']} gradient updates in {summary['wall_s']:.0f} s "
         f"({summary['steps_per_s']:,.0f} steps/s) -> {out}"
     )
     return _report_updates(summary)
+
+
+def _request(args) -> settings.TrainRequest:
+    return settings.TrainRequest(
+        algo=args.algo,
+        scenario=args.scenario,
+        reward=args.reward,
+        episodes=args.episodes,
+        disturbance=args.disturbance,
+        disturbance_levels=None if args.disturbance_levels is None else tuple(args.disturbance_levels),
+        seed=args.seed,
+        seeds=tuple(args.seeds or ()),
+        config=args.config,
+        overrides=tuple(args.overrides),
+        out=args.out,
+        resume=args.resume,
+    )
+
+
+def _options(args) -> RunOptions:
+    return RunOptions(
+        checkpoint_every=args.checkpoint_every,
+        progress=not args.no_progress,
+        command="parafoil-rl train " + " ".join(sys.argv[2:]) if len(sys.argv) > 1 else "",
+        chunk_steps=args.chunk_steps,
+        keep_buffer=args.keep_buffer,
+        eval_every=args.eval_every,
+        eval_tests=args.eval_tests,
+    )
 
 
 def _report_updates(summary: dict) -> int:

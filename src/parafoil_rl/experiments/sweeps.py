@@ -15,7 +15,8 @@ from typing import NamedTuple
 
 from parafoil_rl.experiments.processes import children_die_with_me, start_child
 from parafoil_rl.learn import agents
-from parafoil_rl.learn.training_run import has_checkpoint
+from parafoil_rl.learn.settings import TrainRequest
+from parafoil_rl.learn.training_run import RunOptions, has_checkpoint
 from parafoil_rl.sim.scenario import Scenario
 
 ONE_THREAD_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false"  # XLA CPU: run each op on one thread
@@ -99,69 +100,89 @@ def run_jobs(
     "" starts or joins a local Ray instance (or the cluster in RAY_ADDRESS), anything else is
     passed to `ray.init(address=...)` (e.g. "auto" or "ray://head:10001"). Either way the
     run folders, logs and resumability are the same."""
+    board = _JobBoard(jobs, progress, desc)
+    if ray_address is None:
+        _run_local(jobs, workers, board)
+    else:
+        _run_on_ray(jobs, ray_address, board)
+    board.close()
+    return board.failed
+
+
+class _JobBoard:
+    """The progress bar over the jobs' logged episodes, and the jobs that failed."""
+
+    def __init__(self, jobs: list[Job], progress: bool, desc: str):
+        from tqdm import tqdm
+
+        self.jobs = jobs
+        self.bar = tqdm(
+            total=sum(j.episodes for j in jobs),
+            unit="ep",
+            desc=desc,
+            disable=None if progress else True,
+            dynamic_ncols=True,
+        )
+        self.failed: list[Job] = []
+
+    def finished(self, job: Job, returncode: int) -> None:
+        if returncode != 0:
+            self.failed.append(job)
+        status = "done" if returncode == 0 else f"FAILED (exit {returncode}, see {job.run_dir}/train.log)"
+        self.bar.write(f"  {job.label}: {status}")
+
+    def tick(self, running: int, waiting: int) -> None:
+        self.bar.update(sum(_episodes_logged(j) for j in self.jobs) - self.bar.n)
+        self.bar.set_postfix(running=running, left=waiting)
+
+    def close(self) -> None:
+        self.bar.update(sum(_episodes_logged(j) for j in self.jobs) - self.bar.n)
+        self.bar.close()
+
+
+def _episodes_logged(job: Job) -> int:
+    try:
+        with (job.run_dir / "episodes.csv").open() as f:
+            return max(sum(1 for _ in f) - 1, 0)
+    except OSError:
+        return 0
+
+
+def _run_local(jobs: list[Job], workers: int, board: _JobBoard) -> None:
     from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor
     from concurrent.futures import wait as wait_futures
 
-    from tqdm import tqdm
-
-    bar = tqdm(
-        total=sum(j.episodes for j in jobs),
-        unit="ep",
-        desc=desc,
-        disable=None if progress else True,
-        dynamic_ncols=True,
-    )
-    failed: list[Job] = []
-
-    def episodes_logged(job: Job) -> int:
-        try:
-            with (job.run_dir / "episodes.csv").open() as f:
-                return max(sum(1 for _ in f) - 1, 0)
-        except OSError:
-            return 0
-
-    def finished(job: Job, returncode: int) -> None:
-        if returncode != 0:
-            failed.append(job)
-        status = "done" if returncode == 0 else f"FAILED (exit {returncode}, see {job.run_dir}/train.log)"
-        bar.write(f"  {job.label}: {status}")
-
-    def tick(running: int, waiting: int) -> None:
-        bar.update(sum(episodes_logged(j) for j in jobs) - bar.n)
-        bar.set_postfix(running=running, left=waiting)
-
-    if ray_address is None:
-        with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-            pending = {pool.submit(run_job, job.cmd, str(job.run_dir)): job for job in jobs}
-            while pending:
-                ready, _ = wait_futures(list(pending), timeout=2, return_when=FIRST_COMPLETED)
-                for fut in ready:
-                    finished(pending.pop(fut), fut.result())
-                running = min(len(pending), workers)
-                tick(running, len(pending) - running)
-    else:
-        ray = import_ray()
-        if not ray.is_initialized():
-            ray.init(address=ray_address or None, log_to_driver=False)
-        task = ray.remote(num_cpus=1)(run_job)
-        pending = {task.remote(job.cmd, str(job.run_dir)): job for job in jobs}
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+        pending = {pool.submit(run_job, job.cmd, str(job.run_dir)): job for job in jobs}
         while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1, timeout=2)
-            for ref in ready:
-                job = pending.pop(ref)
-                try:
-                    rc = int(ray.get(ref))
-                except Exception as exc:  # a lost worker or node: the run stays resumable
-                    bar.write(f"  {job.label}: Ray task failed ({exc.__class__.__name__}: {exc})")
-                    rc = -1
-                finished(job, rc)
-            tick(len(pending), 0)  # Ray queues what its cluster cannot run yet
-    bar.update(sum(episodes_logged(j) for j in jobs) - bar.n)
-    bar.close()
-    return failed
+            ready, _ = wait_futures(list(pending), timeout=2, return_when=FIRST_COMPLETED)
+            for fut in ready:
+                board.finished(pending.pop(fut), fut.result())
+            running = min(len(pending), workers)
+            board.tick(running, len(pending) - running)
+
+
+def _run_on_ray(jobs: list[Job], ray_address: str, board: _JobBoard) -> None:
+    ray = import_ray()
+    if not ray.is_initialized():
+        ray.init(address=ray_address or None, log_to_driver=False)
+    task = ray.remote(num_cpus=1)(run_job)
+    pending = {task.remote(job.cmd, str(job.run_dir)): job for job in jobs}
+    while pending:
+        ready, _ = ray.wait(list(pending), num_returns=1, timeout=2)
+        for ref in ready:
+            job = pending.pop(ref)
+            try:
+                rc = int(ray.get(ref))
+            except Exception as exc:  # a lost worker or node: the run stays resumable
+                board.bar.write(f"  {job.label}: Ray task failed ({exc.__class__.__name__}: {exc})")
+                rc = -1
+            board.finished(job, rc)
+        board.tick(len(pending), 0)  # Ray queues what its cluster cannot run yet
 
 
 def import_ray():
+    """The `ray` module, or a RuntimeError with the install hint."""
     try:
         import ray
     except ImportError:
@@ -169,11 +190,33 @@ def import_ray():
     return ray
 
 
-def train_seeds(args, base: agents.AgentConfig, scenario: Scenario, out: Path) -> int:
-    """`train --seeds`: one process per seed, `--workers` at a time (default: the cores)."""
-    workers = args.workers or os.cpu_count() or 1
-    where = f"as Ray tasks ({args.ray or 'local Ray'})" if args.ray is not None else f"{workers} at a time"
-    print(f"training {base.algo} on {scenario.name}, seeds {list(args.seeds)}, {where} -> {out}/seed_N")
+def check_sweep(workers: int | None, seeds, ray: str | None) -> None:
+    """Refuse a worker count below 1, and Ray without seeds or without Ray installed (now, with
+    the install hint, rather than after the set-up)."""
+    if workers is not None and workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers}")
+    if ray is not None and not seeds:
+        raise ValueError("--ray runs the seeds of --seeds as Ray tasks; give --seeds")
+    if ray is not None:
+        import_ray()
+
+
+def train_seeds(
+    base: agents.AgentConfig,
+    scenario: Scenario,
+    out: Path,
+    request: TrainRequest,
+    options: RunOptions,
+    *,
+    workers: int | None = None,
+    ray: str | None = None,
+) -> int:
+    """`train --seeds`: one process per seed of `request.seeds` into OUT/seed_N, `workers` at a
+    time (default: the cores), or as Ray tasks with `ray` (an address; "" for a local Ray).
+    Returns the exit status: 1 if any seed failed (see its train.log), else 0."""
+    workers = workers or os.cpu_count() or 1
+    where = f"as Ray tasks ({ray or 'local Ray'})" if ray is not None else f"{workers} at a time"
+    print(f"training {base.algo} on {scenario.name}, seeds {list(request.seeds)}, {where} -> {out}/seed_N")
     jobs = [
         seed_job(
             base.algo,
@@ -181,19 +224,19 @@ def train_seeds(args, base: agents.AgentConfig, scenario: Scenario, out: Path) -
             seed,
             out / f"seed_{seed}",
             base.episodes,
-            args.overrides,
-            args.config,
-            args.checkpoint_every,
-            args.reward,
+            list(request.overrides),
+            request.config,
+            options.checkpoint_every,
+            request.reward,
         )
-        for seed in args.seeds
+        for seed in request.seeds
     ]
     with children_die_with_me():
         failed = run_jobs(
             jobs,
             workers,
-            progress=not args.no_progress,
+            progress=options.progress,
             desc=f"{base.algo} {scenario.name} {len(jobs)} seeds",
-            ray_address=args.ray,
+            ray_address=ray,
         )
     return 1 if failed else 0

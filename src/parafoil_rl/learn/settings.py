@@ -1,5 +1,17 @@
-"""Training settings as the `train` command resolves them, for a Python user too: `--set`
-overrides, a scenario's reward kind, the seed bound, and the settings of a run to resume.
+"""Training settings as the `train` command resolves them, for a Python user too.
+
+A `TrainRequest` holds what a `train` command line asks for (its flags, as values); the
+functions here turn it into the `AgentConfig`, `Scenario` and run folder of a new run
+(`new_run_settings`, `seed_config`, `run_dir`) or read them back from a run to resume
+(`resume_settings`), with the command's checks and messages. `learn.training_run.train` then
+trains, as the command does:
+
+    from parafoil_rl.learn import settings, training_run
+
+    request = settings.TrainRequest(algo="td3", scenario="env2", episodes=3000, overrides=("gamma=0.98",))
+    base, scenario = settings.new_run_settings(request)
+    config = settings.seed_config(base, 1)
+    training_run.train(config, scenario, settings.run_dir(request, config, scenario))
 """
 
 from __future__ import annotations
@@ -8,14 +20,46 @@ import dataclasses
 import json
 import math
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from parafoil_rl import __version__
 from parafoil_rl.learn import agents
+from parafoil_rl.learn.loop import CHUNK_STEPS
+from parafoil_rl.learn.training_run import RunOptions
 from parafoil_rl.sim.scenario import Scenario, load_scenario, same_scenario, scenario_from_dict
+from parafoil_rl.sim.validate import check_seed
 
-SEED_MAX = 2**32 - 1
+
+@dataclass(frozen=True)
+class TrainRequest:
+    """What a `train` command line asks for, flag by flag (None or empty: not given)."""
+
+    algo: str | None = None
+    """Learner configuration: ddpg, td3 or itd3 (default itd3)."""
+    scenario: str | None = None
+    """Scenario name (env1, env2) or TOML path (default env1)."""
+    reward: str | None = None
+    """Reward to train on (precision or paper); default: the scenario's [reward] kind."""
+    episodes: int | None = None
+    """Training episodes (default: the config's); on a resume, extends the run to this many."""
+    disturbance: str | None = None
+    """Train under this disturbance (a shipped name or a TOML path); sets the config's disturbance."""
+    disturbance_levels: tuple[float, float] | None = None
+    """Scale each flight's disturbance by a level drawn in [low, high] (domain randomization)."""
+    seed: int | None = None
+    """Training seed, 0..2^32-1 (default 0)."""
+    seeds: tuple[int, ...] = ()
+    """Several seeds, one process each (experiments.sweeps), each into OUT/seed_N."""
+    config: str | None = None
+    """A training config TOML to start from instead of configs/ALGO.toml."""
+    overrides: tuple[str, ...] = ()
+    """Config values as KEY=VALUE strings, values in TOML (the command's --set)."""
+    out: str | None = None
+    """Run folder (default runs/ALGO-SCENARIO-seedN, or runs/ALGO-SCENARIO with seeds)."""
+    resume: str | None = None
+    """Continue the run in this folder from its last checkpoint, with its own settings."""
 
 
 def parse_overrides(items: list[str]) -> dict[str, Any]:
@@ -36,17 +80,99 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
     return out
 
 
-def check_seed(seed: int, flag: str = "--seed") -> int:
-    if not 0 <= seed <= SEED_MAX:
-        raise ValueError(f"{flag} must lie in 0..{SEED_MAX}, got {seed}")
-    return seed
+def check_run_options(options: RunOptions) -> RunOptions:
+    """`options` itself, once its counts are in range (the command's messages, by flag)."""
+    if options.checkpoint_every < 1:
+        raise ValueError(f"--checkpoint-every must be >= 1, got {options.checkpoint_every}")
+    if not 1 <= options.chunk_steps <= 1_000_000:
+        raise ValueError(f"--chunk-steps must lie in 1..1000000, got {options.chunk_steps}")
+    if options.eval_every < 0:
+        raise ValueError(f"--eval-every must be >= 0, got {options.eval_every}")
+    if options.eval_tests < 1:
+        raise ValueError(f"--eval-tests must be >= 1, got {options.eval_tests}")
+    return options
 
 
-def resume_settings(args) -> tuple[agents.AgentConfig, Scenario, int | None]:
-    """The config and scenario of the run in `args.resume`, with --episodes applied; refuses
-    flags that would change the run (they are not silently ignored)."""
-    run_dir = Path(args.resume)
+def check_request(request: TrainRequest) -> TrainRequest:
+    """`request` itself, once its episodes and seeds are in range."""
+    if request.episodes is not None and request.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {request.episodes}")
+    if request.seed is not None:
+        check_seed(request.seed)
+    for s in request.seeds:
+        check_seed(s, "--seeds")
+    return request
+
+
+def new_run_settings(request: TrainRequest) -> tuple[agents.AgentConfig, Scenario]:
+    """The config and scenario of a new run: configs/ALGO.toml (or `request.config`) with the
+    overrides, then episodes and the disturbance on top. With seeds, the base of every seed's
+    config; else give it its seed with `seed_config`."""
+    overrides = parse_overrides(list(request.overrides))
+    if request.episodes is not None:
+        overrides["episodes"] = request.episodes
+    if request.disturbance is not None:
+        overrides["disturbance"] = request.disturbance
+    if request.disturbance_levels is not None:
+        overrides["disturbance_level_min"], overrides["disturbance_level_max"] = request.disturbance_levels
+    scenario = with_reward_kind(load_scenario(request.scenario or "env1"), request.reward)
+    algo = request.algo or "itd3"
+    base = agents.load_config(algo, overrides, path=request.config)
+    if request.config is None and base.algo != algo:
+        raise ValueError(f"--algo {algo} conflicts with --set algo={base.algo}")
+    if request.seeds and request.seed is not None:
+        raise ValueError("give --seed or --seeds, not both")
+    return base, scenario
+
+
+def seed_config(base: agents.AgentConfig, seed: int | None) -> agents.AgentConfig:
+    """`base` with its seed set (None: 0, as `train` without --seed)."""
+    return agents.config_from_dict({**base.to_dict(), "seed": seed or 0})
+
+
+def run_dir(request: TrainRequest, config: agents.AgentConfig, scenario: Scenario) -> Path:
+    """`request.out`, or the default run folder: runs/ALGO-SCENARIO-seedN (runs/ALGO-SCENARIO with seeds)."""
+    if request.seeds:
+        return Path(request.out or f"runs/{config.algo}-{scenario.name}")
+    return Path(request.out or f"runs/{config.algo}-{scenario.name}-seed{config.seed}")
+
+
+def resume_settings(request: TrainRequest) -> tuple[agents.AgentConfig, Scenario, int | None]:
+    """The config and scenario of the run in `request.resume`, with `request.episodes` applied,
+    and the run's chunk_steps (None if it has none); refuses settings that would change the run
+    (they are not silently ignored)."""
+    run_dir = Path(request.resume)
     cfg_file = run_dir / "config.json"
+    saved, config, scenario = _read_run(run_dir, cfg_file)
+    conflicts = _resume_conflicts(request, config, scenario)
+    if conflicts:
+        raise ValueError(
+            f"--resume {run_dir} continues the run with its own settings; refusing {', '.join(conflicts)} "
+            "(only --episodes N, to extend it, may be given)"
+        )
+    fp = saved.get("fingerprint") or {}
+    for key, now in (("package_version", __version__),):
+        if fp.get(key) and fp[key] != now:
+            warnings.warn(
+                f"{run_dir} was started with parafoil-rl {fp[key]}, this is {now}: the resumed run may not match "
+                "an unbroken one bit for bit",
+                stacklevel=2,
+            )
+    if request.episodes is not None:
+        config = agents.config_from_dict({**config.to_dict(), "episodes": request.episodes}, str(cfg_file))
+    chunk = saved.get("chunk_steps")
+    return config, scenario, chunk if isinstance(chunk, int) and 1 <= chunk <= 1_000_000 else None
+
+
+def resume_options(options: RunOptions, saved_chunk: int | None) -> RunOptions:
+    """`options` for a resume: resume=True, and the run's own chunk_steps unless another was given."""
+    if options.chunk_steps == CHUNK_STEPS:  # not given: the run's own
+        options = dataclasses.replace(options, chunk_steps=saved_chunk or CHUNK_STEPS)
+    return dataclasses.replace(options, resume=True)
+
+
+def _read_run(run_dir: Path, cfg_file: Path) -> tuple[dict, agents.AgentConfig, Scenario]:
+    """(config.json's content, the run's config, its scenario) of a run folder."""
     if not cfg_file.is_file():
         raise ValueError(f"--resume {run_dir}: no config.json there (is it a run folder?)")
     try:
@@ -68,47 +194,36 @@ def resume_settings(args) -> tuple[agents.AgentConfig, Scenario, int | None]:
             if on_disk is None or not same_scenario(on_disk, scenario, with_reward=True):
                 warnings.warn(
                     f"scenario file {source} changed since the run started; resuming with the run's own copy",
-                    stacklevel=2,
+                    stacklevel=3,
                 )
     else:  # a run folder from before scenarios were stored by content
         scenario = load_scenario(source) if Path(source).is_file() else load_scenario(name)
         scenario = with_reward_kind(scenario, stored.get("reward", {}).get("kind", "paper"))
+    return saved, config, scenario
+
+
+def _resume_conflicts(request: TrainRequest, config: agents.AgentConfig, scenario: Scenario) -> list[str]:
+    """The settings of `request` that would change the run (by flag)."""
     conflicts = []
-    if args.algo is not None and args.algo != config.algo:
-        conflicts.append(f"--algo {args.algo} (the run is {config.algo})")
-    if args.seed is not None and args.seed != config.seed:
-        conflicts.append(f"--seed {args.seed} (the run's is {config.seed})")
-    for flag, value in (("--seeds", args.seeds), ("--config", args.config), ("--out", args.out)):
+    if request.algo is not None and request.algo != config.algo:
+        conflicts.append(f"--algo {request.algo} (the run is {config.algo})")
+    if request.seed is not None and request.seed != config.seed:
+        conflicts.append(f"--seed {request.seed} (the run's is {config.seed})")
+    for flag, value in (("--seeds", request.seeds), ("--config", request.config), ("--out", request.out)):
         if value:
             conflicts.append(flag)
-    if args.overrides:
-        conflicts.append("--set " + " ".join(args.overrides))
-    if args.reward is not None and args.reward != scenario.reward.kind:
-        conflicts.append(f"--reward {args.reward} (the run's is {scenario.reward.kind})")
-    if args.scenario is not None:
+    if request.overrides:
+        conflicts.append("--set " + " ".join(request.overrides))
+    if request.reward is not None and request.reward != scenario.reward.kind:
+        conflicts.append(f"--reward {request.reward} (the run's is {scenario.reward.kind})")
+    if request.scenario is not None:
         try:
-            wanted = load_scenario(args.scenario)
+            wanted = load_scenario(request.scenario)
         except ValueError:
             wanted = None
         if wanted is None or not same_scenario(wanted, scenario):
-            conflicts.append(f"--scenario {args.scenario} (the run's is its own copy of '{scenario.name}')")
-    if conflicts:
-        raise ValueError(
-            f"--resume {run_dir} continues the run with its own settings; refusing {', '.join(conflicts)} "
-            "(only --episodes N, to extend it, may be given)"
-        )
-    fp = saved.get("fingerprint") or {}
-    for key, now in (("package_version", __version__),):
-        if fp.get(key) and fp[key] != now:
-            warnings.warn(
-                f"{run_dir} was started with parafoil-rl {fp[key]}, this is {now}: the resumed run may not match "
-                "an unbroken one bit for bit",
-                stacklevel=2,
-            )
-    if args.episodes is not None:
-        config = agents.config_from_dict({**config.to_dict(), "episodes": args.episodes}, str(cfg_file))
-    chunk = saved.get("chunk_steps")
-    return config, scenario, chunk if isinstance(chunk, int) and 1 <= chunk <= 1_000_000 else None
+            conflicts.append(f"--scenario {request.scenario} (the run's is its own copy of '{scenario.name}')")
+    return conflicts
 
 
 def with_reward_kind(scenario: Scenario, kind: str | None) -> Scenario:

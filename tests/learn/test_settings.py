@@ -1,0 +1,60 @@
+"""Settings resolved from Python as the `train` command resolves them (learn/settings.py)."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+
+from parafoil_rl.app.cli import main as cli_main
+from parafoil_rl.learn import settings, training_run
+from parafoil_rl.learn.loop import CHUNK_STEPS
+
+TINY = ("warmup_steps=64", "batch_size=32", "buffer_size=1000", "hidden=[8,8]")
+
+
+def _episodes(run):
+    with open(run / "episodes.csv") as f:
+        return [{k: v for k, v in r.items() if k not in ("wall_s", "steps_per_s")} for r in csv.DictReader(f)]
+
+
+@pytest.mark.slow
+def test_a_python_user_trains_the_run_the_command_trains(open_toml, tmp_path):
+    argv = ["train", "--algo", "td3", "--scenario", str(open_toml), "--episodes", "3", "--seed", "2"]
+    argv += ["--out", str(tmp_path / "cli"), "--no-progress", "--chunk-steps", "64"]
+    assert cli_main(argv + [a for item in TINY for a in ("--set", item)]) == 1  # too short to take an update
+    request = settings.TrainRequest(algo="td3", scenario=str(open_toml), episodes=3, seed=2, overrides=TINY)
+    base, scenario = settings.new_run_settings(request)
+    config = settings.seed_config(base, request.seed)
+    options = training_run.RunOptions(progress=False, chunk_steps=64, eval_every=500)
+    training_run.train(config, scenario, tmp_path / "py", options=options)
+    assert _episodes(tmp_path / "cli") == _episodes(tmp_path / "py")
+    with np.load(tmp_path / "cli" / "policy.npz") as a, np.load(tmp_path / "py" / "policy.npz") as b:
+        for k in a.files:
+            if k != "__manifest__":
+                np.testing.assert_array_equal(a[k], b[k])
+
+    again = settings.TrainRequest(resume=str(tmp_path / "py"), episodes=4)
+    config, scenario, chunk = settings.resume_settings(again)
+    assert (config.episodes, config.seed, chunk) == (4, 2, 64)
+    resumed = settings.resume_options(training_run.RunOptions(), chunk)
+    assert resumed.resume and resumed.chunk_steps == 64
+    with pytest.raises(ValueError, match=r"refusing --seed 3 \(the run's is 2\), --set gamma=0.5"):
+        settings.resume_settings(settings.TrainRequest(resume=str(tmp_path / "py"), seed=3, overrides=("gamma=0.5",)))
+
+
+def test_settings_checks_name_the_flags():
+    with pytest.raises(ValueError, match="--checkpoint-every must be >= 1, got 0"):
+        settings.check_run_options(training_run.RunOptions(checkpoint_every=0))
+    with pytest.raises(ValueError, match="--seeds must lie in 0..4294967295"):
+        settings.check_request(settings.TrainRequest(seeds=(0, 2**32)))
+    with pytest.raises(ValueError, match="give --seed or --seeds, not both"):
+        settings.new_run_settings(settings.TrainRequest(seed=1, seeds=(2,)))
+    assert settings.resume_options(training_run.RunOptions(chunk_steps=99), 64).chunk_steps == 99
+    assert settings.resume_options(training_run.RunOptions(), None).chunk_steps == CHUNK_STEPS
+
+
+def test_train_takes_run_options_or_their_fields_as_keywords(tmp_path):
+    with pytest.raises(TypeError):
+        training_run.train(None, None, tmp_path, no_such_option=1)
