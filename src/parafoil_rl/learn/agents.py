@@ -96,15 +96,7 @@ class AgentConfig:
                 problems.append(f"{name} must be >= 0, got {getattr(self, name)}")
         if not self.hidden or any(int(h) < 1 for h in self.hidden):
             problems.append(f"hidden must be a list of positive widths, got {list(self.hidden)}")
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, float) and not math.isfinite(value):
-                problems.append(f"{f.name} must be finite, got {value}")
-            elif isinstance(value, int) and not isinstance(value, bool):
-                if f.name == "seed" and not 0 <= value <= 2**32 - 1:
-                    problems.append(f"seed must lie in 0..{2**32 - 1}, got {value}")
-                elif value > 2**31 - 1:
-                    problems.append(f"{f.name} must be <= {2**31 - 1}, got {value}")
+        problems += self._number_problems()
         if any(int(h) > 4096 for h in self.hidden) or len(self.hidden) > 16:
             problems.append(f"hidden must be at most 16 layers of at most 4096 units, got {list(self.hidden)}")
         if not 0.0 <= self.disturbance_level_min <= self.disturbance_level_max <= 10.0:
@@ -136,6 +128,20 @@ class AgentConfig:
         if problems:
             raise ValueError("invalid training config: " + "; ".join(problems))
         return self
+
+    def _number_problems(self) -> list[str]:
+        """Every float finite, every int within int32 (the seed within uint32)."""
+        problems = []
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, float) and not math.isfinite(value):
+                problems.append(f"{f.name} must be finite, got {value}")
+            elif isinstance(value, int) and not isinstance(value, bool):
+                if f.name == "seed" and not 0 <= value <= 2**32 - 1:
+                    problems.append(f"seed must lie in 0..{2**32 - 1}, got {value}")
+                elif value > 2**31 - 1:
+                    problems.append(f"{f.name} must be <= {2**31 - 1}, got {value}")
+        return problems
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
