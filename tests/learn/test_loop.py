@@ -34,6 +34,7 @@ def test_training_flights_are_drawn_by_the_env():
     assert float(moved.params.altitude) == float(state.params.altitude)  # ... kept to the flight's end
 
 
+@pytest.mark.slow
 def test_a_scenario_distribution_checkpoint_keeps_its_layout_and_resumes_exactly(tmp_path):
     """The episode's scenario lives in the env state; checkpoints keep it beside the env state
     as `env_params`, as every checkpoint so far did, so older runs resume."""

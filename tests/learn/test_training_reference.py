@@ -64,6 +64,7 @@ def run(name: str) -> dict[str, np.ndarray]:
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(RUNS))
 def test_training_reproduces_the_reference_numbers(name):
     with np.load(REFERENCE) as ref:
