@@ -211,3 +211,11 @@ def test_a_killed_writers_folders_are_removed_by_the_next_one(tmp_path):
     live.mkdir()
     new = files.temporary_folder(tmp_path, "parafoil-report")
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live.name, new.name])
+
+
+@pytest.mark.parametrize("command", ["evaluate", "demo"])
+def test_a_batch_too_large_for_memory_is_refused_before_any_work(command, tmp_path, capsys):
+    argv = [command, "--tests", "1000000"] + (["--out", str(tmp_path / "r")] if command == "demo" else [])
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "--tests 1,000,000" in err and "GiB of memory" in err and not (tmp_path / "r").exists()

@@ -120,6 +120,7 @@ def evaluate(
         raise ValueError(f"--tests must be >= 1, got {tests}")
     dist = disturbance_model.load_disturbance(disturbance)
     params = env.make_params(scenario)
+    rollout.check_batch(env.with_disturbance(params, dist), tests)
     starts = draw_test_starts(params, tests, seed)
     labels = unavoidable(starts, params)
     baselines = [m for m in models if m in BASELINES]

@@ -99,6 +99,30 @@ def rollout(
     )
 
 
+MAX_ROLLOUT_BYTES = 12 * 2**30  # the peak memory a batch of flights may need: refused above this
+# Peak memory of an evaluation over the bytes of its trajectories, measured on env1 with the
+# shield (evaluate --tests 5000 and 40000: 37.7 kB per flight against 7.1 kB of trajectory): XLA's
+# scan buffers, the observations, the labels and the copies to numpy. Rounded up.
+PEAK_FACTOR = 6
+
+
+def memory_bytes(params: env.EnvParams, n: int) -> int:
+    """Peak bytes that `fly` and its scoring need for `n` full flights (trajectories x PEAK_FACTOR)."""
+    one = starts_to_states(np.zeros((1, 3), np.float32), params, env.disturbance_keys(jax.random.PRNGKey(0), 1))
+    state = sum(np.asarray(leaf).nbytes for leaf in jax.tree_util.tree_leaves(one))
+    return int(PEAK_FACTOR * (env.max_steps(params) + 1) * n * (state + 4 * 4))
+
+
+def check_batch(params: env.EnvParams, n: int, flag: str = "--tests", extra: int = 0) -> None:
+    """Refuse, before allocating, a batch of `n` (+ `extra`) flights that would not fit MAX_ROLLOUT_BYTES."""
+    need = memory_bytes(params, n + extra)
+    if need > MAX_ROLLOUT_BYTES:
+        raise ValueError(
+            f"{flag} {n:,}: the flights would need about {need / 2**30:.1f} GiB of memory; "
+            f"at most {MAX_ROLLOUT_BYTES / 2**30:.0f} GiB (give fewer)"
+        )
+
+
 def fly(
     policy: PolicyFn, policy_params, params: env.EnvParams, starts, shield: bool = False, disturbance_keys=None
 ) -> Rollout:

@@ -571,6 +571,8 @@ def run_demo(
         log(f"disturbance {disturbance.name}: the safety shield is off (it would read the hidden truth)")
         shield = False
     scens = [load_scenario(s) for s in (scenarios or SCENARIOS)]
+    for s in scens:  # refused before any work, not by the kernel's OOM killer halfway
+        rollout.check_batch(env.with_disturbance(env.make_params(s), disturbance), tests, extra=CASE_BATCH * 2)
     available = discover(planners_dir)
     where = str(planners_dir) if planners_dir else f"the package's {trained.SHIPPED_DIR}/ folder"
     check_required(available, scens, where)
