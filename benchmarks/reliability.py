@@ -357,7 +357,6 @@ def sizes(out: Path, steps: int) -> dict:
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
     from parafoil_rl.learn import agents
     from parafoil_rl.learn import training_run as trainer
-    from parafoil_rl.learn.loop import make_train
     from parafoil_rl.policy import checkpoint as ckpt
     from parafoil_rl.sim import env
     from parafoil_rl.sim.scenario import load_scenario
@@ -365,7 +364,7 @@ def sizes(out: Path, steps: int) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     cfg = agents.load_config("itd3", {"seed": 0})
     scenario = load_scenario("env1")
-    init, run = make_train(cfg, env.make_params(scenario))
+    init, run = trainer.make_parafoil_train(cfg, env.make_params(scenario))
     state = init(jax.random.PRNGKey(0))
     while int(state.steps) < steps:
         state, _ = run(state)

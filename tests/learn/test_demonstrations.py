@@ -90,3 +90,14 @@ def test_the_demonstrations_command_writes_a_file_and_refuses_bad_input(open_tom
     capsys.readouterr()
     assert cli_main(["demonstrations", "--scenario", str(open_toml), "--flights", "0", "--out", str(out)]) == 2
     assert "--flights must be >= 1" in capsys.readouterr().err
+
+
+def test_a_manifest_claiming_too_many_transitions_is_refused_before_allocating(demos, open_scenario, tmp_path):
+    _, _, stem, config = demos
+    huge = tmp_path / "huge"
+    huge.with_suffix(".npz").write_bytes(stem.with_suffix(".npz").read_bytes())
+    manifest = json.loads(stem.with_suffix(".json").read_text())
+    manifest["summary"]["transitions"] = 10**12
+    huge.with_suffix(".json").write_text(json.dumps(manifest))
+    with pytest.raises(ValueError, match=r"claims 1,000,000,000,000 transitions .* at most 4 GiB"):
+        demonstrations.load(huge, open_scenario, config, env.OBS_SIZE)
