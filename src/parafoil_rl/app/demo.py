@@ -53,9 +53,18 @@ def configure_cli(p) -> None:
         default=True,
         help="fly every planner through the safety shield (default: on; --no-shield: the planners alone)",
     )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="processes that fly the scenarios side by side (default: one per scenario, up to the cores; 1: one process)",
+    )
 
 
 def run_cli(args) -> int:
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
     cache = enable_compile_cache()
     cmd = "parafoil-rl " + " ".join(sys.argv[1:]) if sys.argv and "demo" in sys.argv else "parafoil-rl demo"
     run_demo(
@@ -70,5 +79,6 @@ def run_cli(args) -> int:
         cache,
         args.shield,
         args.disturbance,
+        args.workers,
     )
     return 0

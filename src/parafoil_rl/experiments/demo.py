@@ -23,7 +23,9 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
+import multiprocessing
 import os
+import resource
 import shutil
 import time
 import warnings
@@ -550,6 +552,37 @@ def _print_sections(sections: list[dict]) -> None:
             print(f"  failure case: {s['failure']['label']}")
 
 
+def _sections(jobs, folder: Path, tests, seed, log, ocp, shield, disturbance, workers) -> list[dict]:
+    """Each scenario's report section; with several workers, in child processes side by side (the
+    scenarios share nothing, so the numbers are those of one process)."""
+    n = min(len(jobs), workers or os.cpu_count() or 1)
+    if n <= 1:
+        return [
+            run_scenario(s, _load(s, named), folder, tests, seed, log, ocp, shield, disturbance) for s, named in jobs
+        ]
+    from concurrent.futures import ProcessPoolExecutor
+
+    args = (folder, tests, seed, log.quiet, ocp, shield, disturbance)
+    with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn")) as pool:  # fork and JAX do not mix
+        return list(pool.map(_section_in_child, jobs, *([a] * len(jobs) for a in args)))
+
+
+def _load(scenario: Scenario, named: list[tuple[str, Path]]) -> list[tuple[str, trained.TrainedPlanner]]:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return [(n, trained.load_planner(path, scenario)) for n, path in named]
+
+
+def _section_in_child(job, folder, tests, seed, quiet, ocp, shield, disturbance) -> dict:
+    from parafoil_rl.experiments.compile_cache import enable_compile_cache
+
+    enable_compile_cache()
+    scenario, named = job
+    return run_scenario(
+        scenario, _load(scenario, named), folder, tests, seed, Progress(quiet), ocp, shield, disturbance
+    )
+
+
 def run_demo(
     out: str | Path = "parafoil-report",
     tests: int = 1000,
@@ -562,7 +595,10 @@ def run_demo(
     compile_cache: str | None = None,
     shield: bool = True,
     disturbance=None,
+    workers: int | None = None,
 ) -> Path:
+    """The demo report in `out` (see the command's help); `workers` processes fly the scenarios
+    side by side (default: one per scenario, up to the machine's cores; 1: all in this process)."""
     if tests < 1:
         raise ValueError(f"--tests must be >= 1, got {tests}")
     disturbance = load_disturbance(disturbance)
@@ -585,12 +621,14 @@ def run_demo(
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = files.temporary_folder(out.parent, out.name)  # removes what a killed demo left
     try:
-        sections = [run_scenario(s, per[s.name], tmp, tests, seed, log, ocp, shield, disturbance) for s in scens]
+        jobs = [(s, [(n, available[n]) for n, _ in per[s.name]]) for s in scens]
+        sections = _sections(jobs, tmp, tests, seed, log, ocp, shield, disturbance, workers)
         rep = _report(command, per, sections)
         _print_sections(sections)
         rep["wall_s"] = log.elapsed
         rep["process_wall_s"] = process_age()
-        rep["cpu_s"] = time.process_time()
+        children = resource.getrusage(resource.RUSAGE_CHILDREN)
+        rep["cpu_s"] = time.process_time() + children.ru_utime + children.ru_stime
         rep["compile_cache"] = compile_cache
         report.write_report(tmp, rep)
         old = None
