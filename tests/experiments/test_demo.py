@@ -111,3 +111,19 @@ def test_demo_on_shipped_planners(tmp_path, capsys, monkeypatch):
     rc = cli.main(["demo", "--tests", "50", "--scenario", "env2", "--out", str(tmp_path / "r"), "--quiet"])
     assert rc == 0, capsys.readouterr().err
     assert (tmp_path / "r" / "report.md").is_file()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not {"itd3-env1", "itd3-env2"} <= set(trained.shipped_names()), reason="no shipped planners yet")
+def test_scenarios_in_child_processes_give_the_numbers_of_one_process(tmp_path, capsys, monkeypatch):
+    import json
+
+    monkeypatch.setenv("PARAFOIL_NO_JAX_CACHE", "1")
+    reports = []
+    for workers in ("1", "2"):
+        out = tmp_path / f"w{workers}"
+        argv = ["demo", "--tests", "20", "--no-shield", "--quiet", "--workers", workers, "--out", str(out)]
+        assert cli.main(argv) == 0, capsys.readouterr().err
+        rep = json.loads((out / "report.json").read_text())
+        reports.append({k: v for k, v in rep.items() if k not in ("created", "wall_s", "process_wall_s", "cpu_s")})
+    assert reports[0]["scenarios"] and reports[0] == {**reports[1], "command": reports[0]["command"]}
