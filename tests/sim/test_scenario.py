@@ -123,7 +123,9 @@ def test_scenario_error_is_a_value_error():
     assert math.isclose(load_scenario("env1").flight_time, 500 / 3.7)
 
 
-@pytest.mark.parametrize("name", ["/../../../x/ESCAPED", "../up", "a/b", "..", ".hidden", "tab\there", "nul\x00x", "x" * 101, ""])
+@pytest.mark.parametrize(
+    "name", ["/../../../x/ESCAPED", "../up", "a/b", "..", ".hidden", "tab\there", "nul\x00x", "x" * 101, ""]
+)
 def test_a_name_that_would_escape_the_output_folder_is_refused(tmp_path, name):
     text = BASE.format(altitude=500.0, tx=400.0, zx=100.0, radius=50.0, extra="").replace(
         'name = "custom"', f"name = {name!r}".replace("'", '"').replace("\t", "\\t").replace("\\x00", "\\u0000")
