@@ -168,3 +168,72 @@ def path_crash_check(x, y, phi, control_rate, duration, wind, vehicle: VehiclePa
     )
     carry = jax.lax.fori_loop(0, n_sub, body, carry)
     return carry[6], carry[7]
+
+
+# The same crash check in pieces, for the batched step (env.py, "Step, batched"): the zones the
+# step can reach are found first, the chords are then tested against one of them (in env1 and
+# env2 a step never reaches two), and the sub-steps are a loop whose carry is one packed array.
+
+
+def zones_in_reach(x, y, duration, wind, vehicle: VehicleParams, zones):
+    """(Z,) bool: the zones whose circle the ground path of one step from (x, y) may come inside.
+
+    Every point of `path_points` lies within (airspeed + |w_x| + |w_y|) * duration of the start
+    (a chord is no longer than its arc), so a zone whose centre is farther than its radius plus
+    that reach cannot be hit by `segments_hit_circles` / `path_crash_check`. The bound is widened
+    by 0.1%, 1 m and 1e-3 of the coordinates' magnitude, far beyond float32 rounding, so a zone
+    left out here is one that the full test finds clear as well. Padding zones (radius <= 0)
+    are never in reach; a NaN position or duration puts every zone in reach (the full test
+    then finds no hit, as before)."""
+    reach = (vehicle.airspeed + jnp.abs(wind[0]) + jnp.abs(wind[1])) * duration
+    scale = jnp.abs(x) + jnp.abs(y) + jnp.abs(zones[:, 0]) + jnp.abs(zones[:, 1]) + zones[:, 2]
+    bound = zones[:, 2] + reach * 1.001 + 1.0 + 1e-3 * scale
+    far = (zones[:, 0] - x) ** 2 + (zones[:, 1] - y) ** 2 > bound * bound
+    return (zones[:, 2] > 0.0) & ~far
+
+
+def crash_sweep_start(x, y, phi, control_rate, duration, wind, vehicle: VehicleParams, zones, area, n_sub: int):
+    """What the sub-step loop of one step's crash check starts from (see `crash_sweep_substep`).
+
+    Returns (consts, code, remaining, point): consts = (cos a, sin a, step length, wind step x,
+    wind step y, zone x, zone y, zone radius) with the first zone in reach (a padding zone if
+    none), code = 2 if the start point lies outside the area (else 0), remaining = the other
+    zones in reach (Z,), point = the 6 values of the recurrence at the start (direction x, y,
+    U_-1, U_0, point x, y), as in `path_crash_check`."""
+    rate = control_rate + vehicle.yaw_rate_bias
+    alpha = rate * duration / (2.0 * n_sub)
+    ca, sa = jnp.cos(alpha), jnp.sin(alpha)
+    step_len = vehicle.airspeed * duration / n_sub * jnp.sinc(alpha / jnp.pi)
+    dxw, dyw = wind[0] * duration / n_sub, wind[1] * duration / n_sub
+    near = zones_in_reach(x, y, duration, wind, vehicle, zones)
+    zone = (jnp.float32(0.0), jnp.float32(0.0), jnp.float32(-1.0))
+    first = jnp.int32(zones.shape[0])
+    for j in reversed(range(zones.shape[0])):  # the first zone in reach
+        zone = tuple(jnp.where(near[j], zones[j, c], zone[c]) for c in range(3))
+        first = jnp.where(near[j], j, first)
+    left = (x < area[0]) | (x > area[1]) | (y < area[2]) | (y > area[3])
+    remaining = near & (jnp.arange(zones.shape[0]) != first)
+    point = (jnp.cos(phi), jnp.sin(phi), jnp.float32(0.0), jnp.float32(1.0), x, y)
+    return (ca, sa, step_len, dxw, dyw, *zone), 2 * left.astype(jnp.int32), remaining, point
+
+
+def crash_sweep_substep(point, code, consts, x, y, area, k):
+    """Sub-step k (0-based) of the crash check: the next point of the recurrence, and `code`
+    with bit 0 set if the chord to it comes inside the zone of `consts` and bit 1 if the point
+    lies outside `area`. The arithmetic of one iteration of `path_crash_check`'s loop, for one
+    zone; `point` is the 6-vector of `crash_sweep_start`."""
+    ca, sa, step_len, dxw, dyw, zx, zy, r = consts
+    ex, ey, u_prev, u, ax, ay = (point[i] for i in range(6))
+    ex, ey = ex * ca - ey * sa, ex * sa + ey * ca
+    kf = (k + 1).astype(ca.dtype)
+    bx = x + step_len * u * ex + dxw * kf
+    by = y + step_len * u * ey + dyw * kf
+    abx, aby = bx - ax, by - ay
+    inv = 1.0 / jnp.maximum(abx * abx + aby * aby, 1e-12)
+    cax, cay = zx - ax, zy - ay
+    s = jnp.clip((cax * abx + cay * aby) * inv, 0.0, 1.0)
+    qx, qy = cax - s * abx, cay - s * aby
+    hit = (qx * qx + qy * qy < r * r) & (r > 0.0)
+    left = (bx < area[0]) | (bx > area[1]) | (by < area[2]) | (by > area[3])
+    code = code | hit.astype(jnp.int32) | 2 * left.astype(jnp.int32)
+    return jnp.stack([ex, ey, u, 2.0 * ca * u - u_prev, bx, by]), code
