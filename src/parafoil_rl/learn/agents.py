@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from parafoil_rl import files
 from parafoil_rl.policy import networks as nets
 
 ALGOS = ("ddpg", "td3", "itd3")
@@ -97,6 +98,13 @@ class AgentConfig:
         if not self.hidden or any(int(h) < 1 for h in self.hidden):
             problems.append(f"hidden must be a list of positive widths, got {list(self.hidden)}")
         problems += self._number_problems()
+        if self.buffer_size >= 1:
+            from parafoil_rl.sim.env import OBS_SIZE
+
+            try:
+                check_buffer_memory(self, OBS_SIZE)
+            except ValueError as exc:
+                problems.append(str(exc))
         if any(int(h) > 4096 for h in self.hidden) or len(self.hidden) > 16:
             problems.append(f"hidden must be at most 16 layers of at most 4096 units, got {list(self.hidden)}")
         if not 0.0 <= self.disturbance_level_min <= self.disturbance_level_max <= 10.0:
@@ -153,49 +161,133 @@ def config_path(algo: str):
     return resources.files("parafoil_rl.learn") / "configs" / f"{algo}.toml"
 
 
-def load_config(algo: str, overrides: dict[str, Any] | None = None, path: str | None = None) -> AgentConfig:
-    """The shipped config of `algo` (configs/ALGO.toml), or a user's TOML file, with overrides."""
+CONFIG_MAX_BYTES = 1_000_000  # a config file larger than this is refused before parsing
+MAX_BUFFER_BYTES = 8 * 2**30  # the replay buffer and its checkpoint copy may take at most this much memory
+BUFFER_FIELDS = 2  # obs and next_obs (obs_size floats each) ...
+BUFFER_SCALARS = 3  # ... action, reward and done (one float each)
+
+
+def load_config(
+    algo: str, overrides: dict[str, Any] | None = None, path: str | None = None, *, overrides_from: str = "override"
+) -> AgentConfig:
+    """The shipped config of `algo` (configs/ALGO.toml), or a user's TOML file, with overrides.
+
+    Every value is typed by the `AgentConfig` field it sets; an override's errors name it as
+    `{overrides_from} KEY` (the command's `--set KEY`), the file's errors name the file."""
     if path is None and algo not in ALGOS:
         raise ValueError(f"unknown algorithm {algo!r} (choose from {', '.join(ALGOS)})")
     source = path or str(config_path(algo))
     try:
-        text = open(source, encoding="utf-8").read() if path else config_path(algo).read_text()
+        if path:
+            text = files.read_limited(path, CONFIG_MAX_BYTES, "config file").decode("utf-8")
+        else:
+            text = config_path(algo).read_text()
         data = tomllib.loads(text)
     except OSError as exc:
         raise ValueError(f"config {source}: cannot be read ({exc.strerror or exc})") from None
     except UnicodeDecodeError:
         raise ValueError(f"config {source}: not a UTF-8 text file (TOML expected)") from None
-    except (tomllib.TOMLDecodeError, RecursionError) as exc:
+    except RecursionError:
+        raise ValueError(f"config {source}: not valid TOML (nested too deeply)") from None
+    except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"config {source}: not valid TOML ({exc})") from None
-    data.update(overrides or {})
+    except ValueError as exc:  # files.InputError: not a regular file, or too large
+        raise ValueError(f"config {exc}") from None
+    try:
+        data = typed_values(data, source)
+    except RecursionError:
+        raise ValueError(f"config {source}: a value is nested too deeply") from None
+    for key, value in (overrides or {}).items():
+        data[key] = typed_value(key, value, f"{overrides_from} {key}")
     return config_from_dict(data, source)
 
 
-def config_from_dict(data: dict[str, Any], source: str = "config") -> AgentConfig:
-    known = {f.name: f for f in dataclasses.fields(AgentConfig)}
-    kwargs = {}
-    for key, value in data.items():
-        if key not in known:
-            raise ValueError(f"{source}: unknown config key {key!r} (known: {', '.join(known)})")
-        default = known[key].default
+def _hints() -> dict[str, Any]:
+    import typing
+
+    return typing.get_type_hints(AgentConfig)
+
+
+def _shown(value: Any) -> str:
+    try:
+        text = repr(value)
+    except RecursionError:
+        return f"a deeply nested {type(value).__name__}"
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+_KINDS = {bool: "a boolean", int: "an integer", float: "a number", str: "a string", list: "a list", tuple: "a list"}
+_EXPECTED = {
+    bool: ("bool", "true or false, unquoted"),
+    int: ("int", "a whole number"),
+    float: ("float", "a number"),
+    str: ("str", "a string"),
+}
+
+
+def typed_value(key: str, value: Any, where: str) -> Any:
+    """`value` as the type of the `AgentConfig` field `key` (its dataclass annotation), or a
+    ValueError naming `where` (e.g. `--set start_reachable`), the value and the type expected.
+
+    No conversion that changes meaning: a bool field takes only true or false (not the string
+    "false", not 0), an int field an integer (or a float with an integral value), a float field
+    a number, a str field a string, `hidden` a list of integers."""
+    hints = _hints()
+    if key not in hints:
+        raise ValueError(f"{where}: unknown config key {key!r} (known: {', '.join(hints)})")
+    hint = hints[key]
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if hint is bool and isinstance(value, bool):
+        return value
+    if hint is int and number and (isinstance(value, int) or (math.isfinite(value) and value.is_integer())):
+        return int(value)
+    if hint is float and number:
         try:
-            if key == "hidden":
-                value = tuple(int(v) for v in value)
-            elif isinstance(default, bool):
-                value = bool(value)
-            elif isinstance(default, int):
-                if isinstance(value, float) and not value.is_integer():
-                    raise ValueError
-                value = int(value)
-            elif isinstance(default, float):
-                value = float(value)
-            elif isinstance(default, str):
-                value = str(value)
-        except (TypeError, ValueError, OverflowError):
-            shown = repr(value) if len(repr(value)) <= 60 else repr(value)[:57] + "..."
-            raise ValueError(f"{source}: config key {key!r}: cannot use {shown} as {type(default).__name__}") from None
-        kwargs[key] = value
-    return AgentConfig(**kwargs).validate()
+            return float(value)
+        except OverflowError:
+            raise ValueError(f"{where}: {_shown(value)} must be finite (it is beyond the float range)") from None
+    if hint is str and isinstance(value, str):
+        return value
+    if hint == tuple[int, ...]:
+        if isinstance(value, (list, tuple)):
+            if all(isinstance(v, int) and not isinstance(v, bool) for v in value):
+                return tuple(value)
+        raise ValueError(f"{where}: cannot use {_shown(value)} as a list of integers (e.g. [64, 64])")
+    name, expected = _EXPECTED[hint]
+    kind = _KINDS.get(type(value), type(value).__name__)
+    raise ValueError(f"{where}: cannot use {_shown(value)} as {name} ({kind}; expected {expected})")
+
+
+def typed_values(data: dict[str, Any], source: str = "config") -> dict[str, Any]:
+    """Every value of `data` through `typed_value`, its errors naming `source` and the key."""
+    if not isinstance(data, dict):
+        raise ValueError(f"{source}: a config must be a table, got {type(data).__name__}")
+    return {key: typed_value(key, value, f"{source}: config key {key!r}") for key, value in data.items()}
+
+
+def config_from_dict(data: dict[str, Any], source: str = "config") -> AgentConfig:
+    """The validated `AgentConfig` of `data` (keys as its fields, values of their types)."""
+    return AgentConfig(**typed_values(data, source)).validate()
+
+
+def replay_buffer_bytes(buffer_size: int, obs_size: int) -> int:
+    """The memory a run's replay buffer takes: `buffer_size` transitions of 2 x obs_size + 3
+    float32 values (obs, next_obs, action, reward, done), twice (the buffer, and the copy a
+    checkpoint makes of it)."""
+    return 2 * buffer_size * (BUFFER_FIELDS * obs_size + BUFFER_SCALARS) * 4
+
+
+def check_buffer_memory(config: AgentConfig, obs_size: int) -> None:
+    """Refuse a `buffer_size` whose replay buffer (with its checkpoint copy) would exceed
+    MAX_BUFFER_BYTES, before anything is allocated."""
+    need = replay_buffer_bytes(config.buffer_size, obs_size)
+    if need > MAX_BUFFER_BYTES:
+        most = MAX_BUFFER_BYTES // replay_buffer_bytes(1, obs_size)
+        raise ValueError(
+            f"buffer_size {config.buffer_size:,} needs about {need / 2**30:,.1f} GiB for the replay buffer and its "
+            f"checkpoint copy ({BUFFER_FIELDS * obs_size + BUFFER_SCALARS} float32 values per transition, twice), "
+            f"more than the {MAX_BUFFER_BYTES // 2**30} GiB allowed: buffer_size may be at most {most:,}"
+        )
 
 
 # ---------------------------------------------------------------------------------------------
