@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from parafoil_rl import __version__
+from parafoil_rl import __version__, files
 from parafoil_rl.learn import agents
 from parafoil_rl.learn.loop import CHUNK_STEPS, TrainState, make_train
 from parafoil_rl.policy import checkpoint as ckpt
@@ -227,13 +227,18 @@ def run_fingerprint(config: agents.AgentConfig, scenario: Scenario) -> dict[str,
     """What a resume must match: the algorithm, the config (except the budget), the scenario's
     content (with its reward: a training choice) and the code version."""
     cfg = _config_key(config.to_dict())
-    sc = {k: v for k, v in scenario.to_dict().items() if k not in ("source", "description")}
     return {
         "algo": config.algo,
         "config_sha256": _sha(cfg),
-        "scenario_sha256": _sha(sc),
+        "scenario_sha256": scenario_sha256(scenario.to_dict()),
         "package_version": __version__,
     }
+
+
+def scenario_sha256(scenario: dict) -> str:
+    """The fingerprint of a scenario's content (`Scenario.to_dict()`, or config.json's stored copy
+    of it): its world and reward, less its `source` and `description`."""
+    return _sha({k: v for k, v in scenario.items() if k not in ("source", "description")})
 
 
 def _sha(obj) -> str:
@@ -424,7 +429,10 @@ def train(
     """
     o = dataclasses.replace(options or RunOptions(), **changes)
     out = Path(out_dir)
+    agents.check_buffer_memory(config, env.OBS_SIZE)  # before the folder, the lock or any allocation
     with run_lock(out):
+        for folder in (out, out / "checkpoint"):  # what writers killed in this folder left behind
+            files.sweep_temporaries(folder)
         return _train_locked(config, scenario, out, o)
 
 
@@ -459,8 +467,8 @@ def _check_run_folder(out: Path, resume: bool) -> None:
         raise ValueError(f"{out} already holds a run; use --resume {out} or another --out")
     if resume and not has_checkpoint(out):
         raise ValueError(
-            f"{out} has no checkpoint to resume from (stopped before its first one?); "
-            f"start it again with train --out {out}"
+            f"{out} has no checkpoint to resume from (stopped before its first one?); start it again from "
+            f"its stored settings with train --restart {out}"
         )
 
 
