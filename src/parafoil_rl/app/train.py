@@ -3,6 +3,7 @@
     parafoil-rl train --algo itd3 --scenario env1 --episodes 3000 --seed 0 --out runs/itd3-env1
     parafoil-rl train --algo td3 --scenario env2 --seeds 0 1 2 3 4 --out runs/td3-env2
     parafoil-rl train --resume runs/itd3-env1
+    parafoil-rl train --restart runs/td3-env2/seed_1
 
 Several seeds run as one process each (`run_jobs`, also used by `reproduce`), with XLA pinned
 to one thread per process: on a local pool by default, or as Ray tasks with `--ray [ADDRESS]`
@@ -25,6 +26,8 @@ A run folder (OUT, or OUT/seed_N with --seeds) holds:
 
 A kill at any instant leaves a checkpoint that resumes bit for bit (docs/reliability.md).
 `--resume RUN` takes every setting from the run; only --episodes (to extend it) may be given.
+A run stopped before its first checkpoint has nothing to resume: `--resume RUN` (or
+`--restart RUN`) starts it again from scratch with the settings stored in RUN/config.json.
 Training stops with exit 2 at the first non-finite loss, parameter or action.
 """
 
@@ -32,7 +35,6 @@ from __future__ import annotations
 
 import json
 import sys
-from pathlib import Path
 
 from parafoil_rl.experiments import sweeps
 from parafoil_rl.learn import agents, settings
@@ -97,7 +99,18 @@ def configure_cli(p) -> None:
         "(repeatable; values are TOML)",
     )
     p.add_argument("--out", help="run folder (default runs/ALGO-SCENARIO-seedN)")
-    p.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its last checkpoint")
+    p.add_argument(
+        "--resume",
+        metavar="RUN_DIR",
+        help="continue the run in RUN_DIR from its last checkpoint (one stopped before its first checkpoint "
+        "starts again from its stored settings)",
+    )
+    p.add_argument(
+        "--restart",
+        metavar="RUN_DIR",
+        help="start the run in RUN_DIR again from scratch with the settings stored in its config.json "
+        "(for a run stopped before its first checkpoint; one with a checkpoint is resumed with --resume)",
+    )
     _add_run_arguments(p)
 
 
@@ -132,9 +145,9 @@ def run_cli(args) -> int:
     settings.check_run_options(options)
     sweeps.check_sweep(args.workers, request.seeds, args.ray)
     settings.check_request(request)
-    if request.resume:
-        config, scenario, saved_chunk = settings.resume_settings(request)
-        summary = train(config, scenario, Path(request.resume), options=settings.resume_options(options, saved_chunk))
+    if request.resume or request.restart:
+        config, scenario, run, run_options = settings.continued_run(request, options)
+        summary = train(config, scenario, run, options=run_options)
         print(json.dumps(summary))
         return _report_updates(summary)
     base, scenario = settings.new_run_settings(request)
@@ -166,6 +179,7 @@ def _request(args) -> settings.TrainRequest:
         overrides=tuple(args.overrides),
         out=args.out,
         resume=args.resume,
+        restart=args.restart,
     )
 
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,7 +28,7 @@ from typing import Any
 from parafoil_rl import __version__
 from parafoil_rl.learn import agents
 from parafoil_rl.learn.loop import CHUNK_STEPS
-from parafoil_rl.learn.training_run import RunOptions
+from parafoil_rl.learn.training_run import RunOptions, has_checkpoint, run_fingerprint, scenario_sha256
 from parafoil_rl.sim.scenario import Scenario, load_scenario, same_scenario, scenario_from_dict
 from parafoil_rl.sim.validate import check_seed
 
@@ -59,10 +60,17 @@ class TrainRequest:
     out: str | None = None
     """Run folder (default runs/ALGO-SCENARIO-seedN, or runs/ALGO-SCENARIO with seeds)."""
     resume: str | None = None
-    """Continue the run in this folder from its last checkpoint, with its own settings."""
+    """Continue the run in this folder from its last checkpoint, with its own settings (a run
+    stopped before its first checkpoint starts again from its stored settings)."""
+    restart: str | None = None
+    """Start the run in this folder again from scratch, with the settings in its config.json
+    (a run with a checkpoint is refused: resume it instead)."""
 
 
 def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """The `--set KEY=VALUE` items as config values: each VALUE is TOML (a bare word such as
+    exploration=fixed is a string), typed by the config field KEY sets (`agents.typed_value`),
+    its errors naming `--set KEY`."""
     import tomllib
 
     out = {}
@@ -70,13 +78,14 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
         if "=" not in item:
             raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
         key, value = item.split("=", 1)
+        key = key.strip()
         try:
             parsed = tomllib.loads(f"v = {value}")["v"]
         except (tomllib.TOMLDecodeError, RecursionError):
             parsed = value  # a bare string such as exploration=fixed
         if isinstance(parsed, float) and not math.isfinite(parsed):
             raise ValueError(f"--set {item}: the value must be finite")
-        out[key.strip()] = parsed
+        out[key] = agents.typed_value(key, parsed, f"--set {key}")
     return out
 
 
@@ -101,6 +110,14 @@ def check_request(request: TrainRequest) -> TrainRequest:
         check_seed(request.seed)
     for s in request.seeds:
         check_seed(s, "--seeds")
+    repeated = sorted({s for s in request.seeds if request.seeds.count(s) > 1})
+    if repeated:
+        raise ValueError(
+            f"--seeds {' '.join(map(str, request.seeds))}: seed {repeated[0]} is given more than once "
+            "(each seed trains into its own folder OUT/seed_N)"
+        )
+    if request.resume and request.restart:
+        raise ValueError("give --resume or --restart, not both")
     return request
 
 
@@ -109,6 +126,7 @@ def new_run_settings(request: TrainRequest) -> tuple[agents.AgentConfig, Scenari
     overrides, then episodes and the disturbance on top. With seeds, the base of every seed's
     config; else give it its seed with `seed_config`."""
     overrides = parse_overrides(list(request.overrides))
+    given = list(overrides)
     if request.episodes is not None:
         overrides["episodes"] = request.episodes
     if request.disturbance is not None:
@@ -117,12 +135,22 @@ def new_run_settings(request: TrainRequest) -> tuple[agents.AgentConfig, Scenari
         overrides["disturbance_level_min"], overrides["disturbance_level_max"] = request.disturbance_levels
     scenario = with_reward_kind(load_scenario(request.scenario or "env1"), request.reward)
     algo = request.algo or "itd3"
-    base = agents.load_config(algo, overrides, path=request.config)
+    try:
+        base = agents.load_config(algo, overrides, path=request.config, overrides_from="--set")
+    except ValueError as exc:
+        raise _naming_set(exc, given) from None
     if request.config is None and base.algo != algo:
         raise ValueError(f"--algo {algo} conflicts with --set algo={base.algo}")
     if request.seeds and request.seed is not None:
         raise ValueError("give --seed or --seeds, not both")
     return base, scenario
+
+
+def _naming_set(exc: ValueError, keys: list[str]) -> ValueError:
+    """A config-validation error that names a key given with --set, as `--set KEY: ...`."""
+    text = str(exc)
+    named = [k for k in keys if text.startswith("invalid training config") and re.search(rf"\b{re.escape(k)}\b", text)]
+    return ValueError(f"--set {', '.join(named)}: {text}") if named else exc
 
 
 def seed_config(base: agents.AgentConfig, seed: int | None) -> agents.AgentConfig:
@@ -138,17 +166,50 @@ def run_dir(request: TrainRequest, config: agents.AgentConfig, scenario: Scenari
 
 
 def resume_settings(request: TrainRequest) -> tuple[agents.AgentConfig, Scenario, int | None]:
-    """The config and scenario of the run in `request.resume`, with `request.episodes` applied,
-    and the run's chunk_steps (None if it has none); refuses settings that would change the run
-    (they are not silently ignored)."""
-    run_dir = Path(request.resume)
+    """The config and scenario of the run in `request.resume` (or `request.restart`), with
+    `request.episodes` applied, and the run's chunk_steps (None if it has none); refuses settings
+    that would change the run (they are not silently ignored)."""
+    _, config, scenario, chunk = _stored_run(request)
+    return config, scenario, chunk
+
+
+def continued_run(request: TrainRequest, options: RunOptions) -> tuple[agents.AgentConfig, Scenario, Path, RunOptions]:
+    """What `train --resume RUN` or `train --restart RUN` trains: (config, scenario, run folder,
+    options), all from the run's config.json.
+
+    With a checkpoint, `--resume` continues the run from it (`--restart` is refused: it would
+    throw the checkpoint away). Without one (the run was stopped before its first checkpoint),
+    either starts the run again from scratch with its stored settings; `--resume` says so in a
+    warning. Nothing is taken from the shipped configs."""
+    saved, config, scenario, chunk = _stored_run(request)
+    run = Path(request.restart or request.resume)
+    if has_checkpoint(run):
+        if request.restart:
+            raise ValueError(
+                f"--restart {run}: the run has a checkpoint; continue it with --resume {run} (--restart starts "
+                "again only a run stopped before its first checkpoint; move the folder away to start afresh)"
+            )
+        return config, scenario, run, resume_options(options, chunk)
+    if not request.restart:
+        warnings.warn(
+            f"{run} has no checkpoint (stopped before its first one): starting it again from scratch with its "
+            f"stored settings ({run / 'config.json'})",
+            stacklevel=2,
+        )
+    return config, scenario, run, restart_options(options, chunk, saved.get("keep_buffer") is True)
+
+
+def _stored_run(request: TrainRequest) -> tuple[dict, agents.AgentConfig, Scenario, int | None]:
+    """(config.json's content, the run's config with `request.episodes`, its scenario, its chunk_steps)."""
+    flag = "--restart" if request.restart else "--resume"
+    run_dir = Path(request.restart or request.resume)
     cfg_file = run_dir / "config.json"
-    saved, config, scenario = _read_run(run_dir, cfg_file)
+    saved, config, scenario = _read_run(run_dir, cfg_file, flag)
     conflicts = _resume_conflicts(request, config, scenario)
     if conflicts:
         raise ValueError(
-            f"--resume {run_dir} continues the run with its own settings; refusing {', '.join(conflicts)} "
-            "(only --episodes N, to extend it, may be given)"
+            f"{flag} {run_dir} {'continues' if flag == '--resume' else 'starts again'} the run with its own "
+            f"settings; refusing {', '.join(conflicts)} (only --episodes N, to extend it, may be given)"
         )
     fp = saved.get("fingerprint") or {}
     for key, now in (("package_version", __version__),):
@@ -156,12 +217,12 @@ def resume_settings(request: TrainRequest) -> tuple[agents.AgentConfig, Scenario
             warnings.warn(
                 f"{run_dir} was started with parafoil-rl {fp[key]}, this is {now}: the resumed run may not match "
                 "an unbroken one bit for bit",
-                stacklevel=2,
+                stacklevel=3,
             )
     if request.episodes is not None:
         config = agents.config_from_dict({**config.to_dict(), "episodes": request.episodes}, str(cfg_file))
     chunk = saved.get("chunk_steps")
-    return config, scenario, chunk if isinstance(chunk, int) and 1 <= chunk <= 1_000_000 else None
+    return saved, config, scenario, chunk if isinstance(chunk, int) and 1 <= chunk <= 1_000_000 else None
 
 
 def resume_options(options: RunOptions, saved_chunk: int | None) -> RunOptions:
@@ -171,10 +232,19 @@ def resume_options(options: RunOptions, saved_chunk: int | None) -> RunOptions:
     return dataclasses.replace(options, resume=True)
 
 
-def _read_run(run_dir: Path, cfg_file: Path) -> tuple[dict, agents.AgentConfig, Scenario]:
-    """(config.json's content, the run's config, its scenario) of a run folder."""
+def restart_options(options: RunOptions, saved_chunk: int | None, saved_keep_buffer: bool) -> RunOptions:
+    """`options` for a run started again from scratch: the run's own chunk_steps unless another
+    was given, and its --keep-buffer."""
+    if options.chunk_steps == CHUNK_STEPS:
+        options = dataclasses.replace(options, chunk_steps=saved_chunk or CHUNK_STEPS)
+    return dataclasses.replace(options, resume=False, keep_buffer=options.keep_buffer or saved_keep_buffer)
+
+
+def _read_run(run_dir: Path, cfg_file: Path, flag: str = "--resume") -> tuple[dict, agents.AgentConfig, Scenario]:
+    """(config.json's content, the run's config, its scenario) of a run folder. The stored
+    scenario must match the run's fingerprint (an edited copy is refused)."""
     if not cfg_file.is_file():
-        raise ValueError(f"--resume {run_dir}: no config.json there (is it a run folder?)")
+        raise ValueError(f"{flag} {run_dir}: no config.json there (is it a run folder?)")
     try:
         saved = json.loads(cfg_file.read_text(encoding="utf-8"))
         config = agents.config_from_dict(saved["config"], str(cfg_file))
@@ -182,24 +252,47 @@ def _read_run(run_dir: Path, cfg_file: Path) -> tuple[dict, agents.AgentConfig, 
         if not isinstance(stored, dict):
             raise TypeError("'scenario' is not a table")
         source, name = stored.get("source", ""), stored["name"]
+        fp = saved.get("fingerprint") or {}
+        wanted = fp.get("scenario_sha256") if isinstance(fp, dict) else None
     except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, AttributeError, ValueError) as exc:
-        raise ValueError(f"--resume {run_dir}: {cfg_file} is not a run config ({exc})") from None
+        raise ValueError(f"{flag} {run_dir}: {cfg_file} is not a run config ({exc})") from None
+    except RecursionError:
+        raise ValueError(f"{flag} {run_dir}: {cfg_file} is not a run config (nested too deeply)") from None
     if "area" in stored:  # the run keeps its scenario by content: resume works from any directory
+        if wanted and scenario_sha256(stored) != wanted:
+            raise ValueError(
+                f"{flag} {run_dir}: the run's own scenario '{name}' in {cfg_file} does not match the run's "
+                "fingerprint (edited since the run started?); refusing to train on a scenario the run did not "
+                "start with"
+            )
         scenario = scenario_from_dict(stored, f"{cfg_file}:scenario")
-        if source and Path(source).is_file():
-            try:
-                on_disk = load_scenario(source)
-            except ValueError:
-                on_disk = None
-            if on_disk is None or not same_scenario(on_disk, scenario, with_reward=True):
-                warnings.warn(
-                    f"scenario file {source} changed since the run started; resuming with the run's own copy",
-                    stacklevel=3,
-                )
+        _warn_if_source_changed(source, scenario, cfg_file)
     else:  # a run folder from before scenarios were stored by content
         scenario = load_scenario(source) if Path(source).is_file() else load_scenario(name)
         scenario = with_reward_kind(scenario, stored.get("reward", {}).get("kind", "paper"))
+        if wanted and run_fingerprint(config, scenario)["scenario_sha256"] != wanted:
+            warnings.warn(
+                f"scenario {source or name} differs from the one {run_dir} started with (its fingerprint in "
+                f"{cfg_file}); the run does not hold its own copy, so it goes on with this one",
+                stacklevel=4,
+            )
     return saved, config, scenario
+
+
+def _warn_if_source_changed(source: str, scenario: Scenario, cfg_file: Path) -> None:
+    """Warn when the file the run's scenario came from no longer says the same (the run's copy is used)."""
+    if not source or not Path(source).is_file():
+        return
+    try:
+        on_disk = load_scenario(source)
+    except ValueError:
+        on_disk = None
+    if on_disk is None or not same_scenario(on_disk, scenario, with_reward=True):
+        warnings.warn(
+            f"scenario file {source} changed since the run started; going on with the run's own copy "
+            f"(the scenario stored in {cfg_file})",
+            stacklevel=5,
+        )
 
 
 def _resume_conflicts(request: TrainRequest, config: agents.AgentConfig, scenario: Scenario) -> list[str]:
@@ -214,6 +307,13 @@ def _resume_conflicts(request: TrainRequest, config: agents.AgentConfig, scenari
             conflicts.append(flag)
     if request.overrides:
         conflicts.append("--set " + " ".join(request.overrides))
+    if request.disturbance is not None and request.disturbance != config.disturbance:
+        conflicts.append(f"--disturbance {request.disturbance} (the run's is {config.disturbance or 'none'})")
+    levels = (config.disturbance_level_min, config.disturbance_level_max)
+    if request.disturbance_levels is not None and tuple(request.disturbance_levels) != levels:
+        conflicts.append(
+            "--disturbance-levels {:g} {:g} (the run's are {:g} {:g})".format(*request.disturbance_levels, *levels)
+        )
     if request.reward is not None and request.reward != scenario.reward.kind:
         conflicts.append(f"--reward {request.reward} (the run's is {scenario.reward.kind})")
     if request.scenario is not None:
