@@ -42,7 +42,8 @@ def seed_job(
     checkpoint_every: int = 500,
     reward: str | None = None,
 ) -> Job:
-    """The job that trains (or, if `run_dir` holds a checkpoint, resumes) one seed."""
+    """The job that trains one seed, or goes on with the run `run_dir` holds: from its checkpoint,
+    or, when it was stopped before its first one, again from its stored settings (`--resume`)."""
     base = [
         sys.executable,
         "-m",
@@ -52,7 +53,7 @@ def seed_job(
         "--checkpoint-every",
         str(checkpoint_every),
     ]
-    if has_checkpoint(run_dir):
+    if has_checkpoint(run_dir) or (run_dir / "config.json").is_file():
         return Job(f"{run_dir} (resume)", base + ["--resume", str(run_dir)], run_dir, episodes)
     cmd = base + [
         "--algo",
@@ -231,12 +232,39 @@ def train_seeds(
         )
         for seed in request.seeds
     ]
-    with children_die_with_me():
-        failed = run_jobs(
-            jobs,
-            workers,
-            progress=options.progress,
-            desc=f"{base.algo} {scenario.name} {len(jobs)} seeds",
-            ray_address=ray,
+    try:
+        with children_die_with_me():
+            failed = run_jobs(
+                jobs,
+                workers,
+                progress=options.progress,
+                desc=f"{base.algo} {scenario.name} {len(jobs)} seeds",
+                ray_address=ray,
+            )
+    except SystemExit:  # SIGTERM or SIGINT: the children were ended; say how each seed goes on
+        print(
+            "\n".join(["stopped; to go on, run the same command again, or for each seed:", *next_steps(jobs)]),
+            file=sys.stderr,
+            flush=True,
         )
+        raise
     return 1 if failed else 0
+
+
+def next_steps(jobs: list[Job]) -> list[str]:
+    """For each job's run folder that did not finish, the command that goes on with it with its
+    own settings: `train --resume RUN` from its checkpoint, `train --restart RUN` (its stored
+    config.json, from scratch) when it stopped before its first one, or the sweep again when it
+    never started."""
+    lines = []
+    for job in jobs:
+        d = job.run_dir
+        if (d / "train_summary.json").is_file():
+            continue
+        if has_checkpoint(d):
+            lines.append(f"  parafoil-rl train --resume {d}")
+        elif (d / "config.json").is_file():
+            lines.append(f"  parafoil-rl train --restart {d}   (stopped before its first checkpoint)")
+        else:
+            lines.append(f"  {d}: not started (run the same command again)")
+    return lines
