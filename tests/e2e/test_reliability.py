@@ -332,6 +332,105 @@ def test_resume_warns_when_the_scenario_file_was_edited(finished_run, tmp_path, 
     assert "changed since the run started" in err
 
 
+def test_an_edited_copy_of_the_scenario_in_the_run_folder_is_refused(finished_run, tmp_path, capsys):
+    """config.json's own scenario is checked against the run's fingerprint: an edit is refused,
+    naming the run's stored scenario (not a scenario file), for --resume and --restart alike."""
+    import shutil
+
+    run = tmp_path / "edited-copy"
+    shutil.copytree(finished_run / "run", run)
+    saved = json.loads((run / "config.json").read_text())
+    saved["scenario"]["target"] = [150.0, 200.0]
+    (run / "config.json").write_text(json.dumps(saved))
+    before = (run / "checkpoint" / "state.npz").read_bytes()
+    assert cli_main(["train", "--resume", str(run), "--episodes", "28", "--no-progress"]) == 2
+    line = _last_line(capsys.readouterr().err)
+    assert f"the run's own scenario 'open' in {run / 'config.json'}" in line and "fingerprint" in line
+    assert (run / "checkpoint" / "state.npz").read_bytes() == before
+    shutil.rmtree(run / "checkpoint")
+    assert cli_main(["train", "--restart", str(run), "--no-progress"]) == 2
+    assert "fingerprint" in _last_line(capsys.readouterr().err)
+
+
+def _killed_before_the_first_checkpoint(run: Path, monkeypatch, args=TRAIN_ARGS) -> None:
+    """Train `args` into `run` in this process and stop it as a kill would at its first checkpoint
+    (before the state's rename): a config.json and a partial log, no checkpoint."""
+
+    class Killed(BaseException):
+        pass
+
+    def fault(point):
+        if point == "before-rename:state.npz":
+            raise Killed(point)
+
+    monkeypatch.setattr(ckpt, "_fault", fault)
+    with pytest.raises(Killed):
+        cli_main(["train", *args])
+    monkeypatch.setattr(ckpt, "_fault", lambda point: None)
+    assert (run / "config.json").is_file() and not trainer.has_checkpoint(run)
+
+
+def test_a_run_killed_before_its_first_checkpoint_resumes_from_its_stored_settings(
+    finished_run, tmp_path, capsys, monkeypatch
+):
+    """`--resume` of such a run starts it again with config.json's settings (a one-line note), and
+    ends bit for bit where the unbroken run did; the defaults never replace them."""
+    run = tmp_path / "early"
+    args = ["--scenario", str(finished_run / "open.toml"), "--out", str(run), "--keep-buffer", *TRAIN_ARGS]
+    _killed_before_the_first_checkpoint(run, monkeypatch, args)
+    stored = json.loads((run / "config.json").read_text())
+    capsys.readouterr()
+    assert cli_main(["train", "--resume", str(run), "--no-progress"]) == 0
+    notes = [line for line in capsys.readouterr().err.splitlines() if "no checkpoint" in line]
+    assert len(notes) == 1 and "from scratch with its stored settings" in notes[0]
+    assert json.loads((run / "config.json").read_text())["config"] == stored["config"]
+    _same_run(finished_run / "run", run)
+
+
+def test_restart_starts_a_run_again_from_its_stored_settings(finished_run, tmp_path, capsys):
+    import shutil
+
+    # a run with a checkpoint is not thrown away: --restart points to --resume
+    assert cli_main(["train", "--restart", str(finished_run / "run")]) == 2
+    assert f"continue it with --resume {finished_run / 'run'}" in _last_line(capsys.readouterr().err)
+    # a folder that holds only its config.json (killed before its first checkpoint)
+    run = tmp_path / "again"
+    run.mkdir()
+    shutil.copy(finished_run / "run" / "config.json", run / "config.json")
+    (run / "episodes.csv").write_text("episode,step\n1,3")  # a partial log: replaced
+    for flags, word in ((["--set", "gamma=0.5"], "--set gamma=0.5"), (["--algo", "itd3"], "--algo itd3")):
+        assert cli_main(["train", "--restart", str(run), *flags]) == 2
+        assert word in _last_line(capsys.readouterr().err)
+    assert cli_main(["train", "--restart", str(run), "--no-progress"]) == 0
+    capsys.readouterr()
+    _same_run(finished_run / "run", run)
+
+
+def test_a_resume_sweeps_the_temporaries_of_killed_writers(finished_run, tmp_path, capsys):
+    """Temporary files a kill left in the run folder and its checkpoint folder are removed at the
+    start of the next run or resume (under the run lock); a live writer's stay."""
+    import shutil
+
+    run = tmp_path / "leftovers"
+    shutil.copytree(finished_run / "run", run)
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()  # a PID no process holds now
+    left = [
+        run / "checkpoint" / f"state.npz.tmp{dead.pid}",  # the older naming: a 420 KB one stayed for good
+        run / "checkpoint" / f".state.{dead.pid}.abcd1234.tmp.npz",
+        run / f".config.{dead.pid}.abcd1234.tmp.json",
+        run / f"episodes.csv.tmp{dead.pid}",
+    ]
+    for path in left:
+        path.write_bytes(b"\0" * 420_000)
+    live = run / f".eval.{os.getpid()}.abcd1234.tmp.json"
+    live.write_text("{}")
+    assert cli_main(["train", "--resume", str(run), "--no-progress"]) == 0
+    capsys.readouterr()
+    assert not [p.name for p in left if p.exists()]
+    assert live.exists()
+
+
 def test_episodes_on_resume_extend_the_run(finished_run, tmp_path, capsys):
     import shutil
 
@@ -554,6 +653,39 @@ def test_sigterm_starts_no_queued_child(tmp_path):
         with contextlib.suppress(ProcessLookupError):
             os.kill(pid, signal.SIGKILL)
     assert len(pids) == 1, f"{len(pids)} children started; the queued jobs ran after SIGTERM"
+
+
+@pytest.mark.slow
+def test_sigterm_on_train_seeds_advises_commands_that_keep_each_seeds_settings(tmp_path, open_toml):
+    """SIGTERM to `train --seeds` prints, per unfinished seed, `train --resume` or `train --restart`
+    (never `train --out`, which took the defaults); following it trains with the stored settings."""
+    i = TRAIN_ARGS.index("--seed")
+    args = TRAIN_ARGS[:i] + TRAIN_ARGS[i + 2 :]
+    out = tmp_path / "sweep"
+    environ = {**os.environ, "PYTHONPATH": str(REPO / "src")}
+    cmd = [sys.executable, "-m", "parafoil_rl.app.cli", "train", "--scenario", str(open_toml), "--out", str(out)]
+    parent = subprocess.Popen(
+        [*cmd, "--seeds", "5", "6", "--workers", "2", *args], env=environ, stderr=subprocess.PIPE, text=True
+    )
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and parent.poll() is None:
+        if all((out / f"seed_{s}" / "config.json").exists() for s in (5, 6)):
+            break
+        time.sleep(0.05)
+    parent.send_signal(signal.SIGTERM)
+    err = parent.communicate(timeout=60)[1]
+    assert parent.returncode == 128 + signal.SIGTERM, err
+    advice = [
+        line.split("parafoil-rl ", 1)[1].split()[:3] for line in err.splitlines() if "parafoil-rl train --" in line
+    ]
+    assert "--out" not in err and len(advice) == 2, err
+    assert {a[1] for a in advice} <= {"--resume", "--restart"}
+    stored = json.loads((out / "seed_6" / "config.json").read_text())["config"]
+    flag, run = next((a[1], a[2]) for a in advice if a[2].endswith("seed_6"))
+    r = _cli(["train", flag, run, "--no-progress"])
+    assert r.returncode == 0, r.stderr
+    assert json.loads((out / "seed_6" / "config.json").read_text())["config"] == stored
+    assert stored["algo"] == "td3" and stored["warmup_steps"] == 200 and stored["seed"] == 6
 
 
 def test_the_ocp_refuses_more_zones_than_it_can_solve_in_seconds():

@@ -58,3 +58,31 @@ def test_settings_checks_name_the_flags():
 def test_train_takes_run_options_or_their_fields_as_keywords(tmp_path):
     with pytest.raises(TypeError):
         training_run.train(None, None, tmp_path, no_such_option=1)
+
+
+def test_a_run_without_a_checkpoint_goes_on_from_scratch_with_its_stored_settings(tmp_path):
+    import dataclasses
+    import json
+
+    from parafoil_rl.learn import agents
+    from parafoil_rl.sim.scenario import load_scenario
+
+    run = tmp_path / "r"
+    run.mkdir()
+    config = agents.load_config("td3", {"warmup_steps": 64, "batch_size": 32, "episodes": 30, "seed": 4})
+    scenario = load_scenario("env1")
+    stored = {
+        "config": config.to_dict(),
+        "scenario": scenario.to_dict(),
+        "chunk_steps": 64,
+        "keep_buffer": True,
+        "fingerprint": training_run.run_fingerprint(config, scenario),
+    }
+    (run / "config.json").write_text(json.dumps(stored))
+    for request in (settings.TrainRequest(resume=str(run)), settings.TrainRequest(restart=str(run), episodes=40)):
+        got, sc, folder, options = settings.continued_run(request, training_run.RunOptions())
+        assert dataclasses.replace(got, episodes=30) == config and folder == run
+        assert (options.resume, options.chunk_steps, options.keep_buffer) == (False, 64, True)
+    assert got.episodes == 40
+    with pytest.raises(ValueError, match="give --resume or --restart, not both"):
+        settings.check_request(settings.TrainRequest(resume=str(run), restart=str(run)))
