@@ -27,8 +27,6 @@ from parafoil_rl.sim import estimator
 from parafoil_rl.sim.dynamics import (
     VehicleParams,
     applied_turn_rate,
-    crash_sweep_start,
-    crash_sweep_substep,
     path_crash_check,
     propagate,
     step_duration,
@@ -331,89 +329,43 @@ def step(key, state: EnvState, action, params: EnvParams):
 
     `key` is unused (the model is deterministic) and kept for the gymnax signature. A state
     that is already done stays as it is, with reward 0, so fixed-length scans are safe.
-
-    One state runs `_step_one`. Under `vmap` the batch runs `_step_batched` instead: the same
-    expressions staged for XLA's CPU backend (about 3.5x the env steps per second at 1000
-    envs). Its numbers are vmap(_step_one)'s bit for bit on the tests' flights, except the
-    disturbance estimator's wind, which can differ in its last bits
-    (tests/sim/test_step_equivalence.py; docs/benchmarks.md, "Environment").
     """
     del key
-    return _step(state, _scalar_action(action), params)
-
-
-def _reference_step(key, state: EnvState, action, params: EnvParams):
-    """`step` without the batched rule: under `vmap` JAX batches `_step_one` op by op, as
-    `step` did before `_step_batched`. The reference of the equivalence tests and of
-    benchmarks/env_speed.py."""
-    del key
-    return _step_one(state, _scalar_action(action), params)
-
-
-def _vehicle_and_wind(state: EnvState, params: EnvParams):
-    """The vehicle and the wind flown over the step (with a disturbance: the flight's truth)."""
     dp = params.disturbance
     if dp is None:  # the nominal model: the vehicle flies as modelled, in the scenario's wind
-        return params.vehicle, params.wind
-    # the flight's hidden truth (sim/disturbance.py), held over the step
-    vehicle = disturbance_model.true_vehicle(params.vehicle, state.disturbance, dp)
-    return vehicle, disturbance_model.true_wind(params.wind, state.z, state.disturbance, dp)
-
-
-def _landed(state: EnvState, vehicle):
-    """Whether this step reaches z = 0; the 1 mm absorbs float32 drift of z when z0 is a
-    multiple of v_z dt."""
-    return state.z <= vehicle.sink_rate * vehicle.dt * (1.0 + 1e-6) + 1e-3
-
-
-def _motion(state: EnvState, raw, params: EnvParams):
-    """(clipped action, step duration, turn rate flown)."""
-    vehicle, _ = _vehicle_and_wind(state, params)
+        vehicle, wind = params.vehicle, params.wind
+    else:  # the flight's hidden truth (sim/disturbance.py), held over the step
+        vehicle = disturbance_model.true_vehicle(params.vehicle, state.disturbance, dp)
+        wind = disturbance_model.true_wind(params.wind, state.z, state.disturbance, dp)
+    raw = _scalar_action(action)
     a = jnp.clip(raw, -1.0, 1.0)
     h = step_duration(state.z, vehicle)
-    return a, h, applied_turn_rate(a, state.turn_rate, h, vehicle)
+    # this step reaches z = 0; the 1 mm absorbs float32 drift of z when z0 is a multiple of v_z dt
+    landed = state.z <= vehicle.sink_rate * vehicle.dt * (1.0 + 1e-6) + 1e-3
+    rate = applied_turn_rate(a, state.turn_rate, h, vehicle)
 
-
-def _propagated(state: EnvState, h, rate, params: EnvParams):
-    """(x1, y1, z1, phi1) at the end of the step (z1 = 0 on the landing step)."""
-    vehicle, wind = _vehicle_and_wind(state, params)
     x1, y1, z1, phi1 = propagate(state.x, state.y, state.z, state.heading, rate, h, wind, vehicle)
-    return x1, y1, jnp.where(_landed(state, vehicle), 0.0, z1), phi1
-
-
-def _outcome(state: EnvState, raw, a, h, rate, moved_to, hit_zone, left_area, params: EnvParams, lazy: bool):
-    """(next_state, reward, glide mismatch now, glide mismatch at (x1, y1, z1)) from the flown
-    step; `lazy`: compute the clearance potentials only when their weight is not 0 (the
-    batched step; with weight 0 both are -0.0, what -0 * sum(...) gives)."""
-    x1, y1, z1, phi1 = moved_to
-    dp = params.disturbance
-    vehicle, _ = _vehicle_and_wind(state, params)
-    landed = _landed(state, vehicle)
+    z1 = jnp.where(landed, 0.0, z1)
+    # Same test as segments_hit_circles / points_leave_area on path_points(..., N_SUBSTEPS),
+    # unrolled for speed (see model.path_crash_check).
+    hit_zone, left_area = path_crash_check(
+        state.x, state.y, state.heading, rate, h, wind, vehicle, params.zones, params.area, N_SUBSTEPS
+    )
     crashed = hit_zone | left_area
 
-    m_now = _mismatch(state.x, state.y, state.z, params)
-    m_next = _mismatch(x1, y1, z1, params)
+    d_now = jnp.abs(_mismatch(state.x, state.y, state.z, params))
+    d_next = jnp.abs(_mismatch(x1, y1, z1, params))
     error = distance_to_target(x1, y1, params.target)
-    r = shaping_reward(jnp.abs(m_now), jnp.abs(m_next), a, state.prev_action)
+    r = shaping_reward(d_now, d_next, a, state.prev_action)
     rp = params.reward
     final = jnp.where(
         rp.precision,
         precision_terminal_reward(error, params.K, params.M, rp.precision_scale, rp.precision_weight),
         terminal_reward(error, params.K, params.M),
     )
-
     # potential-based clearance shaping gamma Phi(s') - Phi(s), with Phi = 0 at a terminal state
-    def potentials():
-        return (
-            clearance_potential(clearances(state.x, state.y, params), rp.clearance_margin, rp.clearance_weight),
-            clearance_potential(clearances(x1, y1, params), rp.clearance_margin, rp.clearance_weight),
-        )
-
-    if lazy:  # a real branch when the params are not batched
-        zero = jnp.full(jnp.shape(r), -0.0, jnp.float32)
-        phi_now, phi_next = jax.lax.cond(rp.clearance_weight != 0.0, potentials, lambda: (zero, zero))
-    else:
-        phi_now, phi_next = potentials()
+    phi_now = clearance_potential(clearances(state.x, state.y, params), rp.clearance_margin, rp.clearance_weight)
+    phi_next = clearance_potential(clearances(x1, y1, params), rp.clearance_margin, rp.clearance_weight)
     phi_next = jnp.where(crashed | landed, 0.0, phi_next)
     r = r + jnp.where(rp.precision, rp.shaping_gamma * phi_next - phi_now, 0.0)
     reward = jnp.where(crashed, params.M, jnp.where(landed, r + final, r))
@@ -444,189 +396,7 @@ def _outcome(state: EnvState, raw, a, h, rate, moved_to, hit_zone, left_area, pa
         )
     next_state = jax.tree_util.tree_map(lambda old, new: jnp.where(state.done, old, new), state, moved)
     reward = jnp.where(state.done, 0.0, reward)
-    return next_state, reward, m_now, m_next
-
-
-def _step_one(state: EnvState, raw, params: EnvParams):
-    """`step` for one state; `raw` is the float32 action before clipping."""
-    vehicle, wind = _vehicle_and_wind(state, params)
-    a, h, rate = _motion(state, raw, params)
-    moved_to = _propagated(state, h, rate, params)
-    # Same test as segments_hit_circles / points_leave_area on path_points(..., N_SUBSTEPS),
-    # unrolled for speed (see model.path_crash_check).
-    hit_zone, left_area = path_crash_check(
-        state.x, state.y, state.heading, rate, h, wind, vehicle, params.zones, params.area, N_SUBSTEPS
-    )
-    next_state, reward, _, _ = _outcome(state, raw, a, h, rate, moved_to, hit_zone, left_area, params, lazy=False)
     return observation(next_state, params), next_state, reward, next_state.done, info(next_state)
-
-
-# ---------------------------------------------------------------------------------------------
-# Step, batched
-#
-# Under `vmap`, XLA's CPU backend fuses each output of the step with everything it depends on,
-# so a value used by several outputs is recomputed in each (the 34 observation features each
-# recomputed the step's sin and cos), and it runs every loop iteration as a dozen small
-# kernels. `_step_batched` computes the same expressions in stages, each stage's results made
-# once (`_materialize`), tests the chords against only the zones the step can reach
-# (dynamics.zones_in_reach), packs the crash check's sub-step carry into one array and writes
-# the observation feature-major. The numbers are vmap(_step_one)'s
-# (tests/sim/test_step_equivalence.py), but XLA's fusion decides where a*b + c becomes an
-# FMA, so an expression fused differently can round differently in its last bit:
-# docs/benchmarks.md ("Environment") lists where that happens.
-
-
-@jax.custom_batching.custom_vmap
-def _step(state: EnvState, raw, params: EnvParams):
-    return _step_one(state, raw, params)
-
-
-@_step.def_vmap
-def _step_vmap(axis_size, in_batched, state, raw, params):
-    state_b, raw_b, params_b = in_batched
-    full = lambda v, b: v if b else jnp.broadcast_to(v, (axis_size,) + jnp.shape(v))  # noqa: E731
-    state = jax.tree_util.tree_map(full, state, state_b)
-    out = _step_batched(state, full(raw, raw_b), params, jax.tree_util.tree_map(lambda b: 0 if b else None, params_b))
-    return out, jax.tree_util.tree_map(lambda _: True, out)
-
-
-def _materialize(tree):
-    """`tree` unchanged, computed once, as the result of a conditional XLA cannot remove: its
-    predicate passes through an optimization barrier, so XLA cannot fold it, and it is not
-    batched under vmap of vmap (it depends on no argument). Both branches return `tree` (the
-    second as u * 1, so that the branches differ)."""
-
-    def same(leaves):
-        return [u & True if u.dtype == jnp.bool_ else u * 1 for u in leaves]
-
-    leaves, treedef = jax.tree_util.tree_flatten(tree)
-    keep = jax.lax.optimization_barrier(jnp.int32(0)) == 0
-    return jax.tree_util.tree_unflatten(treedef, jax.lax.cond(keep, lambda t: list(t), same, leaves))
-
-
-def _step_batched(state: EnvState, raw, params: EnvParams, p_axes):
-    """`_step_one` for a batch (every leaf of `state` and `raw` batched on axis 0, `params` on
-    the axes `p_axes`)."""
-
-    def vm(f, *args, **kwargs):
-        return jax.vmap(lambda *a: f(*a, **kwargs), in_axes=(0,) * (len(args) - 1) + (p_axes,))(*args)
-
-    a, h, rate = _materialize(vm(_motion, state, raw, params))
-    moved_to = _materialize(vm(_propagated, state, h, rate, params))
-    hit_zone, left_area = _crash_batched(state, h, rate, params, p_axes)
-    next_state, reward, m_now, m_next = _materialize(
-        vm(_outcome, state, raw, a, h, rate, moved_to, hit_zone, left_area, params, lazy=True)
-    )
-    if next_state.estimate is None:  # the observation's glide mismatch is the reward's
-        mismatch = jnp.where(state.done, m_now, m_next)
-        terms = vm(lambda st, m, p: _observation_terms(st, p, m), next_state, mismatch, params)
-    else:
-        terms = vm(_observation_terms, next_state, params)
-    c, s, dist, mismatch, clear = _materialize(terms)
-    slots = _materialize(jax.vmap(_zone_slots)(clear))
-    features = vm(_observation_features, next_state, c, s, dist, mismatch, clear, slots, params)
-    obs = jnp.stack(features).T  # feature-major, then one transpose to (batch, OBS_SIZE)
-    return obs, next_state, reward, next_state.done, jax.vmap(info)(next_state)
-
-
-def _crash_batched(state: EnvState, h, rate, params: EnvParams, p_axes):
-    """(hit_zone, left_area) of path_crash_check for a batch: the sub-steps in a loop whose
-    carry is one (6, batch) array, against the first zone in reach; a second loop tests the
-    other zones in reach, and runs only while some state of the batch has one (never in env1
-    or env2, whose zones are farther apart than two steps)."""
-
-    def start(state, h, rate, params):
-        vehicle, wind = _vehicle_and_wind(state, params)
-        return crash_sweep_start(
-            state.x, state.y, state.heading, rate, h, wind, vehicle, params.zones, params.area, N_SUBSTEPS
-        )
-
-    consts, code0, remaining, point = _materialize(jax.vmap(start, in_axes=(0, 0, 0, p_axes))(state, h, rate, params))
-    point = jnp.stack([jnp.broadcast_to(v, jnp.shape(code0)) for v in point])
-    substep = jax.vmap(crash_sweep_substep, in_axes=(1, 0, 0, 0, 0, p_axes.area, None), out_axes=(1, 0))
-
-    def sweep(consts, code):
-        def body(k, carry):
-            return substep(*carry, consts, state.x, state.y, params.area, k)
-
-        return jax.lax.fori_loop(0, N_SUBSTEPS, body, (point, code), unroll=4)[1]
-
-    code = sweep(consts, code0)
-    hit, left = (code & 1) > 0, code >= 2
-
-    def pick(remaining, zones):
-        j = jnp.argmax(remaining)
-        return j, zones[j]
-
-    def more(carry):
-        remaining, hit = carry
-        return jnp.any(remaining & ~hit[:, None])
-
-    def next_zone(carry):
-        remaining, hit = carry
-        j, zone = jax.vmap(pick, in_axes=(0, p_axes.zones))(remaining, params.zones)
-        code = sweep(consts[:5] + (zone[:, 0], zone[:, 1], zone[:, 2]), jnp.zeros_like(code0))
-        remaining = remaining & (jnp.arange(remaining.shape[1])[None, :] != j[:, None])
-        return remaining, hit | ((code & 1) > 0)
-
-    _, hit = jax.lax.while_loop(more, next_zone, (remaining, hit))
-    return hit, left
-
-
-def _observation_terms(state: EnvState, params: EnvParams, mismatch=None):
-    """What several observation features share: cos and sin of the heading, the distance to
-    the target, the glide mismatch (computed here unless given) and every zone's clearance
-    (padding zones: 2 OBS_SCALE), as in `observation`."""
-    wind, sink = _believed_wind(state, params)
-    c, s = jnp.cos(state.heading), jnp.sin(state.heading)
-    dx, dy = params.target[0] - state.x, params.target[1] - state.y
-    dist = jnp.sqrt(dx**2 + dy**2)
-    if mismatch is None:
-        mismatch = _mismatch(state.x, state.y, state.z, params, wind, sink)
-    clear = []
-    for i in range(params.zones.shape[0]):
-        zx, zy, zr = params.zones[i, 0] - state.x, params.zones[i, 1] - state.y, params.zones[i, 2]
-        clear.append(jnp.where(zr > 0, jnp.sqrt(zx**2 + zy**2) - zr, 2.0 * OBS_SCALE))
-    return c, s, dist, mismatch, clear
-
-
-def _zone_slots(clear):
-    """The zone in each of the N_ZONE_OBS observation slots (-1: none), as `_nearest_zones`'s
-    insertion places them: by increasing clearance, an equal clearance after the earlier zone;
-    a clearance that is not below inf (NaN, inf) is never placed."""
-    n = len(clear)
-    valid = [c < jnp.inf for c in clear]
-    rank = []
-    for i in range(n):
-        ahead = [valid[k] & ((clear[k] < clear[i]) | ((clear[k] == clear[i]) & (k < i))) for k in range(n) if k != i]
-        rank.append(jnp.where(valid[i], sum(v.astype(jnp.int32) for v in ahead), n))
-    slots = []
-    for slot in range(N_ZONE_OBS):
-        idx = jnp.int32(-1)
-        for i in reversed(range(n)):
-            idx = jnp.where(rank[i] == slot, i, idx)
-        slots.append(idx)
-    return slots
-
-
-def _observation_features(state: EnvState, c, s, dist, mismatch, clear, slots, params: EnvParams):
-    """The OBS_SIZE features of `observation` (a list), from `_observation_terms` and `_zone_slots`."""
-    L = OBS_SCALE
-    zone_feats = []
-    for idx in slots:
-        clearance, zx0, zy0, active = jnp.float32(jnp.inf), jnp.float32(0.0), jnp.float32(0.0), jnp.bool_(False)
-        for i in reversed(range(params.zones.shape[0])):
-            pick = idx == i
-            clearance = jnp.where(pick, clear[i], clearance)
-            zx0 = jnp.where(pick, params.zones[i, 0], zx0)
-            zy0 = jnp.where(pick, params.zones[i, 1], zy0)
-            active = jnp.where(pick, params.zones[i, 2] > 0, active)
-        zx, zy = zx0 - state.x, zy0 - state.y
-        fwd = jnp.where(active, zx * c + zy * s, 0.0)
-        left = jnp.where(active, -zx * s + zy * c, 0.0)
-        zone_feats += [fwd / L, left / L, clearance / L]
-    head, edges = _head_and_edges(state, params, c, s, dist, mismatch)
-    return [jnp.asarray(f, jnp.float32) * jnp.ones_like(state.x) for f in head + zone_feats + edges]
 
 
 def clearances(x, y, params: EnvParams):
@@ -702,20 +472,22 @@ def _nearest_zones(x, y, c, s, zones_xyr, passthrough=()):
     return feats, c, s, extra
 
 
-def _believed_wind(state: EnvState, params: EnvParams):
-    """(wind, sink rate) the observation uses: the scenario's (sink None: the nominal one), or
-    under a disturbance the estimator's."""
-    if state.estimate is None:
-        return params.wind, None
-    return state.estimate.wind, state.estimate.sink_rate
+def observation(state: EnvState, params: EnvParams):
+    """The policy's input (OBS_SIZE floats; docs/design.md lists each with its scaling).
 
-
-def _head_and_edges(state: EnvState, params: EnvParams, c, s, dist, mismatch):
-    """The observation's target, glide, heading, action and wind features, and its edges."""
+    Under a disturbance the wind and sink rate in it are the estimator's (sim/estimator.py),
+    never the flight's true ones (`state.disturbance` is not read here)."""
     L = OBS_SCALE
     v = params.vehicle
-    wind, _ = _believed_wind(state, params)
+    if state.estimate is None:
+        wind, sink = params.wind, None
+    else:
+        wind, sink = state.estimate.wind, state.estimate.sink_rate
+    c, s = jnp.cos(state.heading), jnp.sin(state.heading)
     dx, dy = params.target[0] - state.x, params.target[1] - state.y
+    dist = jnp.sqrt(dx**2 + dy**2)
+    mismatch = _mismatch(state.x, state.y, state.z, params, wind, sink)
+    zones, c, s, (dist, mismatch) = _nearest_zones(state.x, state.y, c, s, params.zones, (dist, mismatch))
     fwd, left = dx * c + dy * s, -dx * s + dy * c
     glide = mismatch + dist
 
@@ -741,19 +513,4 @@ def _head_and_edges(state: EnvState, params: EnvParams, c, s, dist, mismatch):
         wind[0] / v.airspeed,
         wind[1] / v.airspeed,
     ]
-    return head, edges
-
-
-def observation(state: EnvState, params: EnvParams):
-    """The policy's input (OBS_SIZE floats; docs/design.md lists each with its scaling).
-
-    Under a disturbance the wind and sink rate in it are the estimator's (sim/estimator.py),
-    never the flight's true ones (`state.disturbance` is not read here)."""
-    wind, sink = _believed_wind(state, params)
-    c, s = jnp.cos(state.heading), jnp.sin(state.heading)
-    dx, dy = params.target[0] - state.x, params.target[1] - state.y
-    dist = jnp.sqrt(dx**2 + dy**2)
-    mismatch = _mismatch(state.x, state.y, state.z, params, wind, sink)
-    zones, c, s, (dist, mismatch) = _nearest_zones(state.x, state.y, c, s, params.zones, (dist, mismatch))
-    head, edges = _head_and_edges(state, params, c, s, dist, mismatch)
     return jnp.stack([jnp.asarray(f, jnp.float32) * jnp.ones_like(state.x) for f in head + zones + edges])
