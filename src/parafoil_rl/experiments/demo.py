@@ -1,23 +1,6 @@
-"""The main job on the shipped defaults: the shipped planners on the paper's cases and on random
-tests, the tables, and a report folder with figures.
-
-    parafoil-rl demo                      # -> ./parafoil-report/report.md (+ report.html, PNGs)
-    parafoil-rl demo --tests 1000 --seed 123 --out my-report
-    parafoil-rl demo --planners runs/ship  # planners from a folder of NAME/policy.{npz,json}
-
-It loads every shipped planner (itd3-env1 and itd3-env2 are required; td3-*, ddpg-* and others
-are used when present), flies the paper's case starts (Figs 10-17 and Table 5; the start heading
-points at the target, rounded to a whole degree, since the paper gives none), evaluates --tests
-random starts per scenario with every planner (evaluate.py's procedure: the same starts for all,
-feasibility labels, metrics.aggregate CIs: the numbers `parafoil-rl evaluate` gives), prints the
-tables, finds a failure case among the tests (an avoidable crash, else the worst landing), and
-writes report.md, report.html, report.json and the PNG figures into --out. The case figures
-compare the planners with each other and with the geometric guidance law (guidance.py) when
-present. The folder is replaced only when the report is complete.
-
-Compiled JAX programs are kept in ~/.cache/parafoil-rl/jax, so a rerun compiles less
-(PARAFOIL_NO_JAX_CACHE=1 turns that off). The report states the wall time, JIT compile included.
-"""
+"""The main job on the shipped defaults as a library call (`run_demo`): the shipped planners on the
+paper's cases and on random tests, the tables and a report folder. The `demo` command
+(app/demo.py) parses its flags and calls it; its help describes the report."""
 
 from __future__ import annotations
 

@@ -1,21 +1,6 @@
-"""Regenerate the paper comparison from scratch: training, evaluation, tables and figures.
-
-    parafoil-rl reproduce            # full: ITD3/TD3/DDPG x 5 seeds x both scenarios under our recipe
-                                     # and under the paper's, the ablations on env1; hours of CPU
-    parafoil-rl reproduce --only itd3-env1 itd3-env2 --seeds 0 1 2   # a part of it
-    parafoil-rl reproduce --quick    # the same pipeline on a small budget, minutes: checks the plumbing
-
-Each training group runs its seeds as parallel processes (train.train_seeds). Finished seeds are
-skipped and interrupted ones resumed, so the command can be rerun after a stop. Every model is
-scored on the same `--tests` random starts (seed 123); the best seed of each group is picked on
-a separate validation set (seed 7), never on the test starts. Outputs:
-
-    OUT/eval/GROUP.json       per-group evaluation (per seed and aggregated, 95% CIs)
-    OUT/logs/GROUP/seed_N/    episodes.csv.gz (compact_log), config.json, train_summary.json of every run
-    OUT/policies/GROUP/seed_N/  every run's final policy (policy.npz + policy.json, for --model)
-    OUT/results.md            Tables 3-5 and the ablation, beside the paper's numbers
-    OUT/figures/*.png         Figs 8-24 (training starts, reward curves, cases, failure case)
-"""
+"""The paper comparison as a library call (`reproduce(ReproduceOptions)`): training, evaluation,
+tables and figures. The `reproduce` command (app/reproduce.py) builds the options; its help
+describes the groups and outputs."""
 
 from __future__ import annotations
 
