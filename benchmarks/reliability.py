@@ -33,7 +33,7 @@ OPEN = (Path(__file__).resolve().parents[1] / "tests" / "data" / "open.toml").re
 TRAIN = [
     "--algo", "td3", "--episodes", "48", "--seed", "3", "--set", "warmup_steps=200", "--set", "buffer_size=4000",
     "--set", "batch_size=32", "--set", "hidden=[16,16]", "--checkpoint-every", "4", "--chunk-steps", "64",
-    "--eval-every", "0", "--no-progress",
+    "--eval-every", "0", "--quiet",
 ]  # fmt: skip
 POINTS = [
     f"{when}-rename:{name}"
@@ -84,7 +84,7 @@ def finish(run: Path, scenario: Path, log: list[str]) -> None:
             return
         has_ckpt = (run / "checkpoint" / "state.json").exists() or (run / "checkpoint" / "state.npz").exists()
         if has_ckpt:
-            r = cli(["train", "--resume", str(run), "--no-progress"])
+            r = cli(["train", "--resume", str(run), "--quiet"])
             log.append(f"resume rc={r.returncode}")
         else:
             r = cli(["train", "--scenario", str(scenario), "--out", str(run), *TRAIN])

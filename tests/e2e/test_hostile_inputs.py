@@ -219,3 +219,16 @@ def test_a_batch_too_large_for_memory_is_refused_before_any_work(command, tmp_pa
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert "--tests 1,000,000" in err and "GiB of memory" in err and not (tmp_path / "r").exists()
+
+
+def test_evaluate_output_paths_are_checked_before_any_flight(tmp_path, capsys):
+    a_file = tmp_path / "f"
+    a_file.write_text("x")
+    for argv, words in (
+        (["--out", str(a_file)], "not a folder"),
+        (["--out", str(tmp_path / "o"), "--json", str(tmp_path / "x.json")], "not both"),
+    ):
+        assert main(["evaluate", "--tests", "5", *argv]) == 2
+        err = capsys.readouterr().err
+        assert words in err and len([line for line in err.splitlines() if "error" in line]) == 1, err
+    assert not (tmp_path / "o").exists() and not (tmp_path / "x.json").exists()

@@ -32,7 +32,7 @@ def test_train_evaluate_and_plan_from_python_match_the_commands(open_toml, tmp_p
     # The command, the same request: the same policy, bit for bit.
     argv = ["train", "--algo", "td3", "--scenario", str(open_toml), "--episodes", "8", "--seed", "3"]
     argv += [x for item in TINY for x in ("--set", item)]
-    assert main([*argv, "--out", str(tmp_path / "cli-run"), "--no-progress", "--eval-every", "0"]) == 0
+    assert main([*argv, "--out", str(tmp_path / "cli-run"), "--quiet", "--eval-every", "0"]) == 0
     a = np.load(tmp_path / "run" / "policy.npz")
     b = np.load(tmp_path / "cli-run" / "policy.npz")
     assert sorted(a.files) == sorted(b.files)

@@ -171,14 +171,14 @@ def test_corrupt_checkpoint_and_wrong_scenario(tmp_path, capsys):
     rc, _, err = _plan(["--start", "100", "100", "--model", str(stem), "--out", str(out)], capsys)
     assert rc == 2 and "corrupt" in err and len(err.strip().splitlines()) == 1
     env2 = make_policy(tmp_path / "e2" / "policy", "env2")
+    # a specialist on another layout flies with one warning line (as in evaluate); --any-scenario: none
     rc, _, err = _plan(["--scenario", "env1", "--start", "100", "100", "--model", str(env2), "--out", str(out)], capsys)
-    assert rc == 2 and "trained on scenario 'env2'" in err
-    assert not out.exists()
+    assert rc == 0 and "warning: " in err and "trained on scenario 'env2'" in err and "--any-scenario" in err
     rc, _, err = _plan(
         ["--scenario", "env1", "--start", "100", "100", "--model", str(env2), "--any-scenario", "--out", str(out)],
         capsys,
     )
-    assert rc == 0, err
+    assert rc == 0 and "trained on" not in err, err
 
 
 def test_output_replaced_only_when_complete(policy_env1, tmp_path, capsys, monkeypatch):
@@ -243,7 +243,7 @@ def test_find_failure_prefers_avoidable_crash_then_worst_landing():
 def test_plan_ocp_same_output(tmp_path, capsys):
     out = tmp_path / "ocp"
     rc, stdout, err = _plan(
-        ["--scenario", "env1", "--start", "300", "300", "--heading", "45", "--planner", "ocp", "--out", str(out)],
+        ["--scenario", "env1", "--start", "300", "300", "--heading", "45", "--model", "ocp", "--out", str(out)],
         capsys,
     )
     assert rc == 0, err
@@ -262,5 +262,5 @@ def test_plan_ocp_unavailable_is_a_clear_error(tmp_path, capsys, monkeypatch):
 
     monkeypatch.setitem(sys.modules, "parafoil_rl.planners.ocp", None)  # import now raises ImportError
     monkeypatch.delattr(parafoil_rl.planners, "ocp", raising=False)
-    rc, _, err = _plan(["--start", "300", "300", "--planner", "ocp", "--out", str(tmp_path / "o")], capsys)
+    rc, _, err = _plan(["--start", "300", "300", "--model", "ocp", "--out", str(tmp_path / "o")], capsys)
     assert rc == 2 and "OCP planner not available" in err and len(err.strip().splitlines()) == 1

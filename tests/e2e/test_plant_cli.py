@@ -84,7 +84,7 @@ def test_check_plant_names_the_option_and_the_choices():
         ["plan", "--start", "150", "150", "--plant", "6dof", "--shield"],
         ["demo", "--tests", "3", "--plant", "6dof", "--shield"],
         ["evaluate", "--model", "mpc", "--tests", "3", "--plant", "6dof", "--no-shield"],
-        ["plan", "--start", "150", "150", "--planner", "ocp", "--plant", "6dof"],
+        ["plan", "--start", "150", "150", "--model", "ocp", "--plant", "6dof"],
         ["demo", "--tests", "3", "--plant", "6dof", "--no-shield", "--ocp"],
     ],
 )

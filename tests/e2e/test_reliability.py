@@ -35,7 +35,7 @@ TINY = {"warmup_steps": 200, "buffer_size": 4000, "batch_size": 32, "hidden": [1
 TRAIN_ARGS = [
     "--algo", "td3", "--episodes", "24", "--seed", "3", "--set", "warmup_steps=200", "--set", "buffer_size=4000",
     "--set", "batch_size=32", "--set", "hidden=[16,16]", "--checkpoint-every", "4", "--chunk-steps", "64",
-    "--eval-every", "0", "--no-progress",
+    "--eval-every", "0", "--quiet",
 ]  # fmt: skip
 
 
@@ -179,7 +179,7 @@ def test_sigkill_at_a_random_instant_then_resume_is_bit_identical(finished_run, 
     time.sleep(float(np.random.default_rng().uniform(0.0, 0.3)))  # a random instant after the first checkpoint
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    again = ["--resume", str(run), "--no-progress"] if trainer.has_checkpoint(run) else args
+    again = ["--resume", str(run), "--quiet"] if trainer.has_checkpoint(run) else args
     r = _cli(["train", *again], cache=cache)
     assert r.returncode == 0, r.stderr
     _same_run(finished_run / "run", run)
@@ -279,7 +279,7 @@ def test_resume_refuses_conflicting_flags_and_works_from_anywhere(finished_run, 
         assert word in _last_line(capsys.readouterr().err)
     # from another working directory, the relative scenario path is not needed: the run has its copy
     monkeypatch.chdir(tmp_path)
-    assert cli_main(["train", "--resume", str(run), "--no-progress"]) == 0
+    assert cli_main(["train", "--resume", str(run), "--quiet"]) == 0
     capsys.readouterr()
 
 
@@ -306,7 +306,7 @@ def test_resume_takes_an_option_the_checkpoint_predates_as_its_default(finished_
         saved = json.loads(path.read_text())
         saved["config"] = {k: v for k, v in saved["config"].items() if k not in added}
         path.write_text(json.dumps(saved))
-    assert cli_main(["train", "--resume", str(run), "--episodes", "28", "--no-progress"]) == 0
+    assert cli_main(["train", "--resume", str(run), "--episodes", "28", "--quiet"]) == 0
     assert json.loads((run / "train_summary.json").read_text())["episodes"] == 28
     # a changed value is still refused
     state = run / "checkpoint" / "state.json"
@@ -328,7 +328,7 @@ def test_resume_warns_when_the_scenario_file_was_edited(finished_run, tmp_path, 
     source.write_text(OPEN.replace("x = 200.0", "x = 150.0"))
     saved["scenario"]["source"] = str(source)
     (root / "run" / "config.json").write_text(json.dumps(saved))
-    assert cli_main(["train", "--resume", str(root / "run"), "--no-progress"]) == 0
+    assert cli_main(["train", "--resume", str(root / "run"), "--quiet"]) == 0
     err = capsys.readouterr().err
     assert "changed since the run started" in err
 
@@ -344,12 +344,12 @@ def test_an_edited_copy_of_the_scenario_in_the_run_folder_is_refused(finished_ru
     saved["scenario"]["target"] = [150.0, 200.0]
     (run / "config.json").write_text(json.dumps(saved))
     before = (run / "checkpoint" / "state.npz").read_bytes()
-    assert cli_main(["train", "--resume", str(run), "--episodes", "28", "--no-progress"]) == 2
+    assert cli_main(["train", "--resume", str(run), "--episodes", "28", "--quiet"]) == 2
     line = _last_line(capsys.readouterr().err)
     assert f"the run's own scenario 'open' in {run / 'config.json'}" in line and "fingerprint" in line
     assert (run / "checkpoint" / "state.npz").read_bytes() == before
     shutil.rmtree(run / "checkpoint")
-    assert cli_main(["train", "--restart", str(run), "--no-progress"]) == 2
+    assert cli_main(["train", "--restart", str(run), "--quiet"]) == 2
     assert "fingerprint" in _last_line(capsys.readouterr().err)
 
 
@@ -381,7 +381,7 @@ def test_a_run_killed_before_its_first_checkpoint_resumes_from_its_stored_settin
     _killed_before_the_first_checkpoint(run, monkeypatch, args)
     stored = json.loads((run / "config.json").read_text())
     capsys.readouterr()
-    assert cli_main(["train", "--resume", str(run), "--no-progress"]) == 0
+    assert cli_main(["train", "--resume", str(run), "--quiet"]) == 0
     notes = [line for line in capsys.readouterr().err.splitlines() if "no checkpoint" in line]
     assert len(notes) == 1 and "from scratch with its stored settings" in notes[0]
     assert json.loads((run / "config.json").read_text())["config"] == stored["config"]
@@ -402,7 +402,7 @@ def test_restart_starts_a_run_again_from_its_stored_settings(finished_run, tmp_p
     for flags, word in ((["--set", "gamma=0.5"], "--set gamma=0.5"), (["--algo", "itd3"], "--algo itd3")):
         assert cli_main(["train", "--restart", str(run), *flags]) == 2
         assert word in _last_line(capsys.readouterr().err)
-    assert cli_main(["train", "--restart", str(run), "--no-progress"]) == 0
+    assert cli_main(["train", "--restart", str(run), "--quiet"]) == 0
     capsys.readouterr()
     _same_run(finished_run / "run", run)
 
@@ -426,7 +426,7 @@ def test_a_resume_sweeps_the_temporaries_of_killed_writers(finished_run, tmp_pat
         path.write_bytes(b"\0" * 420_000)
     live = run / f".eval.{os.getpid()}.abcd1234.tmp.json"
     live.write_text("{}")
-    assert cli_main(["train", "--resume", str(run), "--no-progress"]) == 0
+    assert cli_main(["train", "--resume", str(run), "--quiet"]) == 0
     capsys.readouterr()
     assert not [p.name for p in left if p.exists()]
     assert live.exists()
@@ -440,7 +440,7 @@ def test_episodes_on_resume_extend_the_run(finished_run, tmp_path, capsys):
     saved = json.loads((run / "config.json").read_text())
     assert saved["keep_buffer"] is True
     (run / "config.json").write_text(json.dumps({**saved, "keep_buffer": False}))  # as if started without
-    assert cli_main(["train", "--resume", str(run), "--episodes", "28", "--no-progress"]) == 0
+    assert cli_main(["train", "--resume", str(run), "--episodes", "28", "--quiet"]) == 0
     assert json.loads((run / "train_summary.json").read_text())["episodes"] == 28
     assert len((run / "episodes.csv").read_text().splitlines()) == 29
     capsys.readouterr()
@@ -458,7 +458,7 @@ def test_torn_csv_row_is_dropped_and_a_headerless_csv_refused(finished_run, tmp_
     shutil.copytree(finished_run / "run", run)
     csv_path = run / "episodes.csv"
     csv_path.write_text(csv_path.read_text() + "25,999,1.0,3,lan")  # torn by a kill
-    assert cli_main(["train", "--resume", str(run), "--no-progress"]) == 0
+    assert cli_main(["train", "--resume", str(run), "--quiet"]) == 0
     capsys.readouterr()
     assert csv_path.read_text().splitlines()[-1].startswith("24,")
     csv_path.write_text("\n".join(csv_path.read_text().splitlines()[1:]) + "\n")  # no header
@@ -683,7 +683,7 @@ def test_sigterm_on_train_seeds_advises_commands_that_keep_each_seeds_settings(t
     assert {a[1] for a in advice} <= {"--resume", "--restart"}
     stored = json.loads((out / "seed_6" / "config.json").read_text())["config"]
     flag, run = next((a[1], a[2]) for a in advice if a[2].endswith("seed_6"))
-    r = _cli(["train", flag, run, "--no-progress"])
+    r = _cli(["train", flag, run, "--quiet"])
     assert r.returncode == 0, r.stderr
     assert json.loads((out / "seed_6" / "config.json").read_text())["config"] == stored
     assert stored["algo"] == "td3" and stored["warmup_steps"] == 200 and stored["seed"] == 6

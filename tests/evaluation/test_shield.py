@@ -159,7 +159,7 @@ def _cli(*args):
 
 @pytest.mark.slow
 def test_plan_shield_refused_with_ocp(tmp_path):
-    r = _cli("plan", "--start", "150", "150", "--planner", "ocp", "--shield", "--out", str(tmp_path))
+    r = _cli("plan", "--start", "150", "150", "--model", "ocp", "--shield", "--out", str(tmp_path))
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "--shield" in r.stderr and "Traceback" not in r.stderr
 

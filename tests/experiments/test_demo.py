@@ -43,7 +43,7 @@ def test_demo_end_to_end(tmp_path, capsys, monkeypatch):
     make_policy(planners / "td3-env2" / "policy", "env2", 3, "td3")  # another scenario's: not flown here
     out = tmp_path / "report"
     rc = cli.main(
-        ["demo", "--planners", str(planners), "--tests", "50", "--seed", "7", "--scenario", "env1", "--out", str(out)]
+        ["demo", "--zoo", str(planners), "--tests", "50", "--seed", "7", "--scenario", "env1", "--out", str(out)]
     )
     cap = capsys.readouterr()
     assert rc == 0, cap.err
@@ -92,7 +92,7 @@ def test_demo_missing_planners_clear_error(tmp_path, capsys, monkeypatch):
     empty = tmp_path / "empty"
     empty.mkdir()
     make_policy(empty / "itd3-env1" / "policy", "env1")
-    rc = cli.main(["demo", "--planners", str(empty), "--out", str(tmp_path / "r")])
+    rc = cli.main(["demo", "--zoo", str(empty), "--out", str(tmp_path / "r")])
     err = capsys.readouterr().err
     assert rc == 2 and "itd3-env2" in err and "missing" in err and "itd3-env1," not in err
     assert len(err.strip().splitlines()) == 1

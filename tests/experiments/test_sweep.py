@@ -13,7 +13,7 @@ TINY = ["--set", "warmup_steps=64", "--set", "batch_size=32", "--set", "buffer_s
 
 
 def _sweep(out, *extra):
-    args = ["train", "--algo", "td3", "--seeds", "0", "1", "--episodes", "4", "--out", str(out), "--no-progress"]
+    args = ["train", "--algo", "td3", "--seeds", "0", "1", "--episodes", "4", "--out", str(out), "--quiet"]
     return cli.main(args + TINY + list(extra))
 
 

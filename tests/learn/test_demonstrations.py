@@ -73,7 +73,7 @@ def test_a_run_with_demonstrations_starts_with_them_in_its_buffer(demos, open_sc
 
 def test_train_refuses_demonstrations_of_another_run_in_one_line(demos, open_toml, tmp_path, capsys):
     _, _, stem, _ = demos
-    args = ["train", "--scenario", str(open_toml), "--episodes", "4", "--out", str(tmp_path / "run"), "--no-progress"]
+    args = ["train", "--scenario", str(open_toml), "--episodes", "4", "--out", str(tmp_path / "run"), "--quiet"]
     assert cli_main([*args, "--set", f"demonstrations={stem}"]) == 2  # the default starts, not full height
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "other starts" in err[0] and "Traceback" not in err[0]
@@ -84,12 +84,12 @@ def test_train_refuses_demonstrations_of_another_run_in_one_line(demos, open_tom
 
 def test_the_demonstrations_command_writes_a_file_and_refuses_bad_input(open_toml, tmp_path, capsys):
     out = tmp_path / "d"
-    assert cli_main(["demonstrations", "--scenario", str(open_toml), "--flights", "1", "--out", str(out)]) == 0
+    assert cli_main(["demonstrations", "--scenario", str(open_toml), "--starts", "1", "--out", str(out)]) == 0
     manifest = json.loads(out.with_suffix(".json").read_text())
     assert manifest["kind"] == "ocp_demonstrations" and manifest["summary"]["flights"] == 1
     capsys.readouterr()
-    assert cli_main(["demonstrations", "--scenario", str(open_toml), "--flights", "0", "--out", str(out)]) == 2
-    assert "--flights must be >= 1" in capsys.readouterr().err
+    assert cli_main(["demonstrations", "--scenario", str(open_toml), "--starts", "0", "--out", str(out)]) == 2
+    assert "--starts must be >= 1" in capsys.readouterr().err
 
 
 def test_a_manifest_claiming_too_many_transitions_is_refused_before_allocating(demos, open_scenario, tmp_path):

@@ -22,7 +22,7 @@ def _episodes(run):
 @pytest.mark.slow
 def test_a_python_user_trains_the_run_the_command_trains(open_toml, tmp_path):
     argv = ["train", "--algo", "td3", "--scenario", str(open_toml), "--episodes", "3", "--seed", "2"]
-    argv += ["--out", str(tmp_path / "cli"), "--no-progress", "--chunk-steps", "64"]
+    argv += ["--out", str(tmp_path / "cli"), "--quiet", "--chunk-steps", "64"]
     assert cli_main(argv + [a for item in TINY for a in ("--set", item)]) == 1  # too short to take an update
     request = settings.TrainRequest(algo="td3", scenario=str(open_toml), episodes=3, seed=2, overrides=TINY)
     base, scenario = settings.new_run_settings(request)

@@ -44,9 +44,10 @@ def test_evaluate_on_a_group_folder_aggregates_every_seed(tmp_path):
     group = groups[0]
     seeds = sorted(group.glob("seed_*/policy.json"))
     scenario = json.loads(seeds[0].read_text())["scenario"]["name"]
-    out = tmp_path / "eval.json"
+    out = tmp_path / "eval"
     argv = ["evaluate", "--scenario", scenario, "--model", str(group), "--tests", "20", "--no-shield"]
-    assert main([*argv, "--json", str(out)]) == 0
-    result = json.loads(out.read_text())
+    assert main([*argv, "--out", str(out), "--plot"]) == 0
+    result = json.loads((out / "evaluation.json").read_text())
+    assert (out / "landings.png").stat().st_size > 10_000  # the landing points drawn (--plot)
     assert len(result["per_model"]) == len(seeds) >= 2
     assert result["aggregate"]["lr10"]["mean"] == pytest.approx(np.mean([m["lr10"] for m in result["per_model"]]))

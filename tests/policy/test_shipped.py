@@ -26,6 +26,18 @@ def test_required_planners_are_shipped():
     assert default_planner_name(load_scenario("env1")) == "itd3-env1"
 
 
+def test_a_scenario_no_specialist_was_trained_on_gets_the_generalist(open_scenario):
+    """By content, not by name: env1 with another target is no longer env1's specialist's."""
+    from parafoil_rl.policy.store import GENERALIST, default_planner_note
+
+    assert default_planner_name(load_scenario("env2")) == "itd3-env2"
+    assert default_planner_name(open_scenario) == GENERALIST
+    moved = load_scenario("env1").replace(target=(210.0, 190.0))
+    assert moved.name == "env1" and default_planner_name(moved) == GENERALIST
+    assert "generalist" in default_planner_note(moved, GENERALIST)
+    assert default_planner_note(load_scenario("env1"), "itd3-env1") is None
+
+
 @pytest.mark.parametrize("name", shipped_names())
 def test_shipped_planner_matches_manifest_and_lands_its_case(name):
     root = resources.files("parafoil_rl") / "zoo" / name

@@ -102,7 +102,7 @@ def test_the_nearest_four_of_six_zones_fill_the_observation():
 
 def test_scenarios_cli_samples_shows_and_warns_outside_the_ranges(tmp_path, capsys):
     out = tmp_path / "s"
-    assert cli_main(["scenarios", "sample", "--n", "3", "--seed", "9", "--out", str(out)]) == 0
+    assert cli_main(["scenarios", "sample", "--count", "3", "--seed", "9", "--out", str(out)]) == 0
     files = sorted(out.glob("*.toml"))
     assert len(files) == 3 and all(load_scenario(f) for f in files)
     assert cli_main(["scenarios", "show", str(files[0]), "--out", str(tmp_path / "a.png")]) == 0
@@ -134,7 +134,7 @@ def test_a_generalist_trains_on_new_scenarios_and_plans_any_valid_one(tmp_path, 
     """Training with scenario_ranges draws a new scenario per episode; the policy it writes flies a
     scenario file the suite writes without --any-scenario, and warns for one outside the ranges."""
     run = tmp_path / "gen"
-    argv = ["train", "--scenario", "env1", "--episodes", "12", "--out", str(run), "--no-progress"]
+    argv = ["train", "--scenario", "env1", "--episodes", "12", "--out", str(run), "--quiet"]
     argv += ["--set", "scenario_ranges=default", "--set", "warmup_steps=64", "--set", "batch_size=64"]
     assert cli_main(argv) == 0
     import csv

@@ -3,7 +3,8 @@ tests, the tables, and a report folder with figures.
 
     parafoil-rl demo                      # -> ./parafoil-report/report.md (+ report.html, PNGs)
     parafoil-rl demo --tests 1000 --seed 123 --out my-report
-    parafoil-rl demo --planners runs/ship  # planners from a folder of NAME/policy.{npz,json}
+    parafoil-rl demo --zoo runs/ship       # planners from a folder of NAME/policy.{npz,json}
+    parafoil-rl demo --scenario my.toml --tests 200   # any scenario file: the generalist flies it
     parafoil-rl demo --plant 6dof --no-shield --tests 200   # every planner on the 6-DOF plant
 
 It loads every shipped planner (itd3-env1 and itd3-env2 are required; td3-*, ddpg-* and others
@@ -31,21 +32,31 @@ from __future__ import annotations
 import argparse
 import sys
 
+from parafoil_rl.app import grammar
 from parafoil_rl.evaluation.plant_rollout import PLANTS
 from parafoil_rl.experiments.compile_cache import enable_compile_cache
-from parafoil_rl.experiments.demo import SCENARIOS, run_demo
+from parafoil_rl.experiments.demo import run_demo
+from parafoil_rl.experiments.paper_cases import DRAWN_CASES
 
 
 def configure_cli(p) -> None:
     p.add_argument("--out", default="parafoil-report", help="report folder (default ./parafoil-report)")
     p.add_argument("--tests", type=int, default=1000, help="random tests per scenario and planner (default 1000)")
-    p.add_argument("--seed", type=int, default=123, help="seed of the random tests (default 123)")
+    grammar.add_seed(p, "the random tests")
     p.add_argument(
-        "--planners",
+        "--zoo",
         metavar="DIR",
         help="use the planners in DIR/NAME/policy.{npz,json} instead of the shipped ones (names like itd3-env1)",
     )
-    p.add_argument("--scenario", nargs="+", choices=SCENARIOS, help="only these scenarios (default: both)")
+    grammar.deprecated(p, "--planners", "--zoo", dest="zoo", metavar="DIR")
+    p.add_argument(
+        "--scenario",
+        nargs="+",
+        metavar="NAME_OR_PATH",
+        help="these scenarios: names or TOML files (default: env1 and env2). On a scenario the paper gives no "
+        f"case starts for, {DRAWN_CASES} drawn starts are the cases, and the generalist flies where no specialist "
+        "was trained",
+    )
     p.add_argument("--ocp", action="store_true", help="also plan each case start with the OCP (slower)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument(
@@ -87,7 +98,7 @@ def run_cli(args) -> int:
         args.out,
         args.tests,
         args.seed,
-        args.planners,
+        args.zoo,
         args.scenario,
         args.ocp,
         args.quiet,

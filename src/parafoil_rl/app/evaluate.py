@@ -9,7 +9,7 @@ and tests, metrics.aggregate) only when grouped: a run folder holding seed_N fol
 
     parafoil-rl evaluate --model itd3-env1 --scenario env1 --tests 1000 --seed 123
     parafoil-rl evaluate --model itd3-env1 ddpg-paper-env1 guidance   # three rows, the same starts
-    parafoil-rl evaluate --model runs/itd3-env1 --json out.json       # a run folder: its seeds pooled
+    parafoil-rl evaluate --model runs/itd3-env1 --out eval/          # a run folder: its seeds pooled
     parafoil-rl evaluate --model runs/a/seed_0 runs/a/seed_1 --group  # the same, named one by one
     parafoil-rl evaluate --model td3-paper-env1 --no-shield           # the planner alone (the paper's tables)
     parafoil-rl evaluate --model td3-paper-env1 --compare-shield      # with the safety shield, and without
@@ -48,7 +48,7 @@ work on it. Every policy flies it (trained planners, `guidance`, ONNX, SB3, call
 `--plant 6dof --shield` is refused (exit 2), and without `--shield` / `--no-shield` the shield is
 turned off with a warning. Each row records `plant` ("4dof" or "6dof").
 
-`--json` writes {"scenario", "tests", "seed", "plant", "rows": [one object per row]}; each row has the
+`--out DIR` writes DIR/evaluation.json, {"scenario", "tests", "seed", "plant", "rows": [one object per row]}; each row has the
 metrics as flat keys (lr10, crash_rate, avoidable_crash_rate, mean_landing_error_m, ...), `ci95`
 ({metric: [lo, hi]}), `aggregate`, `per_model` (one summary per pooled model), `models` and
 `name`. With one `--model` the file also has that row's keys at the top level (and, with
@@ -58,11 +58,16 @@ metrics as flat keys (lr10, crash_rate, avoidable_crash_rate, mean_landing_error
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
+import numpy as np
+
+from parafoil_rl.app import grammar
 from parafoil_rl.evaluation import metrics, plant_rollout
 from parafoil_rl.evaluation.evaluate import MAX_TESTS, Evaluation, compare
+from parafoil_rl.experiments.plots import plot_landings
 from parafoil_rl.files import check_output_file, write_json
-from parafoil_rl.policy.store import default_planner_name
+from parafoil_rl.policy.store import default_planner_name, default_planner_note
 from parafoil_rl.sim import disturbance as disturbance_model
 from parafoil_rl.sim.scenario import load_scenario
 
@@ -113,30 +118,60 @@ def configure_cli(p) -> None:
         metavar="S",
         help="with --model mpc: replan every S seconds (default: planners/mpc.REPLAN_EVERY)",
     )
+    grammar.add_any_scenario(p)
     p.add_argument(
-        "--json",
-        help='also write the result to this JSON file: {"scenario", "tests", "seed", "rows": [...]}, and with '
-        "one --model that row's keys at the top level",
+        "--out",
+        metavar="DIR",
+        help='also write DIR/evaluation.json: {"scenario", "tests", "seed", "rows": [...]}, and with one '
+        "--model that row's keys at the top level (default: print only; with --plot, ./evaluate-out)",
     )
+    p.add_argument(
+        "--plot",
+        action="store_true",
+        help="also draw DIR/landings.png: each row's landing points about the target, CEP50/CEP90 circles and "
+        "the 2-sigma dispersion ellipse",
+    )
+    grammar.add_quiet(p)
+    grammar.deprecated(p, "--json", "--out DIR (it writes DIR/evaluation.json)", dest="json", metavar="FILE")
+
+
+DEFAULT_PLOT_DIR = "evaluate-out"
 
 
 def run_cli(args) -> int:
     if not 1 <= args.tests <= MAX_TESTS:
         raise ValueError(f"--tests must lie in 1..{MAX_TESTS}, got {args.tests}")
-    if args.json:
-        check_output_file(args.json, "--json")
+    json_path, png_path = output_paths(args)
+    for path, flag in ((json_path, "--json" if getattr(args, "json", None) else "--out"), (png_path, "--out")):
+        if path is not None:
+            check_output_file(path, flag)
     if args.replan_every is not None and not 1 <= args.replan_every <= 1000:
         raise ValueError(f"--replan-every must lie in 1..1000 seconds, got {args.replan_every}")
     scenario = load_scenario(args.scenario)
     dist = disturbance_model.load_disturbance(args.disturbance)  # a bad file fails before any flight
     models = args.model or [default_planner_name(scenario)]
+    note = None if args.model else default_planner_note(scenario, models[0])
+    if note:
+        print(note)
     entries = [models] if args.group else models
     if args.compare_shield and args.plant == "6dof":
         raise ValueError("--compare-shield: --plant 6dof flies without the shield (it predicts with the 4-DOF model)")
     args.shield = plant_rollout.shield_for(args.plant, args.shield)  # warns once when it turns the shield off
     settings = [args.shield, not args.shield] if args.compare_shield else [args.shield]
     tables = [
-        compare(entries, scenario, args.tests, args.seed, on, dist, replan_every=args.replan_every, plant=args.plant)
+        compare(
+            entries,
+            scenario,
+            args.tests,
+            args.seed,
+            on,
+            dist,
+            replan_every=args.replan_every,
+            points=args.plot,
+            plant=args.plant,
+            any_scenario=args.any_scenario,
+            progress=not args.quiet,
+        )
         for on in settings
     ]
     rows = [r for same_model in zip(*tables) for r in same_model]  # each model's settings side by side
@@ -150,9 +185,35 @@ def run_cli(args) -> int:
     print(metrics.format_table([(label(r), r.aggregate) for r in rows]))
     for r in rows:
         print(describe(r))
-    if args.json:
-        print(f"wrote {write_json(args.json, json_record(tables, args))}")  # NaN (no landing) -> null
+    if json_path is not None:
+        print(f"wrote {write_json(json_path, json_record(tables, args))}")  # NaN (no landing) -> null
+    if png_path is not None:
+        landings = [(label(r), landing_points(r), r.cep50_m, r.cep90_m) for r in rows]
+        print(f"wrote {plot_landings(landings, scenario, png_path)}")
     return 0
+
+
+def landing_points(row: Evaluation) -> np.ndarray:
+    """Every landing point of a row, (N, 2): a pooled row's members together (NaN where a flight did not land)."""
+    per_member = [np.asarray(p, np.float64).reshape(-1, 2) for p in row.details.get("landing_points", [])]
+    return np.concatenate(per_member) if per_member else np.zeros((0, 2))
+
+
+def output_paths(args) -> tuple[Path | None, Path | None]:
+    """Where the JSON and the landing plot go: --out DIR (evaluation.json, landings.png), or the
+    old --json FILE; --plot without either writes into ./evaluate-out."""
+    json_file = getattr(args, "json", None)
+    out = args.out or (DEFAULT_PLOT_DIR if args.plot and not json_file else None)
+    if json_file and args.out:
+        raise ValueError("give --out DIR (it writes DIR/evaluation.json) or the old --json FILE, not both")
+    if json_file:
+        return Path(json_file), (Path(json_file).with_name("landings.png") if args.plot else None)
+    if out is None:
+        return None, None
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: not a folder")
+    return out / "evaluation.json", (out / "landings.png" if args.plot else None)
 
 
 def label(row: Evaluation) -> str:

@@ -11,6 +11,8 @@ of one. `python -m parafoil_rl.evaluation.feasibility` runs this command too.
 
 from __future__ import annotations
 
+from parafoil_rl.app import grammar
+
 
 def configure_cli(p) -> None:
     p.add_argument(
@@ -20,7 +22,7 @@ def configure_cli(p) -> None:
         help="scenario name or TOML path; repeat for several (default: env1 and env2)",
     )
     p.add_argument("--starts", type=int, default=20_000, help="uniform random starts per scenario (default 20000)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the starts (default 0)")
+    grammar.add_seed(p, "the starts")
     p.add_argument(
         "--validate", type=int, default=0, help="random-search check of this many labelled starts per class (default 0)"
     )

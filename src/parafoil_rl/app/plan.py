@@ -2,12 +2,14 @@
 
     parafoil-rl plan --scenario env1 --start 150 150 --heading 45
     parafoil-rl plan --scenario env2 --start 198 432 --heading 0 --model runs/itd3-env2/seed_0 --out out/
-    parafoil-rl plan --scenario env1 --start 150 150 --heading 45 --planner ocp
+    parafoil-rl plan --scenario env1 --start 150 150 --heading 45 --model ocp
     parafoil-rl plan --scenario env1 --start 150 150 --heading 45 --plant 6dof --no-shield
 
 The heading is in degrees, counter-clockwise from the +x axis (0 = east, 90 = north); without
 --heading the flight starts heading toward the target (the rule the paper's case figures use
-here). The default model is the shipped ITD3 planner of the scenario (itd3-SCENARIO).
+here). The default model is the shipped ITD3 specialist of the scenario (itd3-SCENARIO) when
+one was trained on the scenario's content, else the generalist itd3-general, with a note saying
+so. A specialist flown on another layout flies with a warning (--any-scenario: none).
 
 It prints the landing point, the landing error, the outcome and the time taken, and writes
 into --out (default ./plan-out): trajectory.csv and trajectory.json (rows t, x, y, z, heading,
@@ -19,7 +21,7 @@ are written; on any error nothing is written. --animate FILE.gif (or .mp4 with f
 --html FILE.html also write a replay of the flight (experiments/flight_view.py).
 
 --plant 6dof flies the policy on the 6-DOF parafoil-payload plant (docs/plant.md) instead of the
-4-DOF model; trajectory.json records `plant`. Only --planner policy flies it, and without the
+4-DOF model; trajectory.json records `plant`. Only a trained policy flies it, and without the
 shield (it predicts with the 4-DOF model): --plant 6dof --shield is refused, and without --shield
 / --no-shield the shield is turned off with a warning.
 
@@ -34,6 +36,7 @@ import argparse
 import math
 from pathlib import Path
 
+from parafoil_rl.app import grammar
 from parafoil_rl.evaluation.plant_rollout import PLANTS
 from parafoil_rl.experiments.flights import check_output_folder, plan_flight, write_outputs
 
@@ -49,24 +52,19 @@ def configure_cli(p) -> None:
     )
     p.add_argument(
         "--model",
-        help="policy: a shipped name (itd3-env1), a run folder or a policy.npz/json "
-        "(default: the shipped itd3-SCENARIO)",
+        help="the planner: a shipped name (itd3-env1), a run folder or a policy.npz/json; ocp: optimal control "
+        "(CasADi/IPOPT), one plan; mpc: the OCP replanned every --replan-every s from the estimated state and wind "
+        "(default: the shipped itd3-SCENARIO, or the generalist on a scenario no specialist was trained for)",
     )
-    p.add_argument(
-        "--planner",
-        choices=("policy", "ocp", "mpc"),
-        default="policy",
-        help="policy: the trained policy (default); ocp: optimal control (CasADi/IPOPT), one plan; mpc: the OCP "
-        "replanned every --replan-every s from the estimated state and wind",
-    )
+    grammar.deprecated(p, "--planner", "--model ocp / --model mpc", dest="planner", choices=("policy", "ocp", "mpc"))
     p.add_argument(
         "--disturbance",
         metavar="NAME_OR_PATH",
         help="fly under wind and vehicle errors the planner does not know: calm, moderate, strong or a TOML file "
         "(docs/robustness.md); the draw comes from --seed. The shield then plans on the estimate (docs/shield.md)",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of the disturbance draw (default 0)")
-    p.add_argument("--replan-every", type=int, default=None, metavar="S", help="with --planner mpc (default 2 s)")
+    grammar.add_seed(p, "the disturbance draw")
+    p.add_argument("--replan-every", type=int, default=None, metavar="S", help="with --model mpc (default 2 s)")
     p.add_argument(
         "--ocp-guess",
         choices=("geometric", "policy"),
@@ -77,7 +75,7 @@ def configure_cli(p) -> None:
         "--shield",
         action=argparse.BooleanOptionalAction,
         default=None,
-        help="fly the policy through the safety shield (default: on for --planner policy; not available with ocp; "
+        help="fly the policy through the safety shield (default: on for a trained policy; not available with ocp or mpc; "
         "with --plant 6dof refused, and off by default with a warning: it predicts with the 4-DOF model)",
     )
     p.add_argument(
@@ -85,9 +83,9 @@ def configure_cli(p) -> None:
         choices=PLANTS,
         default="4dof",
         help="the model flown: 4dof, the kinematic model the planners train on (default), or 6dof, the 6-DOF "
-        "parafoil-payload plant (docs/plant.md; --planner policy only, no shield)",
+        "parafoil-payload plant (docs/plant.md; a trained policy only, no shield)",
     )
-    p.add_argument("--any-scenario", action="store_true", help="fly a policy trained on another scenario")
+    grammar.add_any_scenario(p)
     p.add_argument("--out", default="plan-out", help="output folder (default ./plan-out)")
     p.add_argument(
         "--animate",
@@ -117,7 +115,7 @@ def run_cli(args) -> int:
         x,
         y,
         args.heading,
-        planner=args.planner,
+        planner=getattr(args, "planner", None) or "policy",
         model=args.model,
         shield=args.shield,
         disturbance=args.disturbance,

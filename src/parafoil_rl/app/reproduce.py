@@ -20,6 +20,8 @@ a separate validation set (seed 7), never on the test starts. Outputs:
 
 from __future__ import annotations
 
+from parafoil_rl.app import grammar
+
 
 def configure_cli(p) -> None:
     p.add_argument("--quick", action="store_true", help="small budget (60 episodes, fewer seeds, 200 tests)")
@@ -42,7 +44,7 @@ def configure_cli(p) -> None:
         help="config override applied to every group (recorded in the results)",
     )
     p.add_argument("--skip-train", action="store_true", help="evaluate and plot existing runs only")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar (it shows only on a terminal anyway)")
+    grammar.add_quiet(p, "progress bar")
     p.add_argument("--ship", metavar="DIR", help="also copy the best seed of each group into DIR/NAME/policy.*")
     p.add_argument(
         "--ship-as",
@@ -69,7 +71,7 @@ def run_cli(args) -> int:
         only=tuple(args.only) if args.only else None,
         overrides=tuple(args.overrides or ()),
         skip_train=args.skip_train,
-        progress=not args.no_progress,
+        progress=not args.quiet,
         ship=args.ship,
         ship_as=tuple(args.ship_as or ()),
         ray=args.ray,

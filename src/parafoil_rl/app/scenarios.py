@@ -1,7 +1,7 @@
 """Sample scenarios from the distribution of the generalist planner, and draw a scenario.
 
-    parafoil-rl scenarios sample --n 20 --seed 5 --out my-scenarios/   # ordinary scenario TOML files
-    parafoil-rl scenarios sample --n 5 --ranges my_ranges.toml --out s/  # your own ranges
+    parafoil-rl scenarios sample --count 20 --seed 5 --out my-scenarios/   # ordinary scenario TOML files
+    parafoil-rl scenarios sample --count 5 --ranges my_ranges.toml --out s/  # your own ranges
     parafoil-rl scenarios show my-scenarios/sampled-5-0003.toml          # a top view as PNG
     parafoil-rl scenarios check my.toml                                  # inside the ranges?
 
@@ -14,6 +14,7 @@ from __future__ import annotations
 import warnings
 from pathlib import Path
 
+from parafoil_rl.app import grammar
 from parafoil_rl.sim import sampler
 from parafoil_rl.sim.scenario import load_scenario
 
@@ -23,8 +24,9 @@ MAX_SAMPLES = 100_000
 def configure_cli(p) -> None:
     sub = p.add_subparsers(dest="action", metavar="ACTION", required=True)
     s = sub.add_parser("sample", help="write N sampled scenarios as TOML files")
-    s.add_argument("--n", type=int, default=10, help="how many (default 10)")
-    s.add_argument("--seed", type=int, default=0, help="seed of the draw (default 0)")
+    s.add_argument("--count", type=int, default=10, help="how many (default 10)")
+    grammar.deprecated(s, "--n", "--count", dest="count", type=int)
+    grammar.add_seed(s, "the draw")
     s.add_argument("--out", required=True, help="folder for the files (created)")
     s.add_argument("--ranges", default=None, help="a ranges TOML file (default: the shipped ranges)")
     s.add_argument("--png", action="store_true", help="also draw each one (FILE.png beside FILE.toml)")
@@ -67,14 +69,14 @@ def warn_outside(scenario, ranges: sampler.Ranges | None = None) -> list[str]:
 
 def run_cli(args) -> int:
     if args.action == "sample":
-        if not 1 <= args.n <= MAX_SAMPLES:
-            raise ValueError(f"--n must lie in 1..{MAX_SAMPLES}, got {args.n}")
+        if not 1 <= args.count <= MAX_SAMPLES:
+            raise ValueError(f"--count must lie in 1..{MAX_SAMPLES}, got {args.count}")
         ranges = sampler.load_ranges(args.ranges)
         out = Path(args.out)
         if out.exists() and not out.is_dir():
             raise ValueError(f"--out {out}: exists and is not a folder")
         written = []
-        for s in sampler.sample_scenarios(args.n, args.seed, ranges):
+        for s in sampler.sample_scenarios(args.count, args.seed, ranges):
             path = sampler.write_scenario(s, out / f"{s.name}.toml")
             if args.png:
                 _draw(s, path.with_suffix(".png"))

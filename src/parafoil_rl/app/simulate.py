@@ -12,6 +12,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from parafoil_rl.app import grammar
 from parafoil_rl.evaluation import rollout
 from parafoil_rl.planners.guidance import guidance_policy
 from parafoil_rl.sim import env
@@ -22,7 +23,7 @@ def configure_cli(parser) -> None:
         "--scenario", default="env1", help="env1, env2 or a path to a scenario TOML file (default env1)"
     )
     parser.add_argument("--starts", type=int, default=4, help="number of random starts (default 4)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the random starts (default 0)")
+    grammar.add_seed(parser, "the random starts")
     parser.add_argument("--out", default="out/simulate", help="folder for the plot (default out/simulate)")
 
 

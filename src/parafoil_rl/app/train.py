@@ -36,6 +36,7 @@ from __future__ import annotations
 import json
 import sys
 
+from parafoil_rl.app import grammar
 from parafoil_rl.experiments import sweeps
 from parafoil_rl.learn import agents, settings
 from parafoil_rl.learn.loop import CHUNK_STEPS
@@ -137,7 +138,7 @@ def _add_run_arguments(p) -> None:
         help=f"env steps per compiled chunk; logs and checkpoints happen between chunks, results do not "
         f"depend on it (default {CHUNK_STEPS}; a resume keeps the run's)",
     )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar (it shows only on a terminal anyway)")
+    grammar.add_quiet(p, "progress bar")
 
 
 def run_cli(args) -> int:
@@ -186,7 +187,7 @@ def _request(args) -> settings.TrainRequest:
 def _options(args) -> RunOptions:
     return RunOptions(
         checkpoint_every=args.checkpoint_every,
-        progress=not args.no_progress,
+        progress=not args.quiet,
         command="parafoil-rl train " + " ".join(sys.argv[2:]) if len(sys.argv) > 1 else "",
         chunk_steps=args.chunk_steps,
         keep_buffer=args.keep_buffer,

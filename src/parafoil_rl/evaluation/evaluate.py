@@ -34,7 +34,7 @@ from parafoil_rl.evaluation.trials import (  # noqa: F401  (re-exported: the eva
     draw_trials,
     run_tests,
 )
-from parafoil_rl.policy.store import resolve
+from parafoil_rl.policy.store import mismatch_allowed, resolve
 from parafoil_rl.sim.scenario import Scenario, load_scenario
 
 __all__ = ["BASELINES", "Evaluation", "compare", "evaluate"]
@@ -81,13 +81,17 @@ def compare(
     replan_every: int | None = None,
     points: bool = False,
     plant: str = "4dof",
+    any_scenario: bool = False,
+    progress: bool = False,
 ) -> list[Evaluation]:
     """Score several policies on the same starts, labels and disturbance draws: one row each.
 
     `policies` is a list (each entry one row) or a mapping {row name: entry}. An entry is a
     policy, or a group of seeds of one planner pooled into one row: a list or tuple of them, or a
     run folder holding seed_N folders. Every policy is loaded before any flight, so a bad path
-    fails at once. The other arguments are `evaluate`'s."""
+    fails at once. A specialist trained on another layout flies with a warning, which
+    `any_scenario` silences. `progress` draws a bar over the rows on a terminal (stderr).
+    The other arguments are `evaluate`'s."""
     scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if isinstance(policies, Mapping):
         entries = list(policies.items())
@@ -98,12 +102,18 @@ def compare(
     if not entries:
         raise ValueError("policies: give at least one policy")
     use_shield = plant_rollout.shield_for(plant, shield)  # a bad --plant, or the shield on 6dof, fails first
-    groups = [group_of(entry, scenario, name, replan_every) for name, entry in entries]
+    with mismatch_allowed(any_scenario):
+        groups = [group_of(entry, scenario, name, replan_every) for name, entry in entries]
     for _, members in groups:
         for p in members:
             trials_module.check_on_plant(p, plant)
     trials = draw_trials(scenario, tests, seed, disturbance)
-    return [score(label, members, trials, use_shield, points, plant) for label, members in groups]
+    bar = trials_module.progress(groups, "evaluate", enabled=progress)
+    rows = []
+    for label, members in bar:
+        bar.set_postfix_str(f"flying {label}, {trials.tests} tests")  # a row can take a minute: say which
+        rows.append(score(label, members, trials, use_shield, points, plant))
+    return rows
 
 
 def group_of(entry: Any, scenario: Scenario, name: str | None, replan_every=None) -> tuple[str, list[Policy]]:

@@ -183,8 +183,8 @@ def fly_solver(policy: SolverPolicy, trials: Trials, params: env.EnvParams) -> d
     }
 
 
-def progress(it, desc: str):
-    """A progress bar on a terminal, nothing in a pipe."""
+def progress(it, desc: str, enabled: bool = True):
+    """A progress bar on a terminal (stderr) when `enabled`, nothing in a pipe."""
     from tqdm import tqdm
 
-    return tqdm(it, desc=desc, disable=not sys.stderr.isatty(), leave=False)
+    return tqdm(it, desc=desc, disable=not (enabled and sys.stderr.isatty()), leave=False)

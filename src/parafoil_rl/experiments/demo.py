@@ -67,7 +67,7 @@ def discover(planners_dir: str | Path | None = None) -> dict[str, Path]:
         return {n: trained.resolve(n) for n in trained.shipped_names()}
     root = Path(planners_dir)
     if not root.is_dir():
-        raise ValueError(f"--planners {root}: not a folder")
+        raise ValueError(f"--zoo {root}: not a folder")
     return {p.name: p / "policy" for p in sorted(root.iterdir()) if (p / "policy.json").is_file()}
 
 
@@ -91,6 +91,8 @@ def planners_for(
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             specialist = n.endswith(f"-{scenario.name}") and (robust or "-robust-" not in n)
+            if specialist and trained.scenario_mismatch(trained.load_planner(available[n]).manifest, scenario, n):
+                continue  # trained on a scenario of this name but other content: not this one's specialist
             if specialist:
                 out.append((n, trained.load_planner(available[n], scenario)))
             elif trained.generalist_ranges(trained.load_planner(available[n]).manifest):
@@ -105,7 +107,7 @@ def check_required(available: dict[str, Path], scenarios: list[Scenario], where:
         raise ValueError(
             f"shipped planner(s) missing: {', '.join(missing)} (looked in {where}; found: {have}). "
             f"Train one with `parafoil-rl train --algo itd3 --scenario SCENARIO` and pass "
-            f"--planners, or reinstall the package"
+            f"--zoo, or reinstall the package"
         )
 
 
@@ -195,7 +197,7 @@ def run_scenario(
     """One scenario's section of the report, on `plant`: its tables, case flights and figures (in `folder`)."""
     params = env.with_disturbance(env.make_params(scenario), disturbance)
     default_name, default = named[0]
-    cases = paper_cases.paper_cases(scenario)
+    cases = paper_cases.paper_cases(scenario) or paper_cases.drawn_cases(scenario, seed=seed)
     starts = [c.start for c in cases]
 
     log(
@@ -492,6 +494,27 @@ def _take(r: rollout.Rollout, i: slice) -> rollout.Rollout:
 # The command
 
 
+def _trained_on(manifest: dict) -> str | None:
+    """What a planner was trained on, for the report: a scenario's name, or a generalist's ranges."""
+    ranges = trained.generalist_ranges(manifest)
+    if ranges:
+        return f"a distribution of scenarios ({Path(ranges).name if ranges != 'default' else 'the shipped ranges'})"
+    return (manifest.get("scenario") or {}).get("name")
+
+
+def _shown_path(source: str) -> str:
+    """A policy file as the report shows it: inside the package as zoo/NAME/policy, else relative
+    to the working folder where it lies below it (no machine-absolute paths in a shared report)."""
+    path = Path(source)
+    parts = path.parts
+    if trained.SHIPPED_DIR in parts:
+        return str(Path(*parts[parts.index(trained.SHIPPED_DIR) :]))
+    try:
+        return str(path.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
 def _report(command: str, per: dict, sections: list[dict]) -> dict[str, Any]:
     """The report's record (report.json) before its timings."""
     return {
@@ -504,11 +527,11 @@ def _report(command: str, per: dict, sections: list[dict]) -> dict[str, Any]:
         "plant": sections[0]["plant"] if sections else "4dof",
         "notes": [
             "Landing rates LR10/LR20/LR50: share of all tests that land within 10/20/50 m; crashes count against them.",
-            "Case starts are the paper's (Table 5, Figs 10-17); their headings are ours: "
-            + paper_cases.HEADING_RULE
-            + ".",
+            "Case starts are the paper's (Table 5, Figs 10-17) on env1 and env2, and "
+            f"{paper_cases.DRAWN_CASES} random starts (the test distribution) on other scenarios; their headings are "
+            "ours: " + paper_cases.HEADING_RULE + ".",
             f"Evaluation: {sections[0]['evaluation_method']}." if sections else "",
-            "Plan any start yourself: parafoil-rl plan --scenario env1 --start 150 150 --heading 45.",
+            "Plan any start yourself: parafoil-rl plan --scenario env1 --start 150 150 --heading 45 (--scenario takes a TOML file too).",
         ],
         "planners": [
             {
@@ -516,8 +539,8 @@ def _report(command: str, per: dict, sections: list[dict]) -> dict[str, Any]:
                 "algo": _algo_of(n, p.manifest),
                 "seed": p.manifest.get("seed"),
                 "episode": p.manifest.get("episode"),
-                "scenario": (p.manifest.get("scenario") or {}).get("name"),
-                "source": p.source,
+                "scenario": _trained_on(p.manifest),
+                "source": _shown_path(p.source),
             }
             for v in per.values()
             for n, p in v

@@ -22,16 +22,16 @@ from parafoil_rl.evaluation import plant_rollout
 from parafoil_rl.experiments.paper_cases import Flight, flights_from_rollout, heading_toward
 from parafoil_rl.policy.store import (
     default_planner_name,
+    default_planner_note,
     flight_params,
     load_planner,
-    outside_ranges,
-    resolve,
-    scenario_mismatch,
+    mismatch_allowed,
 )
 from parafoil_rl.sim import env
 from parafoil_rl.sim.disturbance import load_disturbance
 from parafoil_rl.sim.scenario import Scenario, load_scenario
 
+BASELINES = ("ocp", "mpc")  # the solver planners `plan` flies besides a trained policy
 COLUMNS = ("t", "x", "y", "z", "heading", "action", "overridden")
 
 
@@ -57,17 +57,10 @@ def check_start(scenario: Scenario, x: float, y: float, heading_deg: float) -> N
 
 
 def load_for(model: str, scenario: Scenario, any_scenario: bool = False):
-    """load_planner, refusing (unless any_scenario) a policy trained on a scenario of other content."""
-    stem = resolve(model)  # outside the filter: a shipped name shadowing a local folder is said
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        planner = load_planner(stem, scenario)
-    problem = scenario_mismatch(planner.manifest, scenario, model)
-    if problem and not any_scenario:
-        raise ValueError(f"{problem} (pass --any-scenario to fly it anyway)")
-    for line in outside_ranges(planner.manifest, scenario):  # a generalist off its training ranges
-        warnings.warn(line, stacklevel=2)
-    return planner
+    """load_planner: a policy trained on a scenario of other content flies with a warning, which
+    `any_scenario` silences (a generalist off its training ranges always warns)."""
+    with mismatch_allowed(any_scenario):
+        return load_planner(model, scenario)
 
 
 def plan_policy(
@@ -279,7 +272,7 @@ def plan_flight(
     model: str | None = None,
     shield: bool | None = None,
     disturbance=None,
-    seed: int = 0,
+    seed: int = 123,
     replan_every: int | None = None,
     ocp_guess: str = "geometric",
     any_scenario: bool = False,
@@ -291,11 +284,17 @@ def plan_flight(
     disturbance, the robust one: it plans on the estimate). `plant` "6dof" flies the 6-DOF plant
     (docs/plant.md): a policy only, without the shield (plant_rollout.shield_for: `shield=True`
     is refused, the default turned off with a warning).
-    What `parafoil-rl plan` prints and writes."""
+    What `parafoil-rl plan` prints and writes. `model` "ocp" or "mpc" is the same as that `planner`."""
+    if model in BASELINES:  # --model ocp / mpc: the solver planners
+        planner, model = model, None
+    if planner not in ("policy", *BASELINES):
+        raise ValueError(f"planner {planner!r}: expected policy, {' or '.join(BASELINES)}")
     if plant_rollout.check_plant(plant) == "6dof" and planner != "policy":
-        raise ValueError(f"--plant 6dof: --planner {planner} flies the 4-DOF model only (planners/mpc.py)")
+        raise ValueError(f"--plant 6dof: --model {planner} flies the 4-DOF model only (planners/mpc.py)")
     if shield and planner != "policy":
-        raise ValueError("--shield works with --planner policy only (the OCP flies an open-loop plan); drop --shield")
+        raise ValueError(
+            f"--shield works with a trained policy only (--model {planner} flies a solver's plan); drop --shield"
+        )
     if replan_every is not None and not 1 <= replan_every <= 1000:
         raise ValueError(f"--replan-every must lie in 1..1000 seconds, got {replan_every}")
     disturbance = load_disturbance(disturbance)  # a bad file fails before any flight
@@ -307,7 +306,11 @@ def plan_flight(
     heading = heading % 360.0
     start = (x, y, math.radians(heading))
     policy = None
-    model = model or default_planner_name(scenario)
+    if model is None:
+        model = default_planner_name(scenario)
+        note = default_planner_note(scenario, model) if planner == "policy" else None
+        if note:
+            warnings.warn(note, stacklevel=2)
     if planner == "policy" or ocp_guess == "policy":
         policy = load_for(model, scenario, any_scenario)
     if planner == "policy":

@@ -99,6 +99,23 @@ def heading_toward(x: float, y: float, target: Sequence[float]) -> float:
     return float(round(deg) % 360)
 
 
+DRAWN_CASES = 4  # case starts drawn on a scenario the paper has none for
+
+
+def drawn_cases(scenario: Scenario, n: int = DRAWN_CASES, seed: int = 0) -> list[Case]:
+    """`n` case starts for a scenario the paper gives none for: random starts (the test start
+    distribution, from `seed`), each heading toward the target as the paper's cases do."""
+    import jax
+
+    params = env.make_params(scenario)
+    keys = jax.random.split(jax.random.PRNGKey(seed), n)
+    xs, ys, _ = (np.asarray(v) for v in jax.vmap(lambda k: env.sample_start(k, params))(keys))
+    return [
+        Case(scenario.name, f"drawn start {i + 1}", float(x), float(y), heading_toward(x, y, scenario.target))
+        for i, (x, y) in enumerate(zip(xs, ys))
+    ]
+
+
 def paper_cases(scenario: Scenario, which: str = "all") -> list[Case]:
     """The paper's case starts for `scenario` (by its name: env1, env2; none for other names).
 

@@ -306,3 +306,55 @@ def plot_reward_curves(
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     return _save(fig, out)
+
+
+def dispersion_ellipse(points: np.ndarray, k: float = 2.0) -> tuple[float, float, float] | None:
+    """(semi-axis a, semi-axis b, angle in degrees) of the k-sigma ellipse of `points` (N, 2),
+    from the eigen-decomposition of their sample covariance; None with fewer than 3 points."""
+    points = np.asarray(points, np.float64).reshape(-1, 2)
+    if len(points) < 3:
+        return None
+    values, vectors = np.linalg.eigh(np.cov(points.T))
+    values = np.clip(values, 0.0, None)
+    angle = math.degrees(math.atan2(vectors[1, 1], vectors[0, 1]))
+    return k * math.sqrt(values[1]), k * math.sqrt(values[0]), angle
+
+
+def plot_landings(rows: Sequence[tuple[str, np.ndarray, float, float]], scenario: Scenario, out: str | Path) -> Path:
+    """Where each planner landed: one panel per row (label, landing points (N, 2), CEP50, CEP90),
+    zoomed on the target, with the CEP50/CEP90 circles about the target and the 2-sigma
+    dispersion ellipse about the mean landing point."""
+    from matplotlib.patches import Circle, Ellipse
+
+    n = len(rows)
+    cols = min(n, 3)
+    fig = Figure(figsize=(4.2 * cols, 4.2 * math.ceil(n / cols)))
+    tx, ty = scenario.target
+    for i, (label, points, cep50, cep90) in enumerate(rows):
+        ax = fig.add_subplot(math.ceil(n / cols), cols, i + 1)
+        points = np.asarray(points, np.float64).reshape(-1, 2)
+        points = points[np.all(np.isfinite(points), axis=1)]  # a flight that did not land has none
+        ax.plot(points[:, 0] - tx, points[:, 1] - ty, ".", ms=3, color=COLORS[i % len(COLORS)], alpha=0.6)
+        ax.plot([0], [0], marker="+", ms=12, mew=2, color="k", ls="none")
+        for r, style, name in ((cep50, "-", "CEP50"), (cep90, "--", "CEP90")):
+            if math.isfinite(r):
+                ax.add_patch(Circle((0, 0), r, fill=False, ls=style, color="k", lw=1, label=f"{name} {r:.2f} m"))
+        ellipse = dispersion_ellipse(points)
+        if ellipse is not None:
+            a, b, angle = ellipse
+            centre = points.mean(axis=0) - (tx, ty)
+            ax.add_patch(Ellipse(centre, 2 * a, 2 * b, angle=angle, fill=False, color="#d62728", lw=1, label="2σ"))
+        half = 1.5 * (cep90 if math.isfinite(cep90) and cep90 > 0 else 1.0)  # the view: the CEP90 circle and around
+        outside = int(np.sum(np.max(np.abs(points - (tx, ty)), axis=1) > half)) if len(points) else 0
+        ax.set_xlim(-half, half)
+        ax.set_ylim(-half, half)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x - target (m)")
+        ax.set_ylabel("y - target (m)")
+        ax.set_title(
+            f"{label}: {len(points)} landings" + (f", {outside} outside the view" if outside else ""), fontsize=9
+        )
+        ax.legend(fontsize=7, loc="upper right")
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return _save(fig, out)

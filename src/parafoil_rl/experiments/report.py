@@ -33,6 +33,7 @@ PAPER = {
     sc: [[algo.upper(), *(f"{v:.0%}" for v in row[:4]), f"{row[4]} m"] for algo, row in rows.items()]
     for sc, rows in paper_cases.PAPER_TABLES.items()
 }
+PAPER_SCENARIOS = ("env1", "env2")  # the scenarios the paper gives case starts for
 PAPER_HEADER = ["paper: algorithm", "LR10", "LR20", "LR50", "crash", "mean error"]
 
 
@@ -83,7 +84,7 @@ def case_rows(cases: list[dict]) -> list[list[Any]]:
         rows.append(
             [
                 c["source"],
-                f"({c['x']:g}, {c['y']:g})",
+                f"({c['x']:.6g}, {c['y']:.6g})" if float(c["x"]).is_integer() else f"({c['x']:.1f}, {c['y']:.1f})",
                 f"{c['heading_deg']:g}",
                 c["planner"],
                 c["outcome"],
@@ -129,7 +130,7 @@ def markdown(rep: dict) -> str:
             out.append("")
             out.append(_md_table(PAPER_HEADER, s["paper"]))
             out.append("")
-        out.append("### The paper's case starts")
+        out.append("### The case starts" if s["name"] not in PAPER_SCENARIOS else "### The paper's case starts")
         out.append("")
         out.append(f"Heading rule: {rep['heading_rule']}.")
         out.append("")

@@ -49,7 +49,7 @@ def seed_job(
         "-m",
         "parafoil_rl.app.cli",
         "train",
-        "--no-progress",
+        "--quiet",
         "--checkpoint-every",
         str(checkpoint_every),
     ]

@@ -1,6 +1,6 @@
 """Optimal-control demonstrations in the replay buffer: learning guided by the OCP.
 
-    parafoil-rl demonstrations --scenario env1 --flights 400 --out demos/env1
+    parafoil-rl demonstrations --scenario env1 --starts 400 --seed 0 --out demos/env1
     parafoil-rl train --scenario env1 --set demonstrations=demos/env1
 
 Why: a learned planner's last metres are where it is weakest (docs/results.md), and the OCP

@@ -42,7 +42,7 @@ Public API
         replan `steps` decisions later: plan(..., guess=actions, warm=warm, altitude=z, ...).
     plan_cli_result(scenario, start, *, guess="geometric", policy_actions=None,
                     max_iter=300, fallback=True) -> dict
-        for `parafoil-rl plan --planner ocp`: keys planner, scenario, start, landing_point
+        for `parafoil-rl plan --model ocp`: keys planner, scenario, start, landing_point
         [x, y], landing_error_m, outcome ("landed", "no_fly_zone", "out_of_area"),
         plan_time_s (guess + solve, solver build included on the first call), solve_time_s,
         cpu_time_s (process CPU time of guess + solve), build_time_s, solver_status,
@@ -661,7 +661,7 @@ def check(result: OCPResult, params, start=None, **kwargs) -> CheckResult:
 
 
 # ---------------------------------------------------------------------------------------------
-# For `parafoil-rl plan --planner ocp`
+# For `parafoil-rl plan --model ocp`
 
 
 def plan_cli_result(

@@ -7,7 +7,9 @@ and a warning-free match of the scenario it was trained on when asked).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import warnings
 from importlib import resources
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -69,9 +71,27 @@ def shipped_names() -> list[str]:
     return sorted(p.name for p in root.iterdir() if (p / "policy.json").is_file())
 
 
+GENERALIST = "itd3-general"  # the shipped planner trained over the scenario distribution
+
+
 def default_planner_name(scenario: Scenario | str) -> str:
-    name = scenario.name if isinstance(scenario, Scenario) else str(scenario)
-    return f"itd3-{name}"
+    """The planner a command flies when none is named: the shipped specialist trained on this
+    scenario's content (itd3-NAME), else the generalist (`GENERALIST`) where it is shipped.
+    A bare name (no Scenario to compare) gives itd3-NAME."""
+    if not isinstance(scenario, Scenario):
+        return f"itd3-{scenario}"
+    specialist = f"itd3-{scenario.name}"
+    shipped = shipped_names()
+    if specialist in shipped and scenario_mismatch(ckpt.read_manifest(resolve(specialist)), scenario, "") is None:
+        return specialist
+    return GENERALIST if GENERALIST in shipped else specialist
+
+
+def default_planner_note(scenario: Scenario, name: str) -> str | None:
+    """The line a command prints when it picked the generalist by default, or None."""
+    if name != GENERALIST:
+        return None
+    return f"no shipped specialist was trained on scenario '{scenario.name}': flying the generalist {GENERALIST}"
 
 
 def resolve(name_or_path: str | Path) -> Path:
@@ -194,14 +214,25 @@ def outside_ranges(manifest: dict, scenario: Scenario) -> list[str]:
     return [f"scenario '{scenario.name}' is outside the planner's training ranges: {p}" for p in r.problems(scenario)]
 
 
+MISMATCH_HINT = " (--any-scenario: no warning)"
+
+
+@contextlib.contextmanager
+def mismatch_allowed(allowed: bool = True):
+    """Inside, with `allowed`, a policy trained on another scenario loads without `check_scenario`'s
+    warning (what --any-scenario asks); a generalist off its training ranges still warns."""
+    with warnings.catch_warnings():
+        if allowed:
+            warnings.filterwarnings("ignore", message=r"model .* was trained on ")
+        yield
+
+
 def check_scenario(manifest: dict, scenario: Scenario, label: str) -> None:
     """A policy flies any scenario with its observation size (checked by `load_planner`); warn
     when it was trained on a scenario of other content, whatever the names say, or (a generalist)
     when the scenario lies outside its training ranges."""
-    import warnings
-
     problem = scenario_mismatch(manifest, scenario, label)
     if problem:
-        warnings.warn(problem, stacklevel=3)
+        warnings.warn(f"{problem}; it may crash where a specialist would not{MISMATCH_HINT}", stacklevel=3)
     for line in outside_ranges(manifest, scenario):
         warnings.warn(line, stacklevel=3)
