@@ -56,15 +56,16 @@ def check_start(scenario: Scenario, x: float, y: float, heading_deg: float) -> N
         raise ValueError(problem)
 
 
-def load_for(model: str, scenario: Scenario, any_scenario: bool = False):
-    """load_planner, refusing (unless any_scenario) a policy trained on a scenario of other content."""
+def load_for(model: str, scenario: Scenario, any_scenario: bool = False, verb: str = "fly"):
+    """load_planner, refusing (unless any_scenario) a policy trained on a scenario of other content
+    (the ValueError says "pass --any-scenario to `verb` it anyway")."""
     stem = resolve(model)  # outside the filter: a shipped name shadowing a local folder is said
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         planner = load_planner(stem, scenario)
     problem = scenario_mismatch(planner.manifest, scenario, model)
     if problem and not any_scenario:
-        raise ValueError(f"{problem} (pass --any-scenario to fly it anyway)")
+        raise ValueError(f"{problem} (pass --any-scenario to {verb} it anyway)")
     for line in outside_ranges(planner.manifest, scenario):  # a generalist off its training ranges
         warnings.warn(line, stacklevel=2)
     return planner

@@ -28,8 +28,8 @@ from typing import Any
 from parafoil_rl import __version__
 from parafoil_rl.learn import agents
 from parafoil_rl.learn.loop import CHUNK_STEPS
-from parafoil_rl.learn.training_run import RunOptions, has_checkpoint, run_fingerprint, scenario_sha256
-from parafoil_rl.sim.scenario import Scenario, load_scenario, same_scenario, scenario_from_dict
+from parafoil_rl.learn.training_run import RunOptions, has_checkpoint, run_fingerprint
+from parafoil_rl.sim.scenario import Scenario, load_scenario, same_scenario, scenario_from_dict, scenario_sha256
 from parafoil_rl.sim.validate import check_seed
 
 

@@ -30,7 +30,7 @@ from parafoil_rl.learn import agents
 from parafoil_rl.learn.loop import CHUNK_STEPS, TrainState, make_train
 from parafoil_rl.policy import checkpoint as ckpt
 from parafoil_rl.sim import env, randomization
-from parafoil_rl.sim.scenario import Scenario
+from parafoil_rl.sim.scenario import Scenario, scenario_sha256
 
 LOG_FIELDS = (
     "episode",
@@ -235,12 +235,6 @@ def run_fingerprint(config: agents.AgentConfig, scenario: Scenario) -> dict[str,
         "scenario_sha256": scenario_sha256(scenario.to_dict()),
         "package_version": __version__,
     }
-
-
-def scenario_sha256(scenario: dict) -> str:
-    """The fingerprint of a scenario's content (`Scenario.to_dict()`, or config.json's stored copy
-    of it): its world and reward, less its `source` and `description`."""
-    return _sha({k: v for k, v in scenario.items() if k not in ("source", "description")})
 
 
 def _sha(obj) -> str:

@@ -35,7 +35,7 @@ class TrainedPlanner(NamedTuple):
         """One decision: the action for one observation (jitted)."""
         return float(_act(self.params, jnp.asarray(obs, jnp.float32)))
 
-    def params_for(self, scenario: Scenario) -> env.EnvParams:
+    def scenario_for(self, scenario: Scenario) -> Scenario:
         """`scenario` as this planner must fly it: the observation's glide mismatch is wind-aware
         or not (`reward.wind_aware`) as it was in training, whatever the scenario file says.
         Manifests written before the option was recorded were trained without it."""
@@ -43,7 +43,11 @@ class TrainedPlanner(NamedTuple):
         wind_aware = bool(trained.get("wind_aware", False))
         if wind_aware != scenario.reward.wind_aware:
             scenario = scenario.replace(reward={**dataclasses.asdict(scenario.reward), "wind_aware": wind_aware})
-        return env.make_params(scenario)
+        return scenario
+
+    def params_for(self, scenario: Scenario) -> env.EnvParams:
+        """`scenario_for(scenario)` as EnvParams: the parameters this planner flies `scenario` with."""
+        return env.make_params(self.scenario_for(scenario))
 
 
 @jax.jit

@@ -8,6 +8,8 @@ the field and the problem.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 from dataclasses import asdict, dataclass, field
 from importlib import resources
@@ -402,6 +404,14 @@ def world_difference(a: dict, b: dict, rel: float = 1e-6) -> str | None:
         ):
             return key
     return None
+
+
+def scenario_sha256(scenario: dict) -> str:
+    """The fingerprint of a scenario's content (`Scenario.to_dict()`, or a stored copy of it: a
+    run's config.json, a policy manifest, an ONNX file's metadata): its world and reward, less its
+    `source` and `description` (SHA-256 of the key-sorted JSON)."""
+    content = {k: v for k, v in scenario.items() if k not in ("source", "description")}
+    return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()
 
 
 def same_scenario(a: Scenario, b: Scenario, with_reward: bool = False) -> bool:
