@@ -165,10 +165,9 @@ def test_shielded_a_callable_scores_as_the_same_planner_shielded():
 def test_an_onnx_file_scores_as_the_planner(tmp_path):
     pytest.importorskip("onnxruntime")
     from parafoil_rl.policy.onnx import export_checked
-    from parafoil_rl.sim import env
 
     path = tmp_path / "p.onnx"
-    export_checked(PLANNER, path, env.make_params("env1"), samples=200)
+    export_checked(PLANNER, path, "env1", samples=200)
     jax_row, onnx_row = parafoil_rl.compare([PLANNER, str(path)], "env1", tests=48, seed=3, shield=False)
     assert onnx_row.name == str(path)
     for k in ("lr10", "lr50", "crash_rate", "avoidable_crash_rate"):

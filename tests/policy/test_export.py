@@ -43,3 +43,23 @@ def test_export_refuses_and_writes_nothing(tmp_path, capsys):
     assert not out.exists() and list(tmp_path.iterdir()) == []
     assert cli.main(["export", "--model", "itd3-env1", "--out", str(tmp_path / "x.txt")]) == 2
     assert cli.main(["export", "--model", "no-such-model", "--out", str(out)]) == 2
+
+
+def test_export_refuses_a_planner_trained_on_another_scenario(tmp_path, capsys):
+    out = tmp_path / "planner.onnx"
+    assert cli.main(["export", "--model", "itd3-env1", "--scenario", "env2", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "trained on scenario 'env1', not 'env2'" in err
+    assert "pass --any-scenario to export it anyway" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.slow
+def test_export_any_scenario_writes_the_other_scenario_metadata(tmp_path):
+    from parafoil_rl.policy import onnx as export
+
+    out = tmp_path / "planner.onnx"
+    args = ["export", "--model", "itd3-env1", "--scenario", "env2", "--any-scenario", "--check-samples", "200"]
+    assert cli.main([*args, "--out", str(out)]) == 0
+    meta = export.read_metadata(out)
+    assert meta["scenario"] == "env2" and meta["wind"] == [-2.0, -1.0]

@@ -2,8 +2,11 @@
 
 The model is checked with onnxruntime against the JAX policy on 10,000 observations of
 states spread over the scenario (max |a_onnx - a_jax| must be <= --tolerance) and the latency
-of one decision is reported. The observation is computed outside the graph, as
-docs/model.md ("Observation") specifies. Needs the onnx extra: pip install 'parafoil-rl[onnx]'.
+of one decision is reported. The observation is computed outside the graph: the file's metadata
+(`parafoil_rl.*` metadata_props: the scenario, `wind_aware`, the observation's constants) is all
+that policy/observation_numpy.py needs to build it on a flight computer (docs/design.md, "ONNX
+export"). A planner trained on another scenario than --scenario is refused unless --any-scenario.
+Needs the onnx extra: pip install 'parafoil-rl[onnx]'.
 """
 
 from __future__ import annotations
@@ -20,32 +23,40 @@ def configure_cli(p) -> None:
     p.add_argument(
         "--scenario", default=None, help="scenario whose states the check samples (default: the model's own scenario)"
     )
+    p.add_argument(
+        "--any-scenario",
+        action="store_true",
+        help="export a policy trained on another scenario (its metadata then describes --scenario)",
+    )
     p.add_argument("--check-samples", type=int, default=10_000, help="observations compared (default 10000)")
     p.add_argument("--tolerance", type=float, default=1e-5, help="largest allowed |a_onnx - a_jax| (default 1e-5)")
     p.add_argument("--seed", type=int, default=0, help="seed of the sampled observations (default 0)")
 
 
 def run_cli(args) -> int:
+    from parafoil_rl.experiments.flights import load_for
     from parafoil_rl.policy import onnx as export
     from parafoil_rl.policy.store import load_planner, trained_scenario
-    from parafoil_rl.sim import env
     from parafoil_rl.sim.scenario import load_scenario
 
-    planner = load_planner(args.model)
-    scenario = load_scenario(args.scenario) if args.scenario else trained_scenario(planner.manifest)
+    if args.scenario:  # the one check of plan and evaluate: a planner trained on another world is refused
+        scenario = load_scenario(args.scenario)
+        planner = load_for(args.model, scenario, args.any_scenario, verb="export")
+    else:
+        planner = load_planner(args.model)
+        scenario = trained_scenario(planner.manifest)
     if scenario is None:
         raise ValueError(
             f"--model {args.model}: its manifest names no scenario; give --scenario for the check's states"
         )
     out = Path(args.out)
-    report = export.export_checked(
-        planner, out, env.make_params(scenario), args.check_samples, args.tolerance, args.seed
-    )
+    report = export.export_checked(planner, out, scenario, args.check_samples, args.tolerance, args.seed)
     report.update(model=planner.source, scenario=scenario.name, out=str(out), seed=args.seed)
     print(
         f"wrote {out}: max |a_onnx - a_jax| = {report['max_abs_error']:.2e} over {report['n']} observations "
         f"(scenario {scenario.name}, seed {args.seed}); one decision in onnxruntime {report['onnxruntime']}: "
-        f"{report['latency_us_median']:.1f} us median, {report['latency_us_p99']:.1f} us p99 (1 thread)"
+        f"{report['latency_us_median']:.1f} us median, {report['latency_us_p99']:.1f} us p99 (1 thread); "
+        f"observation metadata checked (numpy reference within {report['observation_max_abs_error']:.1e})"
     )
     print(json.dumps(report))
     return 0

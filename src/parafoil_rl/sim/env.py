@@ -76,6 +76,10 @@ OBS_NAMES = (
     + ["edge_west", "edge_east", "edge_south", "edge_north"]
 )
 assert len(OBS_NAMES) == OBS_SIZE
+# The observation's layout and meaning: bump it with any change to OBS_NAMES, their order, their
+# scaling or how one is computed (an exported ONNX file records it; tests/policy/test_onnx_metadata.py
+# pins the names of this version).
+OBS_VERSION = 1
 
 
 class EnvParams(NamedTuple):
