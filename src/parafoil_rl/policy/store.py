@@ -37,7 +37,7 @@ class TrainedPlanner(NamedTuple):
         """One decision: the action for one observation (jitted)."""
         return float(_act(self.params, jnp.asarray(obs, jnp.float32)))
 
-    def params_for(self, scenario: Scenario) -> env.EnvParams:
+    def scenario_for(self, scenario: Scenario) -> Scenario:
         """`scenario` as this planner must fly it: the observation's glide mismatch is wind-aware
         or not (`reward.wind_aware`) as it was in training, whatever the scenario file says.
         Manifests written before the option was recorded were trained without it."""
@@ -45,7 +45,11 @@ class TrainedPlanner(NamedTuple):
         wind_aware = bool(trained.get("wind_aware", False))
         if wind_aware != scenario.reward.wind_aware:
             scenario = scenario.replace(reward={**dataclasses.asdict(scenario.reward), "wind_aware": wind_aware})
-        return env.make_params(scenario)
+        return scenario
+
+    def params_for(self, scenario: Scenario) -> env.EnvParams:
+        """`scenario_for(scenario)` as EnvParams: the parameters this planner flies `scenario` with."""
+        return env.make_params(self.scenario_for(scenario))
 
 
 @jax.jit
@@ -225,6 +229,18 @@ def mismatch_allowed(allowed: bool = True):
         if allowed:
             warnings.filterwarnings("ignore", message=r"model .* was trained on ")
         yield
+
+
+def load_for_scenario(model: str | Path, scenario: Scenario, any_scenario: bool, verb: str) -> TrainedPlanner:
+    """load_planner for a command that writes the scenario into what it makes (export): a planner
+    trained on a scenario of other content is refused (ValueError) unless `any_scenario`, where
+    flying one only warns (`check_scenario`)."""
+    with mismatch_allowed():
+        planner = load_planner(model, scenario)
+    problem = scenario_mismatch(planner.manifest, scenario, str(model))
+    if problem and not any_scenario:
+        raise ValueError(f"{problem} (pass --any-scenario to {verb} it anyway)")
+    return planner
 
 
 def check_scenario(manifest: dict, scenario: Scenario, label: str) -> None:
