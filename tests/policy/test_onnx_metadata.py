@@ -90,6 +90,21 @@ def test_a_flipped_wind_aware_in_the_file_is_read_and_moves_the_observation(expo
     expected = export.observations_of(states, params)
     err = np.abs(obsnp.observation(**states, meta=meta) - expected)
     assert err[:, env.OBS_NAMES.index("glide_mismatch")].max() > 0.05
+    # evaluate flies a file with its own wind_aware, whatever the scenario file says
+    from parafoil_rl.evaluation.policies import onnx_policy
+
+    scenario = load_scenario(SCENARIO)
+    assert onnx_policy(path, scenario=scenario).flight_params(scenario).wind_aware
+    assert not onnx_policy(corrupt, scenario=scenario).flight_params(scenario).wind_aware
+
+
+@pytest.mark.slow
+def test_an_exported_file_flown_on_another_scenario_warns(exported):
+    from parafoil_rl.evaluation.policies import onnx_policy
+
+    path, _, _ = exported
+    with pytest.warns(UserWarning, match="exported for scenario 'env2', not 'env1'"):
+        onnx_policy(path, scenario=load_scenario("env1"))
 
 
 def test_a_planner_trained_without_wind_aware_records_false():

@@ -20,7 +20,8 @@ and tests, metrics.aggregate) only when grouped: a run folder holding seed_N fol
 `--model` takes a shipped name (itd3-env1), a run folder, a policy.npz/json, a baseline
 (`guidance`, planners/guidance.py; `ocp`, one optimal-control plan flown open loop; `mpc`, the
 OCP replanned every `--replan-every` s from the estimated state and wind, planners/mpc.py), an
-ONNX file (`parafoil-rl export`; needs onnxruntime), an SB3 model file (.zip; needs
+ONNX file (`parafoil-rl export`; needs onnxruntime; flown with its metadata's `wind_aware`, and a
+warning on a scenario of other content than the one it was exported for), an SB3 model file (.zip; needs
 stable-baselines3) or `package.module:function`, a Python callable mapping an (N, 34) array of
 observations to an (N, 1) array of actions (docs/python-api.md).
 

@@ -19,7 +19,9 @@ only for an ONNX file or an SB3 model file, with an error saying what to install
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,9 +29,10 @@ from typing import Any
 
 import numpy as np
 
-from parafoil_rl.policy.store import TrainedPlanner, load_planner
+from parafoil_rl.policy import observation_numpy
+from parafoil_rl.policy.store import MISMATCH_HINT, TrainedPlanner, load_planner
 from parafoil_rl.sim import env
-from parafoil_rl.sim.scenario import Scenario
+from parafoil_rl.sim.scenario import Scenario, world_difference
 
 BASELINES = ("guidance", "ocp", "mpc")  # planners that are not trained models
 SOLVERS = ("ocp", "mpc")  # baselines that solve an optimal-control problem (not shielded)
@@ -56,8 +59,12 @@ class HostPolicy:
 
     name: str
     act: Callable[[np.ndarray], Any]
+    wind_aware: bool | None = None  # an exported planner's own setting (its file's metadata); None: the scenario's
 
     def flight_params(self, scenario: Scenario) -> env.EnvParams:
+        """`scenario` as this policy flies it: with an exported planner's `wind_aware`, as trained."""
+        if self.wind_aware is not None and self.wind_aware != scenario.reward.wind_aware:
+            scenario = scenario.replace(reward={**dataclasses.asdict(scenario.reward), "wind_aware": self.wind_aware})
         return env.make_params(scenario)
 
     def actions(self, obs: np.ndarray) -> np.ndarray:
@@ -121,7 +128,7 @@ def _from_text(text: str, scenario, name, replan_every) -> Policy:
         return SolverPolicy(name or text, replan_every if text == "mpc" else None)
     path = Path(text)
     if path.suffix == ".onnx":
-        return onnx_policy(path, name)
+        return onnx_policy(path, name, scenario)
     if path.suffix == ".zip":
         return sb3_policy(load_sb3(path), name or text)
     if ":" in text and not path.exists():
@@ -148,14 +155,29 @@ def _need(module: str, extra: str, what: str):
         raise RuntimeError(f"{what} needs {module}: pip install {extra}") from None
 
 
-def onnx_policy(path: str | Path, name: str | None = None) -> HostPolicy:
+def onnx_policy(path: str | Path, name: str | None = None, scenario: Scenario | None = None) -> HostPolicy:
     """An ONNX model file (input (B, OBS_SIZE) float32, output (B,) or (B, 1); `parafoil-rl export`
-    writes one) as a host policy, run by onnxruntime on the CPU."""
+    writes one) as a host policy, run by onnxruntime on the CPU. A file with `parafoil-rl export`'s
+    metadata flies with its own `wind_aware`; flown on a scenario of other content than the one
+    it was exported for, it warns (as a trained planner does)."""
     ort = _need("onnxruntime", "'parafoil-rl[onnx]'", f"model {path}: an ONNX file")
     if not Path(path).is_file():
         raise ValueError(f"model {path}: no such ONNX file")
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-    return session_policy(sess, name or str(path))
+    policy = session_policy(sess, name or str(path))
+    props = sess.get_modelmeta().custom_metadata_map
+    if not any(k.startswith(observation_numpy.PREFIX) for k in props):  # exported before the metadata
+        return policy
+    meta = observation_numpy.parse_metadata(props)
+    if scenario is not None:
+        problem = world_difference(meta["scenario_json"], scenario.to_dict())
+        if problem:
+            warnings.warn(
+                f"model {path} was exported for scenario '{meta.get('scenario', '?')}', not '{scenario.name}' "
+                f"({problem} differ); it may crash where a specialist would not{MISMATCH_HINT}",
+                stacklevel=2,
+            )
+    return dataclasses.replace(policy, wind_aware=meta["wind_aware"])
 
 
 def session_policy(sess, name: str) -> HostPolicy:
