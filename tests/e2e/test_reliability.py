@@ -571,9 +571,12 @@ def test_a_binary_config_file_is_named_in_its_error(tmp_path, capsys):
 def test_planners_are_matched_by_content_not_name(tmp_path, capsys):
     moved = OPEN.replace('name = "open"', 'name = "env1"')  # another layout that calls itself env1
     path = _scenario(tmp_path, moved, "env1.toml")
+    # by default the generalist flies it, and says so; env1's specialist, named, flies with a warning
     rc = cli_main(["plan", "--scenario", str(path), "--start", "100", "100", "--out", str(tmp_path / "o")])
-    assert rc == 2
-    assert "different scenario named 'env1'" in _last_line(capsys.readouterr().err)
+    assert rc == 0 and "flying the generalist itd3-general" in capsys.readouterr().err
+    argv = ["plan", "--scenario", str(path), "--start", "100", "100", "--model", "itd3-env1"]
+    assert cli_main([*argv, "--out", str(tmp_path / "o2")]) == 0
+    assert "different scenario named 'env1'" in capsys.readouterr().err
     with pytest.warns(UserWarning, match="different scenario named 'env1'"):
         load_planner("itd3-env1", load_scenario(path))
     # the [reward] table is a training choice: a different reward is the same world
