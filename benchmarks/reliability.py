@@ -40,7 +40,7 @@ POINTS = [
     for name in ("state.npz", "state.json", "policy.npz", "policy.json", "config.json", "train_summary.json")
     for when in ("before", "after")
 ]
-WALL_COLUMNS = ("wall_s", "steps_per_s")
+WALL_COLUMNS = ("wall_s", "chunk_steps_per_s", "steps_per_s")  # steps_per_s: logs of older runs
 
 
 def cli(args: list[str], env: dict | None = None, timeout: float = 600) -> subprocess.CompletedProcess:

@@ -114,7 +114,7 @@ def _same_run(a: Path, b: Path) -> None:
 
     def strip(path: Path) -> list[list[str]]:  # the log less its wall-clock columns
         rows = list(csv.reader(path.read_text().splitlines()))
-        keep = [i for i, h in enumerate(rows[0]) if h not in ("wall_s", "steps_per_s")]
+        keep = [i for i, h in enumerate(rows[0]) if h not in ("wall_s", "chunk_steps_per_s")]
         return [[r[i] for i in keep] for r in rows]
 
     assert strip(a / "episodes.csv") == strip(b / "episodes.csv")

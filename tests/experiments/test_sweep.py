@@ -14,6 +14,7 @@ TINY = ["--set", "warmup_steps=64", "--set", "batch_size=32", "--set", "buffer_s
 
 def _sweep(out, *extra):
     args = ["train", "--algo", "td3", "--seeds", "0", "1", "--episodes", "4", "--out", str(out), "--quiet"]
+    args += ["--eval-every", "0"]  # not what this test compares
     return cli.main(args + TINY + list(extra))
 
 
@@ -26,7 +27,7 @@ def _deterministic_view(run_dir):
     with np.load(run_dir / "policy.npz", allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files}
     with open(run_dir / "episodes.csv") as f:
-        wall_clock = ("wall_s", "steps_per_s")
+        wall_clock = ("wall_s", "chunk_steps_per_s", "steps_per_s")
         rows = [{k: v for k, v in row.items() if k not in wall_clock} for row in csv.DictReader(f)]
     return files, arrays, rows
 

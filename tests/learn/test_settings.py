@@ -16,18 +16,19 @@ TINY = ("warmup_steps=64", "batch_size=32", "buffer_size=1000", "hidden=[8,8]")
 
 def _episodes(run):
     with open(run / "episodes.csv") as f:
-        return [{k: v for k, v in r.items() if k not in ("wall_s", "steps_per_s")} for r in csv.DictReader(f)]
+        return [{k: v for k, v in r.items() if k not in ("wall_s", "chunk_steps_per_s")} for r in csv.DictReader(f)]
 
 
 @pytest.mark.slow
 def test_a_python_user_trains_the_run_the_command_trains(open_toml, tmp_path):
     argv = ["train", "--algo", "td3", "--scenario", str(open_toml), "--episodes", "3", "--seed", "2"]
-    argv += ["--out", str(tmp_path / "cli"), "--quiet", "--chunk-steps", "64"]
+    # no evaluation: its compile would triple the test's time (test_training_logs.py checks the final one)
+    argv += ["--out", str(tmp_path / "cli"), "--quiet", "--chunk-steps", "64", "--eval-every", "0"]
     assert cli_main(argv + [a for item in TINY for a in ("--set", item)]) == 1  # too short to take an update
     request = settings.TrainRequest(algo="td3", scenario=str(open_toml), episodes=3, seed=2, overrides=TINY)
     base, scenario = settings.new_run_settings(request)
     config = settings.seed_config(base, request.seed)
-    options = training_run.RunOptions(progress=False, chunk_steps=64, eval_every=500)
+    options = training_run.RunOptions(progress=False, chunk_steps=64, eval_every=0)
     training_run.train(config, scenario, tmp_path / "py", options=options)
     assert _episodes(tmp_path / "cli") == _episodes(tmp_path / "py")
     with np.load(tmp_path / "cli" / "policy.npz") as a, np.load(tmp_path / "py" / "policy.npz") as b:

@@ -134,7 +134,7 @@ def test_a_generalist_trains_on_new_scenarios_and_plans_any_valid_one(tmp_path, 
     """Training with scenario_ranges draws a new scenario per episode; the policy it writes flies a
     scenario file the suite writes without --any-scenario, and warns for one outside the ranges."""
     run = tmp_path / "gen"
-    argv = ["train", "--scenario", "env1", "--episodes", "12", "--out", str(run), "--quiet"]
+    argv = ["train", "--scenario", "env1", "--episodes", "12", "--out", str(run), "--quiet", "--eval-every", "0"]
     argv += ["--set", "scenario_ranges=default", "--set", "warmup_steps=64", "--set", "batch_size=64"]
     assert cli_main(argv) == 0
     import csv

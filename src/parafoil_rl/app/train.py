@@ -13,10 +13,13 @@ A run folder (OUT, or OUT/seed_N with --seeds) holds:
 
     config.json          settings, the scenario by content, code version, fingerprint
     episodes.csv         one row per episode: return, outcome, landing error, global step,
-                         gradient updates, critic/actor loss, mean Q, steps/s
-    eval.csv             periodic deterministic evaluation on fixed validation starts
-                         (every --eval-every episodes): LR10/20/50, crash rate, mean error
-    tb/                  TensorBoard logs of the same (pip install 'parafoil-rl[tensorboard]')
+                         gradient updates, critic/actor loss, mean Q, wall time at its end
+                         (interpolated within its chunk), its chunk's steps/s
+    eval.csv             deterministic evaluation on fixed validation starts every
+                         --eval-every episodes and at the last one: LR10/20/50, crash rate,
+                         mean error
+    tb/                  TensorBoard logs of the same, against the global env step
+                         (pip install 'parafoil-rl[tensorboard]')
     policy.npz/.json     the actor, for evaluate / plan / demo
     checkpoint/state.*   the full training state for --resume (the replay buffer up to its
                          fill level, compressed; dropped at the end unless --keep-buffer)
@@ -123,7 +126,7 @@ def _add_run_arguments(p) -> None:
         type=int,
         default=500,
         help="episodes between deterministic evaluations on fixed validation starts, logged to eval.csv "
-        "and TensorBoard (default 500; 0: none)",
+        "and TensorBoard; the run's last episode is always evaluated too (default 500; 0: none)",
     )
     p.add_argument("--eval-tests", type=int, default=100, help="validation starts per evaluation (default 100)")
     p.add_argument(
@@ -135,8 +138,9 @@ def _add_run_arguments(p) -> None:
         "--chunk-steps",
         type=int,
         default=CHUNK_STEPS,
-        help=f"env steps per compiled chunk; logs and checkpoints happen between chunks, results do not "
-        f"depend on it (default {CHUNK_STEPS}; a resume keeps the run's)",
+        help=f"env steps per compiled chunk; the progress bar, logs, evaluations and checkpoints happen "
+        f"between chunks (a compiled chunk reports nothing until it returns), results do not depend on it "
+        f"(default {CHUNK_STEPS}; a run shorter than 16 chunks runs in smaller ones; a resume keeps the run's)",
     )
     grammar.add_quiet(p, "progress bar")
 

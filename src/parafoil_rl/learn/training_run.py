@@ -43,16 +43,19 @@ LOG_FIELDS = (
     "start_x",
     "start_y",
     "start_heading",
-    "wall_s",
+    "wall_s",  # wall time at the episode's end, interpolated in its chunk (see _ChunkClock)
     "updates",  # gradient updates so far (critic updates; x updates_per_step)
     "critic_loss",  # mean over the episode's updates (empty during the warm-up)
     "actor_loss",  # mean over the episode's actor updates: -mean Q(s, mu(s))
     "q_mean",  # mean Q of the first critic on the sampled batches
-    "steps_per_s",  # env steps per second of the chunk that ended the episode
+    "chunk_steps_per_s",  # env steps per second of the chunk that ended the episode (a chunk's rate)
 )
+LEGACY_COLUMNS = {"steps_per_s": "chunk_steps_per_s"}  # episodes.csv of older runs: their name -> today's
 EVAL_FIELDS = ("episode", "step", "tests", "lr10", "lr20", "lr50", "crash_rate", "mean_landing_error_m")
 VALIDATION_SEED = 7  # fixed validation starts of the periodic evaluation (as reproduce's model selection)
 MIN_UPDATES = 1000  # fewer expected gradient updates than this: `train` warns that it will barely learn
+PROGRESS_CHUNKS, MIN_CHUNK = 16, 64  # a short run is cut into about this many chunks, of at least MIN_CHUNK steps
+WALL_DIGITS = 4  # episodes.csv's wall_s, in seconds (0.1 ms: consecutive episode ends stay apart)
 
 
 class TrainingDiverged(RuntimeError):
@@ -244,7 +247,8 @@ def _sha(obj) -> str:
 def read_log(path: Path, fields: tuple[str, ...], upto_episode: int) -> list[dict]:
     """The rows of a log CSV up to `upto_episode`, schema-checked; a torn last line is dropped.
 
-    An older log whose columns are a prefix-subset of `fields` is accepted (new columns empty)."""
+    An older log whose columns are a subset of `fields` is accepted (new columns empty); a column
+    of `LEGACY_COLUMNS` (`steps_per_s` of older runs) is read under its new name."""
     try:
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError:
@@ -258,6 +262,7 @@ def read_log(path: Path, fields: tuple[str, ...], upto_episode: int) -> list[dic
     header = next(reader, None)
     if header is None:
         return []
+    header = [LEGACY_COLUMNS[h] if h in LEGACY_COLUMNS and h not in fields else h for h in header]
     unknown = [h for h in header if h not in fields]
     if "episode" not in header or unknown:
         raise ValueError(
@@ -291,6 +296,14 @@ def expected_steps(config: agents.AgentConfig, params: env.EnvParams) -> tuple[i
     full = env.max_steps(params)
     mean_height = (1.0 + config.start_altitude_min) / 2.0
     return config.episodes * full, int(config.episodes * full * mean_height)
+
+
+def chunk_for(config: agents.AgentConfig, params: env.EnvParams, requested: int) -> int:
+    """The env steps per compiled chunk of a run: `requested`, but at most the power of two at
+    about a 16th of the run's upper bound of env steps (never below MIN_CHUNK), so that a short
+    run's progress and logs come in several chunks rather than one. Results do not depend on it."""
+    upper, _ = expected_steps(config, params)
+    return min(requested, max(MIN_CHUNK, 1 << max(upper // PROGRESS_CHUNKS - 1, 0).bit_length()))
 
 
 def check_budget(config: agents.AgentConfig, params: env.EnvParams, steps_done: int = 0) -> str | None:
@@ -334,6 +347,23 @@ def _divergence(log, learner_ok: bool) -> tuple[int, str] | None:
         live = np.flatnonzero(log.length > 0)
         return (int(live[-1]) if live.size else 0), "network parameter"
     return None
+
+
+class _ChunkClock(NamedTuple):
+    """One chunk's span on the run's wall clock (seconds since the run started, earlier sessions of
+    a resumed run included) over its `steps` live env steps. A compiled chunk has no per-step
+    clock: the time at the end of its step i is interpolated, linear in steps."""
+
+    start: float
+    end: float
+    steps: int
+
+    def at(self, i: int) -> float:
+        return self.start + (self.end - self.start) * (i + 1) / max(self.steps, 1)
+
+    def rate(self) -> float:
+        """The chunk's env steps per second."""
+        return self.steps / max(self.end - self.start, 1e-9)
 
 
 class _EpisodeStats:
@@ -396,7 +426,9 @@ class RunOptions:
     command: str = ""
     """The command line that started (or resumed) the run, recorded in config.json."""
     chunk_steps: int = CHUNK_STEPS
-    """Env steps per compiled chunk: logs and checkpoints happen between chunks; results do not depend on it."""
+    """Env steps per compiled chunk: the progress bar, logs, evaluations and checkpoints happen
+    between chunks (a compiled chunk reports nothing until it returns); results do not depend on
+    it. A run shorter than 16 such chunks runs in smaller ones (`chunk_for`)."""
     keep_buffer: bool = False
     """Keep the replay buffer in the final checkpoint (a larger folder, but the run can be extended).
     A run started with it keeps it through its resumes."""
@@ -436,7 +468,10 @@ def _train_locked(config: agents.AgentConfig, scenario: Scenario, out: Path, o: 
     params = env.make_params(scenario)
     _check_run_folder(out, o.resume)
     demos = _demonstrations(config, scenario, o.resume)
-    init, run_chunk = make_parafoil_train(config, params, o.chunk_steps, demonstrations=demos)
+    # config.json keeps the chunk asked for: a resume recomputes this one for its budget
+    init, run_chunk = make_parafoil_train(
+        config, params, chunk_for(config, params, o.chunk_steps), demonstrations=demos
+    )
     if o.resume:
         state, wall_offset, stats = _resume(out, config, scenario, params)
         # an extension must be able to train too; a finished run has nothing left to check
@@ -535,10 +570,11 @@ def _started_with_keep_buffer(out: Path) -> bool:
 
 
 class _RunLogs:
-    """The run folder's logs, open for appending: episodes.csv, eval.csv and TensorBoard. A
-    resumed run's logs are cut back to its checkpoint first; a fresh run never appends to old ones."""
+    """The run folder's logs, open for appending: episodes.csv, eval.csv and TensorBoard (every
+    scalar against the global env step). A resumed run's logs are cut back to its checkpoint first
+    (`episodes_done` episodes, `steps_done` env steps); a fresh run never appends to old ones."""
 
-    def __init__(self, out: Path, resume: bool, episodes_done: int):
+    def __init__(self, out: Path, resume: bool, episodes_done: int, steps_done: int):
         self.csv_path, self.eval_path = out / "episodes.csv", out / "eval.csv"
         for path, fields in ((self.csv_path, LOG_FIELDS), (self.eval_path, EVAL_FIELDS)):
             rows = read_log(path, fields, episodes_done) if resume and path.exists() else []
@@ -551,20 +587,21 @@ class _RunLogs:
         try:
             from tensorboardX import SummaryWriter
 
-            self.tb = SummaryWriter(str(out / "tb"), purge_step=episodes_done + 1 if resume else None)
+            # TensorBoard drops the events of the earlier session from this step on
+            self.tb = SummaryWriter(str(out / "tb"), purge_step=steps_done + 1 if resume else None)
         except ImportError:  # pragma: no cover - tensorboardX is a core dependency
             self.tb = None
 
-    def episode(self, row: dict, code: int, episode: int) -> None:
+    def episode(self, row: dict, code: int) -> None:
         self.writer.writerow(row)
         if self.tb is not None:
-            _tb_episode(self.tb, row, code, episode)
+            _tb_episode(self.tb, row, code)
 
-    def evaluation(self, row: dict, result: dict[str, float], episode: int) -> None:
+    def evaluation(self, row: dict, result: dict[str, float]) -> None:
         _append_eval(self.eval_path, row)
         if self.tb is not None:
             for k, v in result.items():
-                self.tb.add_scalar(f"eval/{k}", v, episode)
+                self.tb.add_scalar(f"eval/{k}", v, row["step"])
 
     def flush(self) -> None:
         self.csv_file.flush()
@@ -586,7 +623,7 @@ class _Driver:
         self.state, self.stats, self.wall_offset = state, stats, wall_offset
         self.episodes_done = int(state.episodes)
         self.last_ckpt = self.episodes_done if o.resume else None
-        self.logs = _RunLogs(out, o.resume, self.episodes_done)
+        self.logs = _RunLogs(out, o.resume, self.episodes_done, int(state.steps))
         self.recent: list[tuple[float, int, float]] = []  # (return, outcome, landing error) of the last 100
         self.bar = tqdm(
             total=config.episodes,
@@ -602,25 +639,26 @@ class _Driver:
         self.next_eval = (self.episodes_done // o.eval_every + 1) * o.eval_every if o.eval_every else None
         self.eval_params = env.make_params(scenario)
 
+    def _wall(self) -> float:
+        """Seconds since the run started (earlier sessions of a resumed run included)."""
+        return self.wall_offset + time.perf_counter() - self.t0
+
     def run(self, run_chunk) -> None:
         """One chunk, then its episodes' log rows, the progress bar, an evaluation and a checkpoint when due."""
-        chunk_t0, steps0 = time.perf_counter(), int(self.state.steps)
-        updates0 = int(self.state.learner.updates)
+        steps0, updates0 = int(self.state.steps), int(self.state.learner.updates)
+        start = self._wall()
         self.state, log = run_chunk(self.state)
-        log = jax.tree_util.tree_map(np.asarray, log)
-        learner_ok = bool(_all_finite(self.state.learner))
-        wall = self.wall_offset + time.perf_counter() - self.t0
-        live = int(np.sum(log.length > 0))
-        sps = live / max(time.perf_counter() - chunk_t0, 1e-9)
-        bad = _divergence(log, learner_ok)
-        self._log_episodes(log, bad[0] if bad else len(log.done), steps0, updates0, wall, sps)
+        log = jax.tree_util.tree_map(np.asarray, log)  # waits for the chunk
+        clock = _ChunkClock(start, self._wall(), int(np.sum(log.length > 0)))
+        bad = _divergence(log, bool(_all_finite(self.state.learner)))
+        self._log_episodes(log, bad[0] if bad else len(log.done), steps0, updates0, clock)
         if bad:
             self._stop(steps0 + bad[0] + 1, bad[1])
-        self._show_progress(sps)
+        self._show_progress(clock.rate())
         self._evaluate_if_due()
-        self._checkpoint_if_due(wall)
+        self._checkpoint_if_due(self._wall())
 
-    def _log_episodes(self, log, stop: int, steps0: int, updates0: int, wall: float, sps: float) -> None:
+    def _log_episodes(self, log, stop: int, steps0: int, updates0: int, clock: _ChunkClock) -> None:
         prev = 0
         for i in np.flatnonzero(log.done[:stop]):
             self.stats.add(log, prev, i + 1)
@@ -637,12 +675,12 @@ class _Driver:
                 "start_x": float(log.start[i, 0]),
                 "start_y": float(log.start[i, 1]),
                 "start_heading": float(log.start[i, 2]),
-                "wall_s": round(wall, 2),
+                "wall_s": round(clock.at(i), WALL_DIGITS),
                 "updates": updates0 + int(np.sum(log.updated[: i + 1])) * self.config.updates_per_step,
                 **self.stats.row(),
-                "steps_per_s": round(sps, 1),
+                "chunk_steps_per_s": round(clock.rate(), 1),
             }
-            self.logs.episode(row, int(log.outcome[i]), self.episodes_done)
+            self.logs.episode(row, int(log.outcome[i]))
             self.recent = (self.recent + [(row["return"], int(log.outcome[i]), row["landing_error"])])[-100:]
         self.stats.add(log, prev, len(log.done))
         self.logs.flush()
@@ -659,10 +697,14 @@ class _Driver:
         )
 
     def _show_progress(self, sps: float) -> None:
+        """The bar in episodes: a compiled chunk reports only when it returns, so the bar moves by the
+        episodes the chunk finished; the postfix has the latest return, means over the last 100
+        episodes (return, landing error of the landed, crash rate) and the chunk's steps/s."""
         self.bar.update(self.episodes_done - self.bar.n)
         if self.recent:
             errs = [e for _, o, e in self.recent if o == env.LANDED]
             self.bar.set_postfix(
+                last=f"{self.recent[-1][0]:.1f}",
                 ret=f"{np.mean([r for r, _, _ in self.recent]):.1f}",
                 err=f"{np.mean(errs):.1f}m" if errs else "-",
                 crash=f"{np.mean([o != env.LANDED for _, o, _ in self.recent]):.0%}",
@@ -670,11 +712,16 @@ class _Driver:
             )
 
     def _evaluate_if_due(self) -> None:
-        if self.next_eval is None or self.episodes_done < self.next_eval:
+        """Every `eval_every` episodes (at the first chunk boundary past each multiple), and at the
+        run's last episode, so that every run with evaluations has one of its final policy. The
+        last chunk runs once per session: a resume of a finished run evaluates nothing again."""
+        if self.next_eval is None:
+            return
+        if self.episodes_done < self.next_eval and self.episodes_done < self.config.episodes:
             return
         result = periodic_eval(self.state.learner.actor, self.eval_params, self.o.eval_tests)
         row = {"episode": self.episodes_done, "step": int(self.state.steps), **result}
-        self.logs.evaluation(row, result, self.episodes_done)
+        self.logs.evaluation(row, result)
         self.next_eval = (self.episodes_done // self.o.eval_every + 1) * self.o.eval_every
 
     def _checkpoint_if_due(self, wall: float) -> None:
@@ -714,19 +761,21 @@ class _Driver:
         return summary
 
 
-def _tb_episode(tb, row: dict, code: int, episode: int) -> None:
-    tb.add_scalar("episode/return", row["return"], episode)
-    tb.add_scalar("episode/crashed", float(row["outcome"] != "landed"), episode)
-    tb.add_scalar("episode/outcome_code", code, episode)  # env.OUTCOMES
-    tb.add_scalar("episode/sigma_mean", row["sigma_mean"], episode)
+def _tb_episode(tb, row: dict, code: int) -> None:
+    """An episode's scalars, against the global env step at its end (as SB3 and CleanRL log)."""
+    step = row["step"]
+    tb.add_scalar("episode/return", row["return"], step)
+    tb.add_scalar("episode/crashed", float(row["outcome"] != "landed"), step)
+    tb.add_scalar("episode/outcome_code", code, step)  # env.OUTCOMES
+    tb.add_scalar("episode/sigma_mean", row["sigma_mean"], step)
     if row["outcome"] == "landed":
-        tb.add_scalar("episode/landing_error", row["landing_error"], episode)
-    tb.add_scalar("train/global_step", row["step"], episode)
-    tb.add_scalar("train/gradient_updates", row["updates"], episode)
-    tb.add_scalar("train/steps_per_s", row["steps_per_s"], episode)
+        tb.add_scalar("episode/landing_error", row["landing_error"], step)
+    tb.add_scalar("train/episode", row["episode"], step)
+    tb.add_scalar("train/gradient_updates", row["updates"], step)
+    tb.add_scalar("train/chunk_steps_per_s", row["chunk_steps_per_s"], step)
     for k in ("critic_loss", "actor_loss", "q_mean"):
         if row[k] != "":
-            tb.add_scalar(f"train/{k}", row[k], episode)
+            tb.add_scalar(f"train/{k}", row[k], step)
 
 
 def _append_eval(path: Path, row: dict) -> None:
