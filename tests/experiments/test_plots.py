@@ -41,9 +41,13 @@ def test_case_and_comparison_figures(tmp_path, scen):
 
 
 def test_yaw_breaks_at_wrap():
+    from matplotlib.figure import Figure
+
     f = _flight(250, 250, 0.375, n=30)  # a full-rate circle crosses 360 -> 0
-    yaw, t = plots._yaw_deg(f)
-    assert np.isnan(yaw).sum() >= 1 and len(yaw) == len(t)
+    ax = Figure().add_subplot(1, 1, 1)
+    plots._draw_heading(ax, [f], ["a"])  # panel (d) of plot_case, through headings.heading_track
+    t, yaw = ax.lines[0].get_xdata(), ax.lines[0].get_ydata()
+    assert np.isnan(yaw).sum() >= 1 and len(yaw) == len(t) and np.all(np.diff(t) > 0)
     finite = yaw[np.isfinite(yaw)]
     assert finite.min() >= 0 and finite.max() < 360
     assert np.nanmax(np.abs(np.diff(yaw))) < 30  # no jump drawn across the wrap

@@ -2,8 +2,9 @@
 
 - `plot_case`: one case, four panels like Figs 10-17: (a) horizontal path with the area, the
   no-fly zones, the target, the start and the landing point; (b) 3-D path; (c) control input
-  over time; (d) yaw (heading, degrees in [0, 360)) over time. Given several flights of the same
-  start (several planners), the same panels compare them (Figs 18-22 style).
+  over time; (d) yaw (heading, degrees in [0, 360)) over time, the line broken where it wraps
+  (`headings.heading_track`, shared with the replays). Given several flights of the same start
+  (several planners), the same panels compare them (Figs 18-22 style).
 - `plot_paths`: several flights (e.g. all case starts of a scenario) on one horizontal map.
 - `plot_training_starts`: the starts of training episodes over the scenario (Fig. 8).
 - `plot_reward_curves`: smoothed episode return against episode, mean and a band over seeds,
@@ -23,6 +24,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from parafoil_rl import files
+from parafoil_rl.experiments.headings import HEADING_AXIS_LABEL, heading_track
 from parafoil_rl.experiments.paper_cases import Flight
 from parafoil_rl.files import open_text
 from parafoil_rl.sim.render import draw_scenario
@@ -92,12 +94,17 @@ def _draw_horizontal(ax, flights: Sequence[Flight], scenario: Scenario, labels: 
         ax.plot([], [], marker="X", color="k", ls="none", ms=9, label="crash point")
 
 
-def _yaw_deg(f: Flight) -> tuple[np.ndarray, np.ndarray]:
-    """(yaw, t): heading in degrees in [0, 360), with NaN breaks where it wraps (no jump lines)."""
-    deg = np.degrees(np.asarray(f.heading, float)) % 360.0
-    out = deg.copy()
-    jumps = np.flatnonzero(np.abs(np.diff(deg)) > 180.0)
-    return np.insert(out, jumps + 1, np.nan), np.insert(np.asarray(f.t, float), jumps + 1, np.nan)
+def _draw_heading(ax, flights: Sequence[Flight], labels: Sequence[str]) -> None:
+    """Panel (d): each flight's heading against time, broken where it wraps (`headings.heading_track`)."""
+    for i, (f, lab) in enumerate(zip(flights, labels)):
+        t, deg = heading_track(f.t, f.heading)
+        ax.plot(t, deg, color=_color(i, lab), lw=1.2, label=lab)
+    ax.set_ylim(0, 360)
+    ax.set_yticks(range(0, 361, 60))
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(HEADING_AXIS_LABEL, fontsize=8)
+    ax.set_title("(d) yaw angle", fontsize=10)
+    ax.grid(alpha=0.3)
 
 
 def plot_case(
@@ -168,16 +175,7 @@ def plot_case(
     axu.set_title("(c) control input", fontsize=10)
     axu.grid(alpha=0.3)
 
-    axy = fig.add_subplot(2, 2, 4)
-    for i, (f, lab) in enumerate(zip(flights, labels)):
-        yaw, t = _yaw_deg(f)
-        axy.plot(t, yaw, color=_color(i, lab), lw=1.2, label=lab)
-    axy.set_ylim(0, 360)
-    axy.set_yticks(range(0, 361, 60))
-    axy.set_xlabel("time (s)")
-    axy.set_ylabel("yaw (deg, CCW from +x)")
-    axy.set_title("(d) yaw angle", fontsize=10)
-    axy.grid(alpha=0.3)
+    _draw_heading(fig.add_subplot(2, 2, 4), flights, labels)
 
     summary = "; ".join(f"{lab}: {_outcome_text(f)}" for f, lab in zip(flights, labels))
     fig.suptitle((title + "\n" if title else "") + summary, fontsize=10)
