@@ -96,8 +96,8 @@ def configure_cli(p) -> None:
     p.add_argument(
         "--html",
         metavar="FILE",
-        help="also write a self-contained interactive view (.html, works offline): time slider, zones, wind, "
-        "values per step on hover",
+        help="also write a self-contained interactive view (.html, works offline): the map with axes in metres, "
+        "zones and wind, a time slider, values per step on hover, heading, control and altitude against time",
     )
 
 
