@@ -186,9 +186,6 @@ def test_html_view_in_headless_chromium(tmp_path):
     assert ww == 1280 and my + mh <= wh and mh > 0.8 * wh and mw > 0.5 * ww
     assert sx >= mx + mw and (sx + sw - mx) > 0.95 * ww
     span, bottom_blank, right_blank, area = _ink(shot)
-    print(
-        f"DOM {r['map']} {r['side']} {r['window']}; picture: span {span:.3f}, bottom blank {bottom_blank:.3f}, right blank {right_blank:.3f}, area {area:.3f}"
-    )
     assert span >= 0.8 and bottom_blank < 0.95 and right_blank < 0.95 and area > 0.25, (
         span,
         bottom_blank,
