@@ -73,7 +73,18 @@ def test_a_run_with_demonstrations_starts_with_them_in_its_buffer(demos, open_sc
 
 def test_train_refuses_demonstrations_of_another_run_in_one_line(demos, open_toml, tmp_path, capsys):
     _, _, stem, _ = demos
-    args = ["train", "--scenario", str(open_toml), "--episodes", "4", "--out", str(tmp_path / "run"), "--quiet"]
+    args = [
+        "train",
+        "--scenario",
+        str(open_toml),
+        "--episodes",
+        "4",
+        "--out",
+        str(tmp_path / "run"),
+        "--quiet",
+        "--eval-every",
+        "0",
+    ]
     assert cli_main([*args, "--set", f"demonstrations={stem}"]) == 2  # the default starts, not full height
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "other starts" in err[0] and "Traceback" not in err[0]
