@@ -42,7 +42,17 @@ OWN_FLAGS = {
         "--chunk-steps",
     },  # fmt: skip
     "evaluate": {"--group", "--compare-shield", "--plot"},
-    "reproduce": {"--quick", "--runs", "--episodes", "--ray", "--only", "--skip-train", "--ship", "--ship-as"},
+    "reproduce": {
+        "--quick",
+        "--runs",
+        "--episodes",
+        "--ray",
+        "--only",
+        "--skip-train",
+        "--ship",
+        "--ship-as",
+        "--eval-every",
+    },  # fmt: skip
     "export": {"--check-samples", "--tolerance"},
     "simulate": set(),
     "demonstrations": {"--algo", "--margin"},

@@ -43,6 +43,8 @@ def test_reproduce_quick_runs(tmp_path, capsys):
             str(out),
             "--ship",
             str(ship),
+            "--eval-every",
+            "0",  # the runs' own evaluations (eval.csv) are not what this test checks
         ]
     )
     assert rc == 0

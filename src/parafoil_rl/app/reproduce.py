@@ -45,6 +45,14 @@ def configure_cli(p) -> None:
     )
     p.add_argument("--skip-train", action="store_true", help="evaluate and plot existing runs only")
     grammar.add_quiet(p, "progress bar")
+    p.add_argument(
+        "--eval-every",
+        type=int,
+        default=None,
+        metavar="N",
+        help="episodes between deterministic evaluations of each training run, and one at its end (default: "
+        "train's, 500; 0: none)",
+    )
     p.add_argument("--ship", metavar="DIR", help="also copy the best seed of each group into DIR/NAME/policy.*")
     p.add_argument(
         "--ship-as",
@@ -75,6 +83,7 @@ def run_cli(args) -> int:
         ship=args.ship,
         ship_as=tuple(args.ship_as or ()),
         ray=args.ray,
+        eval_every=args.eval_every,
         command="parafoil-rl reproduce " + " ".join(sys.argv[2:]),
     )
     print(reproduce(options).read_text())

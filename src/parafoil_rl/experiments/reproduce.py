@@ -146,6 +146,7 @@ def train_all(
     extra: dict[str, Any],
     progress: bool = True,
     ray_address: str | None = None,
+    eval_every: int | None = None,
 ) -> None:
     """Every unfinished seed of every group in one pool, so no core idles between groups.
     Finished seeds are skipped; interrupted ones resume from their last checkpoint."""
@@ -162,7 +163,9 @@ def train_all(
             _check_same_config(run_dir, agents.load_config(g.algo, {**overrides, "episodes": n_episodes, "seed": s}))
             if (run_dir / "train_summary.json").exists():
                 continue
-            jobs.append(seed_job(g.algo, scenario, s, run_dir, n_episodes, sets, reward=g.reward))
+            jobs.append(
+                seed_job(g.algo, scenario, s, run_dir, n_episodes, sets, reward=g.reward, eval_every=eval_every)
+            )
     where = f"as Ray tasks ({ray_address or 'local Ray'})" if ray_address is not None else f"{workers} at a time"
     print(f"[train] {len(jobs)} runs to do, {where}", flush=True)
     failed = run_jobs(jobs, workers, progress=progress, desc="reproduce", ray_address=ray_address)
@@ -716,6 +719,8 @@ class ReproduceOptions:
     """GROUP=NAME: ship GROUP under NAME, its seed picked on validation starts with the shield"""
     ray: str | None = None
     """run the training as Ray tasks (an address, or "" for a local instance)"""
+    eval_every: int | None = None
+    """episodes between each training run's evaluations, and one at its end (None: train's default; 0: none)"""
     command: str = "parafoil-rl reproduce"
     """the command line recorded in the results"""
 
@@ -724,6 +729,8 @@ def _check_options(o: ReproduceOptions, groups: list[Group]) -> None:
     for flag, value in (("--episodes", o.episodes), ("--tests", o.tests), ("--workers", o.workers)):
         if value is not None and value < 1:
             raise ValueError(f"{flag} must be >= 1, got {value}")
+    if o.eval_every is not None and o.eval_every < 0:
+        raise ValueError(f"--eval-every must be >= 0 (0: no evaluation), got {o.eval_every}")
     for item in o.ship_as:
         group, _, name = item.partition("=")
         if not o.ship or not name or group not in {g.name for g in groups} or (o.only and group not in o.only):
@@ -797,7 +804,16 @@ def reproduce(o: ReproduceOptions) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     if not o.skip_train:
         with children_die_with_me():  # SIGTERM / SIGINT: the training children go too
-            train_all(groups, runs, episodes, o.workers or os.cpu_count() or 1, extra, o.progress, ray_address=o.ray)
+            train_all(
+                groups,
+                runs,
+                episodes,
+                o.workers or os.cpu_count() or 1,
+                extra,
+                o.progress,
+                ray_address=o.ray,
+                eval_every=o.eval_every,
+            )
     results = _evaluate_all(groups, runs, out, tests, extra)
     figs = make_figures(out, results, runs)
     print(f"[figures] {len(figs)} in {out / 'figures'}")

@@ -41,9 +41,11 @@ def seed_job(
     config: str | None = None,
     checkpoint_every: int = 500,
     reward: str | None = None,
+    eval_every: int | None = None,
 ) -> Job:
     """The job that trains one seed, or goes on with the run `run_dir` holds: from its checkpoint,
-    or, when it was stopped before its first one, again from its stored settings (`--resume`)."""
+    or, when it was stopped before its first one, again from its stored settings (`--resume`).
+    `eval_every` (None: train's default) sets the episodes between its evaluations (0: none)."""
     base = [
         sys.executable,
         "-m",
@@ -52,6 +54,7 @@ def seed_job(
         "--quiet",
         "--checkpoint-every",
         str(checkpoint_every),
+        *(["--eval-every", str(eval_every)] if eval_every is not None else []),
     ]
     if has_checkpoint(run_dir) or (run_dir / "config.json").is_file():
         return Job(f"{run_dir} (resume)", base + ["--resume", str(run_dir)], run_dir, episodes)
