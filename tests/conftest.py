@@ -29,6 +29,9 @@ HEAVY_FILES = {
     "test_plant6dof.py",
 }
 HEAVY_EVEN_IF_FAST = ("test_the_truth_is_never_read", "test_single_decision_matches_batch_under_a_disturbance")
+# Single tests of other files that join the heavy tier: the demo's scenarios flown in child
+# processes against one process (each compiles every planner's programs again: 99 s on one core).
+HEAVY_TESTS = ("test_scenarios_in_child_processes_give_the_numbers_of_one_process",)
 
 
 def pytest_collection_modifyitems(config, items):
@@ -40,6 +43,8 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.e2e)
         slow = item.get_closest_marker("slow") is not None
         if Path(item.fspath).name in HEAVY_FILES and (slow or item.name.startswith(HEAVY_EVEN_IF_FAST)):
+            item.add_marker(pytest.mark.heavy)
+        elif item.name.startswith(HEAVY_TESTS):
             item.add_marker(pytest.mark.heavy)
 
 
