@@ -63,12 +63,16 @@ def call(name: str, fn, args: tuple, out_tree):
             raise TypeError(f"program {name}: its result is {tree}, not the declared {out_tree}")
         return out
 
-    exported = _LOADED.get(key) or _load(_FOLDER / f"{key}.stablehlo")
-    if exported is None:
-        exported = jax.export.export(jax.jit(flat))(*leaves)
-        _save(_FOLDER / f"{key}.stablehlo", exported)
-    _LOADED[key] = exported
-    return jax.tree_util.tree_unflatten(out_tree, exported.call(*leaves))
+    program = _LOADED.get(key)
+    if program is None:
+        exported = _load(_FOLDER / f"{key}.stablehlo")
+        if exported is None:
+            exported = jax.export.export(jax.jit(flat))(*leaves)
+            _save(_FOLDER / f"{key}.stablehlo", exported)
+        # jitted once per process: `exported.call` alone lowers and looks the executable up again
+        # on every call (0.7 s of a warm `plan`'s two flights)
+        program = _LOADED[key] = jax.jit(exported.call)
+    return jax.tree_util.tree_unflatten(out_tree, program(*leaves))
 
 
 def _load(path: Path):
