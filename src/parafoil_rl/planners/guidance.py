@@ -18,8 +18,11 @@ turn radius when choosing the loiter point and ignores the wind except through t
 from __future__ import annotations
 
 import math
+from functools import partial
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 from parafoil_rl.sim import env
 
@@ -63,3 +66,33 @@ def guidance_policy(params_unused, obs):
         toward = jnp.cos(heading - normal) > -0.2
         a = jnp.where((d < EDGE_MARGIN) & toward, jnp.where(off >= 0, 1.0, -1.0), a)
     return a
+
+
+_BUCKET = 64  # flights are padded to a multiple of this many steps: one compile per bucket
+
+
+@partial(jax.jit, static_argnames="n_steps")
+def _fly(params, state, n_steps: int):
+    def body(st, _):
+        a = guidance_policy(None, env.observation(st, params))
+        _, nxt, _, _, _ = env.step(None, st, a, params)
+        return nxt, a
+
+    return jax.lax.scan(body, state, None, length=n_steps)[1]
+
+
+def guidance_actions(
+    params: env.EnvParams, start, *, altitude: float | None = None, prev_action: float = 0.0, turn_rate: float = 0.0
+) -> np.ndarray:
+    """The actions of the guidance law flown in the simulator from `start` = (x, y, heading_rad),
+    one per decision step until the ground (the OCP's `guidance` initial guess). A flight that
+    crashes first keeps the actions it would have flown from where it stopped (the state of a done
+    flight is frozen), so the array always covers the whole descent."""
+    f = jnp.float32
+    state = env.state_at(start[0], start[1], start[2], params)
+    state = state._replace(prev_action=f(prev_action), turn_rate=f(turn_rate))
+    if altitude is not None:
+        state = state._replace(z=f(altitude))
+    n = max(1, math.ceil(float(state.z) / float(params.vehicle.sink_rate) / float(params.vehicle.dt) - 1e-6))
+    padded = -(-n // _BUCKET) * _BUCKET
+    return np.asarray(_fly(params, state, padded), np.float64)[:n]

@@ -10,8 +10,10 @@ of the NLP, a replan with a new estimate reuses the solver built for that horizo
 `replan_every=None` flies the OCP open loop: one plan from the start, under the scenario's wind
 and the nominal vehicle, then its actions to the ground (0 once they run out).
 
-A failed replan (IPOPT did not converge) keeps the rest of the previous plan; a failed first
-plan falls back to the OCP's geometric guess (`ocp.geometric_guess`), as a user's autopilot
+The first plan makes the OCP's several tries (`ocp.plan_robust`, `ocp.ROBUST_TRIES`); a replan
+is one warm-started solve. A failed replan (IPOPT did not converge) keeps the rest of the
+previous plan; a first plan that fails every try (status `ocp.FAILED_STATUS`, counted in
+`failed_solves`) falls back to the OCP's geometric guess (`ocp.geometric_guess`), as a user's autopilot
 would fly its guidance law.
 """
 
@@ -54,6 +56,19 @@ def _belief_params(params: env.EnvParams, state: env.EnvState) -> env.EnvParams:
     return nominal._replace(wind=np.asarray(state.estimate.wind, np.float32), vehicle=vehicle)
 
 
+def _solve(belief: env.EnvParams, start, result, since: int, first: bool, **kw) -> ocp.OCPResult:
+    """The first plan with the OCP's several tries (`ocp.plan_robust`: one solve in the counts),
+    a replan warm-started from the previous plan shifted by the steps flown since (one try: it is
+    cheap and a failed one keeps the rest of the previous plan), or from the geometric guess after
+    a failed first plan."""
+    if first:
+        return ocp.plan_robust(belief, start, **kw)
+    if result is None:
+        return ocp.plan(belief, start, guess="geometric", **kw)
+    guess, warm = ocp.shifted(result, since)
+    return ocp.plan(belief, start, guess=guess, warm=warm, **kw)
+
+
 def fly(
     params: env.EnvParams,
     start,
@@ -74,13 +89,13 @@ def fly(
             break
         if k == 0 or (replan_every is not None and k - last_solve >= replan_every):
             belief = _belief_params(params, state)
-            guess, warm = ("geometric", None) if result is None else ocp.shifted(result, since)
             try:
-                new = ocp.plan(
+                new = _solve(
                     belief,
                     (float(state.x), float(state.y), float(state.heading)),
-                    guess=guess,
-                    warm=warm,
+                    result,
+                    since,
+                    k == 0,
                     altitude=float(state.z),
                     prev_action=float(state.prev_action),
                     turn_rate=float(state.turn_rate),

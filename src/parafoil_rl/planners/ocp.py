@@ -279,6 +279,26 @@ def geometric_guess(
     return actions
 
 
+def turn_guess(
+    prob: Problem, x: float, y: float, phi: float, z: float, direction: float, steps: int, rate0: float = 0.0
+) -> np.ndarray:
+    """`steps` decisions of a full-rate turn (`direction` +1 left / -1 right), then the geometric
+    guess from where the turn ends: the escape manoeuvre of a start that points at an edge or a
+    zone (the shield's turn-then-straight family, evaluation/shield.py, in the OCP's own model)."""
+    h = prob.durations(z)
+    k = min(max(int(steps), 0), len(h))
+    head = np.full(k, float(direction))
+    if k == len(h):
+        return head
+    nodes = _predict(prob, x, y, phi, rate0, head, h[:k])
+    rate = rate0
+    for hk in h[:k]:
+        rate = rate + _lag_alpha(prob, hk, math.exp) * (direction * prob.max_turn_rate - rate)
+    xk, yk, pk = nodes[-1]
+    tail = geometric_guess(prob, xk, yk, pk, z - prob.sink_rate * float(h[:k].sum()), direction, rate)
+    return np.concatenate([head, tail])[: len(h)]
+
+
 def _guess_score(prob: Problem, nodes: np.ndarray) -> float:
     crash = sum(max(0.0, -_clearance(prob, px, py)) for px, py in nodes[:, :2])
     return math.hypot(nodes[-1, 0] - prob.target[0], nodes[-1, 1] - prob.target[1]) + 100.0 * crash
@@ -298,8 +318,18 @@ def _solver_key(prob: Problem) -> Problem:
     return dataclasses.replace(prob, wind=(0.0, 0.0), sink_rate=1.0, altitude=1.0)
 
 
-def _bounds(prob: Problem, n: int, n_sub: int, extra_margin: float, nx: int) -> tuple[np.ndarray, np.ndarray]:
-    """(lbg, ubg) of the NLP's constraints, in `_build`'s order; the margins depend on the wind."""
+def _bounds(prob: Problem, n: int, n_sub: int, extra_margin, nx: int) -> tuple[np.ndarray, np.ndarray]:
+    """(lbg, ubg) of the NLP's constraints, in `_build`'s order; the margins depend on the wind.
+    `extra_margin`: one float, or one per step (the margin taper of `plan_robust`)."""
+    if np.ndim(extra_margin) == 0:
+        lb, ub = _step_bounds(prob, n_sub, float(extra_margin), nx)
+        return np.tile(lb, n), np.tile(ub, n)
+    blocks = [_step_bounds(prob, n_sub, float(m), nx) for m in np.broadcast_to(extra_margin, (n,))]
+    return np.concatenate([b[0] for b in blocks]), np.concatenate([b[1] for b in blocks])
+
+
+def _step_bounds(prob: Problem, n_sub: int, extra_margin: float, nx: int) -> tuple[np.ndarray, np.ndarray]:
+    """The bounds of one step's block of constraints: the dynamics, then the checked points."""
     zone_margin, area_margin = prob.margins(n_sub, extra_margin)
     ax0, ax1, ay0, ay1 = prob.area
     lb, ub = [0.0] * nx, [0.0] * nx
@@ -309,7 +339,7 @@ def _bounds(prob: Problem, n: int, n_sub: int, extra_margin: float, nx: int) -> 
             ub.append(math.inf)
         lb += [ax0 + area_margin, ay0 + area_margin]
         ub += [ax1 - area_margin, ay1 - area_margin]
-    return np.tile(np.array(lb, float), n), np.tile(np.array(ub, float), n)
+    return np.array(lb, float), np.array(ub, float)
 
 
 def _build(
@@ -426,16 +456,18 @@ class OCPResult:
     start: tuple[float, float, float]
     durations: np.ndarray = field(repr=False, default=None)
     multipliers: dict | None = field(repr=False, default=None)
+    tries: list | None = field(repr=False, default=None)  # plan_robust: one dict per solve it made
 
 
 def _resolve_guess(prob, guess, policy_actions, x, y, phi, z, rate0, n) -> tuple[str, np.ndarray]:
     h = prob.durations(z)
     if isinstance(guess, str):
-        if guess == "geometric":
+        if guess in ("geometric", "geometric~"):  # the better of the two directions; ~: the other one
             cands = {
                 f"geometric{'+' if d > 0 else '-'}": geometric_guess(prob, x, y, phi, z, d, rate0) for d in (1.0, -1.0)
             }
-            name = min(cands, key=lambda c: _guess_score(prob, _predict(prob, x, y, phi, rate0, cands[c], h)))
+            ranked = sorted(cands, key=lambda c: _guess_score(prob, _predict(prob, x, y, phi, rate0, cands[c], h)))
+            name = ranked[guess == "geometric~"]
             return name, cands[name]
         if guess in ("geometric+", "geometric-"):
             return guess, geometric_guess(prob, x, y, phi, z, 1.0 if guess[-1] == "+" else -1.0, rate0)
@@ -445,9 +477,12 @@ def _resolve_guess(prob, guess, policy_actions, x, y, phi, z, rate0, n) -> tuple
             guess, name = policy_actions, "policy"
         elif guess == "straight":
             return "straight", np.zeros(n)
+        elif guess.startswith("turn") and guess[4:5] in "+-" and guess[5:].isdigit():
+            return guess, turn_guess(prob, x, y, phi, z, 1.0 if guess[4] == "+" else -1.0, int(guess[5:]), rate0)
         else:
             raise OCPError(
-                f"unknown guess '{guess}' (geometric, geometric+, geometric-, policy, straight, or an array)"
+                f"unknown guess '{guess}' (geometric, geometric~, geometric+, geometric-, policy, straight, turn+K, turn-K, "
+                "or an array)"
             )
     else:
         name = "array"
@@ -456,6 +491,30 @@ def _resolve_guess(prob, guess, policy_actions, x, y, phi, z, rate0, n) -> tuple
     if len(arr) < n:  # a rollout that crashed early: hold the last action
         arr = np.concatenate([arr, np.full(n - len(arr), arr[-1] if len(arr) else 0.0)])
     return name, arr[:n]
+
+
+def _setup(scenario, start, altitude):
+    prob, params = problem_for(scenario)
+    x, y, phi = (float(s) for s in start)
+    z = prob.altitude if altitude is None else float(altitude)
+    if z <= 0:
+        raise OCPError(f"altitude must be > 0, got {z}")
+    _check_start(prob, x, y)
+    return prob, params, x, y, phi, z
+
+
+def _initial_point(prob: Problem, nx: int, a0, nodes, h, turn_rate: float) -> np.ndarray:
+    """The NLP's primal start: the actions, then the nodes (and turn rates) they fly through."""
+    if nx == 4:
+        rates = np.empty(len(h))
+        r = turn_rate
+        for k in range(len(h)):
+            r = r + _lag_alpha(prob, h[k], math.exp) * (a0[k] * prob.max_turn_rate - r)
+            rates[k] = r
+        X0 = np.vstack([nodes[1:].T, rates])
+    else:
+        X0 = nodes[1:].T
+    return np.concatenate([a0, X0.reshape(-1, order="F")])
 
 
 def plan(
@@ -475,24 +534,23 @@ def plan(
     tol: float = 1e-6,
     warm: dict | None = None,
     raise_on_failure: bool = True,
+    bounds_margin: float | None = None,
 ) -> OCPResult:
     """Plan a flight from `start` = (x, y, heading_rad) at `altitude` (default: the scenario's).
 
     `guess`: "geometric" (the better of the left/right loiter guidance guesses), "geometric+",
     "geometric-", "policy" (uses `policy_actions`, e.g. a learned policy's rollout actions),
-    "straight", or an action array (warm start: e.g. the previous plan shifted by one step).
+    "straight", "turn+K" / "turn-K" (K steps of a full-rate left / right turn, then the
+    geometric guess), or an action array (warm start: e.g. the previous plan shifted by one step).
     `warm`: multipliers for this problem size (see `shifted`): IPOPT then starts from the
     primal-dual point (warm_start_init_point), the cheap way to replan every second.
     `prev_action` / `turn_rate` carry a flight in progress (replanning).
+    `bounds_margin`: solve with this extra margin in the constraint bounds instead of
+    `extra_margin` (same solver: the margin homotopy of `plan_robust` solves at a smaller one first).
     """
     if objective not in ("landing", "survive"):
         raise OCPError(f"unknown objective '{objective}' (landing or survive)")
-    prob, _ = problem_for(scenario)
-    x, y, phi = (float(s) for s in start)
-    z = prob.altitude if altitude is None else float(altitude)
-    if z <= 0:
-        raise OCPError(f"altitude must be > 0, got {z}")
-    _check_start(prob, x, y)
+    prob, _, x, y, phi, z = _setup(scenario, start, altitude)
     h = prob.durations(z)
     n = len(h)
     t_guess, c_guess = time.perf_counter(), time.process_time()
@@ -504,19 +562,9 @@ def plan(
     key = (_solver_key(prob), n, n_sub, extra_margin, effort_weight, objective, max_iter, tol, use_warm)
     cached = key in _SOLVERS
     s = _build(*key)
-    build_time = 0.0 if cached else s["build_time_s"]
-    if s["nx"] == 4:
-        rates = np.empty(n)
-        r = turn_rate
-        for k in range(n):
-            r = r + _lag_alpha(prob, h[k], math.exp) * (a0[k] * prob.max_turn_rate - r)
-            rates[k] = r
-        X0 = np.vstack([nodes[1:].T, rates])
-    else:
-        X0 = nodes[1:].T
-    w0 = np.concatenate([a0, X0.reshape(-1, order="F")])
+    w0 = _initial_point(prob, s["nx"], a0, nodes, h, turn_rate)
     p = np.concatenate([[x, y, phi, prev_action, turn_rate, *prob.wind], h])
-    lbg, ubg = _bounds(prob, n, n_sub, extra_margin, s["nx"])
+    lbg, ubg = _bounds(prob, n, n_sub, extra_margin if bounds_margin is None else bounds_margin, s["nx"])
     kwargs = dict(x0=w0, p=p, lbx=s["lbw"], ubx=s["ubw"], lbg=lbg, ubg=ubg)
     if use_warm and len(warm.get("lam_g", [])) == len(lbg):
         kwargs.update(lam_g0=warm["lam_g"], lam_x0=warm["lam_x"])
@@ -525,20 +573,35 @@ def plan(
     solve_time, solve_cpu = time.perf_counter() - t0, time.process_time() - c0
     st = s["solver"].stats()
     status = str(st.get("return_status", "unknown"))
-    success = bool(st.get("success", False)) or status in SUCCESS_STATUSES
+    result = _result(prob, sol, st, (x, y, phi, z), turn_rate, h, name)
+    result.solve_time_s, result.cpu_time_s = solve_time + guess_time, solve_cpu + guess_cpu
+    result.build_time_s = 0.0 if cached else s["build_time_s"]
+    if raise_on_failure and not result.success:
+        raise OCPError(
+            f"IPOPT did not converge: {status} (after {result.iterations} iterations, "
+            f"guess '{name}', start ({x:.1f}, {y:.1f}, {phi:.3f} rad))"
+        )
+    return result
+
+
+def _result(prob: Problem, sol, st: dict, start4, turn_rate: float, h, name: str) -> OCPResult:
+    """The OCPResult of one IPOPT solve (times filled in by the caller)."""
+    x, y, phi, z = start4
+    n = len(h)
+    status = str(st.get("return_status", "unknown"))
     wopt = np.asarray(sol["x"]).reshape(-1)
     actions = np.clip(wopt[:n], -1, 1)
     pred = _predict(prob, x, y, phi, turn_rate, actions, h)
     zs = np.concatenate([[z], np.maximum(z - prob.sink_rate * np.cumsum(h), 0.0)])
-    result = OCPResult(
+    return OCPResult(
         actions=actions,
         path=np.column_stack([pred[:, :2], zs, pred[:, 2]]),
-        success=success,
+        success=bool(st.get("success", False)) or status in SUCCESS_STATUSES,
         status=status,
         iterations=int(st.get("iter_count", -1)),
-        solve_time_s=solve_time + guess_time,
-        cpu_time_s=solve_cpu + guess_cpu,
-        build_time_s=build_time,
+        solve_time_s=0.0,
+        cpu_time_s=0.0,
+        build_time_s=0.0,
         objective=float(sol["f"]),
         predicted_landing_error=float(math.hypot(pred[-1, 0] - prob.target[0], pred[-1, 1] - prob.target[1])),
         guess=name,
@@ -546,12 +609,6 @@ def plan(
         durations=h,
         multipliers={"lam_g": np.asarray(sol["lam_g"]).reshape(-1), "lam_x": np.asarray(sol["lam_x"]).reshape(-1)},
     )
-    if raise_on_failure and not success:
-        raise OCPError(
-            f"IPOPT did not converge: {status} (after {result.iterations} iterations, "
-            f"guess '{name}', start ({x:.1f}, {y:.1f}, {phi:.3f} rad))"
-        )
-    return result
 
 
 def shifted(result: OCPResult, steps: int = 1) -> tuple[np.ndarray, dict | None]:
@@ -661,6 +718,128 @@ def check(result: OCPResult, params, start=None, **kwargs) -> CheckResult:
 
 
 # ---------------------------------------------------------------------------------------------
+# Several tries: the recipe that converges on (almost) every avoidable start
+
+FAILED_STATUS = "Not_Converged"  # plan_robust's status when no try converged
+HOMOTOPY_MARGIN = 0.05  # m: the homotopy's first solve uses the exact (no extra) margin
+TAPER_STEPS = 10  # steps over which a 'taper:' try's margin rises to the full one
+# plan_robust's default recipe (docs/generalist.md, "The OCP on the held-out starts", measures it;
+# benchmarks/ocp_convergence.py): the geometric guess; where IPOPT runs out of iterations, 300 more
+# from its last iterate; the other loiter direction, again with a restart; and where the start lies
+# closer to a zone or an edge than the margin (the full margin is infeasible from the first step),
+# the margin tapered in over the first TAPER_STEPS steps.
+ROBUST_TRIES = ("geometric", "restart", "geometric~", "restart", "taper:geometric", "taper:restart")
+
+
+def _try_spec(spec: str, max_iter: int) -> tuple[str, str, int]:
+    """(guess, mode, max_iter) of a try '[homotopy:|taper:]GUESS[@ITER]' (mode '' without a prefix)."""
+    mode, _, rest = spec.partition(":") if spec.startswith(("homotopy:", "taper:")) else ("", "", spec)
+    guess, _, it = rest.partition("@")
+    return guess, mode, int(it) if it else max_iter
+
+
+def taper_margins(n: int, extra_margin: float, steps: int = TAPER_STEPS) -> np.ndarray:
+    """Per-step extra margins rising linearly from HOMOTOPY_MARGIN at the first step to
+    `extra_margin` after `steps` steps: a start closer than the margin to a zone or an edge
+    (the full margin is then infeasible from the first step) keeps the full margin downstream."""
+    ramp = HOMOTOPY_MARGIN + (extra_margin - HOMOTOPY_MARGIN) * np.arange(n) / max(steps, 1)
+    return np.minimum(ramp, extra_margin)
+
+
+def _one_try(spec: str, params, start, last: OCPResult | None, kw: dict) -> OCPResult | None:
+    """One try of `plan_robust`: None when it does not apply (a restart with nothing to restart)."""
+    guess, mode, max_iter = _try_spec(spec, kw.pop("max_iter", 300))
+    kw = {**kw, "max_iter": max_iter, "raise_on_failure": False}
+    if mode == "taper":
+        prob = problem_for(params)[0]
+        n = prob.n_steps(prob.altitude if kw.get("altitude") is None else kw["altitude"])
+        kw["bounds_margin"] = taper_margins(n, kw.get("extra_margin", 0.05))
+    cpu, build = 0.0, 0.0
+    if guess == "restart":  # more iterations: go on from where the previous try stopped
+        if last is None or last.success:
+            return None
+        guess = last.actions
+    elif guess == "guidance":
+        from parafoil_rl.planners.guidance import guidance_actions
+
+        c0 = time.process_time()
+        guess = guidance_actions(
+            params,
+            start,
+            altitude=kw.get("altitude"),
+            prev_action=kw.get("prev_action", 0.0),
+            turn_rate=kw.get("turn_rate", 0.0),
+        )
+        cpu = time.process_time() - c0
+    if mode == "homotopy":  # the same problem with the exact margin first, then the full one from its solution
+        first = plan(params, start, guess=guess, bounds_margin=HOMOTOPY_MARGIN, **kw)
+        cpu, build, guess = cpu + first.cpu_time_s, build + first.build_time_s, first.actions
+    res = plan(params, start, guess=guess, **kw)
+    res.cpu_time_s, res.build_time_s = res.cpu_time_s + cpu, res.build_time_s + build
+    if mode or isinstance(guess, np.ndarray):  # a plain named guess keeps its resolved name (geometric+)
+        res.guess = spec
+    return res
+
+
+def _flies(res: OCPResult, params, kw: dict) -> bool:
+    """A converged plan that IPOPT called only acceptable is kept if the simulator lands it."""
+    if res.status == "Solve_Succeeded":
+        return True
+    fl = fly_actions(
+        params,
+        res.start,
+        res.actions,
+        altitude=kw.get("altitude"),
+        prev_action=kw.get("prev_action", 0.0),
+        turn_rate=kw.get("turn_rate", 0.0),
+    )
+    return fl["outcome"] == "landed"
+
+
+def plan_robust(
+    scenario,
+    start: Sequence[float],
+    *,
+    tries: Sequence[str] = ROBUST_TRIES,
+    raise_on_failure: bool = True,
+    **plan_kwargs,
+) -> OCPResult:
+    """`plan` from each try in turn until one converges (and, if only to IPOPT's acceptable
+    level, lands in the simulator). A try is 'GUESS' (any `plan` guess, 'guidance': the guidance
+    law flown in the simulator, 'restart': on from the previous try's last iterate),
+    optionally 'homotopy:GUESS' (solve with the exact margin first, then the full
+    `extra_margin` from that solution) and '@ITER' (another iteration limit).
+
+    The result is the first converged try's, with `guess` its spec, cpu / build times summed over
+    all tries and `tries` listing each (spec, status, iterations, cpu_s). When none converges its
+    status is FAILED_STATUS (success False) and, unless raise_on_failure=False, OCPError is raised:
+    never a silently unconverged plan."""
+    prob, params, x, y, phi, _ = _setup(scenario, start, plan_kwargs.get("altitude"))
+    log, last, cpu, build = [], None, 0.0, 0.0
+    for spec in tries:
+        res = _one_try(spec, params, (x, y, phi), last, dict(plan_kwargs))
+        if res is None:
+            continue
+        cpu, build, last = cpu + res.cpu_time_s, build + res.build_time_s, res
+        ok = res.success and _flies(res, params, plan_kwargs)
+        log.append({"try": spec, "status": res.status, "iterations": res.iterations, "cpu_s": res.cpu_time_s, "ok": ok})
+        if ok:
+            break
+    else:
+        last = dataclasses.replace(last, success=False, status=FAILED_STATUS) if last else None
+    if last is None:
+        raise OCPError(f"no try applies: {list(tries)}")
+    last.cpu_time_s, last.build_time_s, last.tries = cpu, build, log
+    if raise_on_failure and not last.success:
+        summary = ", ".join(f"{t['try']}: {t['status']}" for t in log)
+        raise OCPError(
+            f"IPOPT did not converge: {FAILED_STATUS} after {len(log)} tries ({summary}), "
+            f"start ({x:.1f}, {y:.1f}, {phi:.3f} rad)"
+        )
+    return last
+
+
+# ---------------------------------------------------------------------------------------------
 # For `parafoil-rl plan --model ocp`
 
 
@@ -678,20 +857,11 @@ def plan_cli_result(
     (see the module docstring). Raises OCPError for an infeasible start or a failed solve."""
     prob, params = problem_for(scenario)
     t0 = time.perf_counter()
-    tries = [guess]
-    if fallback and isinstance(guess, str) and guess.startswith("geometric"):
-        tries += [g for g in ("geometric+", "geometric-", "straight") if g != guess]
-    res, error = None, None
-    for g in tries:
-        try:
-            res = plan(params, start, guess=g, policy_actions=policy_actions, max_iter=max_iter, **plan_kwargs)
-            break
-        except OCPError as exc:
-            if str(exc).startswith("infeasible start") or not fallback:
-                raise
-            error = exc
-    if res is None:
-        raise error
+    if not isinstance(guess, str):
+        res = plan(params, start, guess=guess, max_iter=max_iter, **plan_kwargs)
+    else:
+        tries = [guess] + ([t for t in ROBUST_TRIES if t != guess] if fallback else [])
+        res = plan_robust(params, start, tries=tries, policy_actions=policy_actions, max_iter=max_iter, **plan_kwargs)
     plan_time = time.perf_counter() - t0
     chk = check(res, params, start)
     fl = chk.flight
