@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -142,3 +143,32 @@ def test_warm_started_replan_is_cheap_and_consistent(tmp_path):
     assert nxt.success and nxt.iterations <= 10, (nxt.status, nxt.iterations)
     assert len(nxt.actions) == len(res.actions) - 1
     assert np.allclose(nxt.actions, res.actions[1:], atol=2e-2)  # Bellman: the tail of an optimum is optimal
+
+
+HELDOUT = Path(__file__).resolve().parents[1] / "data" / "heldout-2027-0010.toml"
+
+
+def test_robust_recipe_converges_where_one_try_failed():
+    """Held-out start (benchmarks/ocp_convergence.py, scenario 10, start 1): 0.49 m from the west
+    edge, inside the 5 m margin, so the one-try OCP is infeasible from its first step; the margin
+    taper of ROBUST_TRIES plans it, and the plan lands in the simulator."""
+    sc = load_scenario(HELDOUT)
+    start = (0.48515022, 476.25964, 0.41511109)
+    res = ocp.plan_robust(sc, start, extra_margin=5.0)
+    assert res.tries[0]["try"] == "geometric" and res.tries[0]["status"] == "Infeasible_Problem_Detected"
+    assert res.success and res.guess.startswith("taper:"), (res.status, res.tries)
+    assert [t["ok"] for t in res.tries] == [False] * (len(res.tries) - 1) + [True]
+    chk = ocp.check(res, env.make_params(sc))
+    assert chk.outcome == "landed" and chk.landing_error < 1.0
+
+
+def test_a_start_that_cannot_converge_fails_clearly(tmp_path):
+    """Every try fails: the status says so (never a silently unconverged plan), and plan_robust
+    (here through the CLI's plan_cli_result) raises unless told not to."""
+    sc = _scenario(tmp_path, "doomed", zones=[(375.0, 500.0, 40.0)])
+    start = (334.5, 500.0, 0.0)  # 0.5 m from the zone edge, flying straight into it
+    res = ocp.plan_robust(sc, start, max_iter=30, raise_on_failure=False)
+    assert not res.success and res.status == ocp.FAILED_STATUS
+    assert [t["try"] for t in res.tries] == list(ocp.ROBUST_TRIES) and not any(t["ok"] for t in res.tries)
+    with pytest.raises(ocp.OCPError, match=f"IPOPT did not converge: {ocp.FAILED_STATUS} after 6 tries"):
+        ocp.plan_cli_result(sc, start, max_iter=30)

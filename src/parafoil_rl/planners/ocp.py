@@ -40,6 +40,14 @@ Public API
     geometric_guess(...) -> actions: the loiter-near-the-target guidance guess.
     shifted(result, steps=1) -> (actions, warm): the plan and its multipliers shifted for a
         replan `steps` decisions later: plan(..., guess=actions, warm=warm, altitude=z, ...).
+    plan_robust(scenario, start, *, tries=ROBUST_TRIES, raise_on_failure=True, **plan_kwargs)
+        -> OCPResult: `plan` from each try in turn until one converges (a converged plan that
+        IPOPT only calls acceptable must also land in the simulator). The default recipe: the
+        geometric guess; a restart from its last iterate (300 more iterations); the other loiter
+        direction and its restart; the margin tapered in over the first 10 steps (a start closer
+        than the margin to an edge or a zone) and its restart. `result.tries` lists every solve;
+        when none converges the status is FAILED_STATUS ("Not_Converged") and OCPError is raised
+        unless raise_on_failure=False. The MPC's first plan (planners/mpc.py) uses it.
     plan_cli_result(scenario, start, *, guess="geometric", policy_actions=None,
                     max_iter=300, fallback=True) -> dict
         for `parafoil-rl plan --model ocp`: keys planner, scenario, start, landing_point
@@ -48,8 +56,8 @@ Public API
         cpu_time_s (process CPU time of guess + solve), build_time_s, solver_status,
         iterations, guess, predicted_landing_error_m, and trajectory: list of rows (t, x, y, z, heading, action) of the SIMULATOR flight (the
         action of a row is the one flown from that row's state; NaN on the landing row).
-        With fallback=True a failed solve is retried from the other geometric guesses before
-        OCPError is raised.
+        With fallback=True the plan is `plan_robust`'s (`guess` first, then ROBUST_TRIES);
+        OCPError is raised when every try fails.
 
 Solvers are cached per (scenario constants, T, options): the first plan for a scenario pays
 the symbolic build (reported as build_time_s), later plans only the IPOPT solve.
