@@ -5,7 +5,7 @@ against new, side by side on the same starts (docs/generalist.md, "The OCP on th
         --recipes old new old-cli guesses homotopy restart iter1000 taper
 
 The starts are the generalist benchmark's (benchmarks/generalist.py): `--scenarios` scenarios
-sampled from the shipped ranges with `--seed` (2027), scenario i's starts from key
+sampled from the shipped ranges with `--seed` (2027), scenario i (heldout-SEED-000i) starts from key
 fold_in(seed, i), the first `--starts` of them, labelled unavoidable with
 `evaluation/feasibility.unavoidable`. Each start is planned as `evaluate --model ocp` plans it
 (one plan, open loop, `--margin` 5 m extra margin, `--max-iter` 300 IPOPT iterations) with each
@@ -73,9 +73,9 @@ def fly_start(params, start, tries, margin: float, max_iter: int) -> dict:
         "converged": bool(res.success),
         "status": res.status,
         "tries": len(res.tries),
-        "try_log": res.tries,
-        "cpu_s": res.cpu_time_s,
-        "build_s": res.build_time_s,
+        "try_log": [f"{t['try']}: {t['status']} ({t['iterations']} it, {t['cpu_s']:.2f} s)" for t in res.tries],
+        "cpu_s": round(res.cpu_time_s, 4),
+        "build_s": round(res.build_time_s, 4),
     }
     if res.success:
         chk = ocp.check(res, params)
@@ -108,6 +108,21 @@ def summary(rows: list[dict]) -> dict:
         "converged_mean_landing_error_m": float(errs.mean()) if errs.size else None,
         "converged_max_landing_error_m": float(errs.max()) if errs.size else None,
     }
+
+
+def dump(out: dict) -> str:
+    """The JSON, small: one line per start row; a lever's rows only where "old" failed (elsewhere
+    they copy its rows: see main)."""
+    rows = dict(out.get("rows", {}))
+    if "old" in rows:
+        keep = [not r["converged"] for r in rows["old"]]
+        rows = {r: v if r in ("old", "new") else [x for x, k in zip(v, keep) if k] for r, v in rows.items()}
+        out = {**out, "lever_rows": "the levers' rows are listed only for the starts where 'old' failed"}
+    head = json.dumps(json_clean({k: v for k, v in out.items() if k != "rows"}), indent=1)[:-2]
+    body = ",\n".join(
+        f'  "{r}": [\n' + ",\n".join("   " + json.dumps(json_clean(x)) for x in v) + "\n  ]" for r, v in rows.items()
+    )
+    return head + ',\n "rows": {\n' + body + "\n }\n}\n"
 
 
 def main(argv=None) -> int:
@@ -146,7 +161,7 @@ def main(argv=None) -> int:
                     row = {k: v for k, v in rows["old"][-1].items() if k not in ("scenario", "i", "j", "unavoidable")}
                 else:  # a lever's first try is the old recipe's one: it matters only where that failed
                     row = fly_start(params, start, RECIPES[r], args.margin, args.max_iter)
-                rows[r].append({"scenario": s.name, "i": i, "j": j, "unavoidable": bool(labels[j]), **row})
+                rows[r].append({"i": i, "j": j, "unavoidable": bool(labels[j]), **row})
         out.update(
             summary={r: summary(v) for r, v in rows.items()},
             rows=rows,
@@ -154,7 +169,7 @@ def main(argv=None) -> int:
             load_average_after=os.getloadavg(),
         )
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(json_clean(out), indent=1))
+        Path(args.json).write_text(dump(out))
         print(f"scenario {i + 1}/{args.scenarios}", file=sys.stderr, flush=True)
     print(
         out["machine"],

@@ -784,7 +784,7 @@ def _one_try(spec: str, params, start, last: OCPResult | None, kw: dict) -> OCPR
         cpu, build, guess = cpu + first.cpu_time_s, build + first.build_time_s, first.actions
     res = plan(params, start, guess=guess, **kw)
     res.cpu_time_s, res.build_time_s = res.cpu_time_s + cpu, res.build_time_s + build
-    if mode or isinstance(guess, np.ndarray):  # a plain named guess keeps its resolved name (geometric+)
+    if mode or "@" in spec or isinstance(guess, np.ndarray):  # a plain guess keeps its resolved name
         res.guess = spec
     return res
 
