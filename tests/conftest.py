@@ -29,9 +29,23 @@ HEAVY_FILES = {
     "test_plant6dof.py",
 }
 HEAVY_EVEN_IF_FAST = ("test_the_truth_is_never_read", "test_single_decision_matches_batch_under_a_disturbance")
-# Single tests of other files that join the heavy tier: the demo's scenarios flown in child
-# processes against one process (each compiles every planner's programs again: 99 s on one core).
-HEAVY_TESTS = ("test_scenarios_in_child_processes_give_the_numbers_of_one_process",)
+# Single tests of other files that join the heavy tier, each 20-200 s on one core (measured
+# 2026-12-19 with --durations): with them `make test` ran 12 minutes idle. Each has a lighter
+# sibling that stays in `make test` (named after it).
+HEAVY_TESTS = (
+    "test_scenarios_in_child_processes_give_the_numbers_of_one_process",  # test_demo_end_to_end
+    "test_reproduce_quick_runs",  # test_reproduce's plan and --skip-train tests
+    "test_shielded_adversary_never_crashes_from_avoidable_starts[zone_seeking_policy",  # [random_policy-*]
+    "test_sigkill_at_a_random_instant_then_resume_is_bit_identical",  # the other kill-and-resume tests
+    "test_demo_on_shipped_planners",  # test_demo_end_to_end
+    "test_training_reproduces_the_reference_numbers[env2_disturbance_levels]",  # [env1_starts], [pendulum]
+    "test_training_reproduces_the_reference_numbers[scenario_ranges]",
+    "test_short_training_beats_random_policy",  # test_same_seed_same_numbers_and_resume_is_exact
+    "test_plan_and_evaluate_with_shield_end_to_end",  # test_plan_shield_refused_with_ocp, test_api's rows
+    "test_a_scenario_distribution_checkpoint_keeps_its_layout_and_resumes_exactly",  # test_sampler
+    "test_a_host_policy_flies_a_disturbance_with_and_without_the_shield",  # test_api's host policies
+    "test_a_generalist_trains_on_new_scenarios_and_plans_any_valid_one",  # test_sampler's other tests
+)
 
 
 def pytest_collection_modifyitems(config, items):

@@ -744,9 +744,9 @@ TAPER_STEPS = 10  # steps over which a 'taper:' try's margin rises to the full o
 ROBUST_TRIES = ("geometric", "restart", "geometric~", "restart", "taper:geometric", "taper:restart")
 
 
-def _try_spec(spec: str, max_iter: int) -> tuple[str, str, int]:
+def _parse_try(attempt: str, max_iter: int) -> tuple[str, str, int]:
     """(guess, mode, max_iter) of a try '[homotopy:|taper:]GUESS[@ITER]' (mode '' without a prefix)."""
-    mode, _, rest = spec.partition(":") if spec.startswith(("homotopy:", "taper:")) else ("", "", spec)
+    mode, _, rest = attempt.partition(":") if attempt.startswith(("homotopy:", "taper:")) else ("", "", attempt)
     guess, _, it = rest.partition("@")
     return guess, mode, int(it) if it else max_iter
 
@@ -759,9 +759,9 @@ def taper_margins(n: int, extra_margin: float, steps: int = TAPER_STEPS) -> np.n
     return np.minimum(ramp, extra_margin)
 
 
-def _one_try(spec: str, params, start, last: OCPResult | None, kw: dict) -> OCPResult | None:
+def _one_try(attempt: str, params, start, last: OCPResult | None, kw: dict) -> OCPResult | None:
     """One try of `plan_robust`: None when it does not apply (a restart with nothing to restart)."""
-    guess, mode, max_iter = _try_spec(spec, kw.pop("max_iter", 300))
+    guess, mode, max_iter = _parse_try(attempt, kw.pop("max_iter", 300))
     kw = {**kw, "max_iter": max_iter, "raise_on_failure": False}
     if mode == "taper":
         prob = problem_for(params)[0]
@@ -789,8 +789,8 @@ def _one_try(spec: str, params, start, last: OCPResult | None, kw: dict) -> OCPR
         cpu, build, guess = cpu + first.cpu_time_s, build + first.build_time_s, first.actions
     res = plan(params, start, guess=guess, **kw)
     res.cpu_time_s, res.build_time_s = res.cpu_time_s + cpu, res.build_time_s + build
-    if mode or "@" in spec or isinstance(guess, np.ndarray):  # a plain guess keeps its resolved name
-        res.guess = spec
+    if mode or "@" in attempt or isinstance(guess, np.ndarray):  # a plain guess keeps its resolved name
+        res.guess = attempt
     return res
 
 
@@ -823,19 +823,19 @@ def plan_robust(
     optionally 'homotopy:GUESS' (solve with the exact margin first, then the full
     `extra_margin` from that solution) and '@ITER' (another iteration limit).
 
-    The result is the first converged try's, with `guess` its spec, cpu / build times summed over
-    all tries and `tries` listing each (spec, status, iterations, cpu_s). When none converges its
+    The result is the first converged try's, with `guess` its attempt, cpu / build times summed over
+    all tries and `tries` listing each (attempt, status, iterations, cpu_s). When none converges its
     status is FAILED_STATUS (success False) and, unless raise_on_failure=False, OCPError is raised:
     never a silently unconverged plan."""
     prob, params, x, y, phi, _ = _setup(scenario, start, plan_kwargs.get("altitude"))
     log, last, cpu, build = [], None, 0.0, 0.0
-    for spec in tries:
-        res = _one_try(spec, params, (x, y, phi), last, dict(plan_kwargs))
+    for attempt in tries:
+        res = _one_try(attempt, params, (x, y, phi), last, dict(plan_kwargs))
         if res is None:
             continue
         cpu, build, last = cpu + res.cpu_time_s, build + res.build_time_s, res
         ok = res.success and _flies(res, params, plan_kwargs)
-        log.append({"try": spec, "status": res.status, "iterations": res.iterations, "cpu_s": res.cpu_time_s, "ok": ok})
+        log.append({"try": attempt, "status": res.status, "iterations": res.iterations, "cpu_s": res.cpu_time_s, "ok": ok})
         if ok:
             break
     else:
