@@ -45,6 +45,9 @@ HEAVY_TESTS = (
     "test_a_scenario_distribution_checkpoint_keeps_its_layout_and_resumes_exactly",  # test_sampler
     "test_a_host_policy_flies_a_disturbance_with_and_without_the_shield",  # test_api's host policies
     "test_a_generalist_trains_on_new_scenarios_and_plans_any_valid_one",  # test_sampler's other tests
+    "test_shielded_adversary_never_crashes_from_avoidable_starts[random_policy",  # test_inductive_step_holds...
+    "test_sigterm_on_train_seeds_advises_commands_that_keep_each_seeds_settings",  # test_sigterm_terminates...
+    "test_no_disturbance_decides_as_the_shield_before_the_robust_one[env2]",  # its [env1]
 )
 
 

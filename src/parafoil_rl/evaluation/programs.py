@@ -87,7 +87,11 @@ def _save(path: Path, exported) -> None:
 
     try:
         files.atomic_write(path, bytes(exported.serialize()))
-    except (OSError, ValueError, ImportError):  # an unwritable cache (or no flatbuffers) only costs the next run a trace
+    except (
+        OSError,
+        ValueError,
+        ImportError,
+    ):  # an unwritable cache (or no flatbuffers) only costs the next run a trace
         pass
     if len(os.listdir(path.parent)) > 200:  # keep the folder small: drop the oldest programs
         for old in sorted(path.parent.glob("*.stablehlo"), key=lambda p: p.stat().st_mtime)[:-100]:

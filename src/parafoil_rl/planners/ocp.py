@@ -835,7 +835,9 @@ def plan_robust(
             continue
         cpu, build, last = cpu + res.cpu_time_s, build + res.build_time_s, res
         ok = res.success and _flies(res, params, plan_kwargs)
-        log.append({"try": attempt, "status": res.status, "iterations": res.iterations, "cpu_s": res.cpu_time_s, "ok": ok})
+        log.append(
+            {"try": attempt, "status": res.status, "iterations": res.iterations, "cpu_s": res.cpu_time_s, "ok": ok}
+        )
         if ok:
             break
     else:
