@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from parafoil_rl.policy import observation_numpy
-from parafoil_rl.policy.store import MISMATCH_HINT, TrainedPlanner, load_planner
+from parafoil_rl.policy.store import MISMATCH_HINT, TrainedPlanner, load_planner, with_wind_aware
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import Scenario, world_difference
 
@@ -63,9 +63,7 @@ class HostPolicy:
 
     def flight_params(self, scenario: Scenario) -> env.EnvParams:
         """`scenario` as this policy flies it: with an exported planner's `wind_aware`, as trained."""
-        if self.wind_aware is not None and self.wind_aware != scenario.reward.wind_aware:
-            scenario = scenario.replace(reward={**dataclasses.asdict(scenario.reward), "wind_aware": self.wind_aware})
-        return env.make_params(scenario)
+        return env.make_params(scenario if self.wind_aware is None else with_wind_aware(scenario, self.wind_aware))
 
     def actions(self, obs: np.ndarray) -> np.ndarray:
         """The policy's (N,) float32 actions for the (N, OBS_SIZE) observations; a ValueError

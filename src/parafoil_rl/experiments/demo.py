@@ -90,18 +90,18 @@ def planners_for(
     for n in sorted(available, key=_sort_key):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            specialist = n.endswith(f"-{scenario.name}") and (robust or "-robust-" not in n)
-            if specialist and trained.scenario_mismatch(trained.load_planner(available[n]).manifest, scenario, n):
-                continue  # trained on a scenario of this name but other content: not this one's specialist
-            if specialist:
-                out.append((n, trained.load_planner(available[n], scenario)))
-            elif trained.generalist_ranges(trained.load_planner(available[n]).manifest):
-                out.append((n, trained.load_planner(available[n], scenario)))
+            planner = trained.load_planner(available[n], scenario)  # loaded once: its manifest decides below
+        specialist = n.endswith(f"-{scenario.name}") and (robust or "-robust-" not in n)
+        if specialist:  # one trained on a scenario of this name but other content is not this one's specialist
+            if not trained.scenario_mismatch(planner.manifest, scenario, n):
+                out.append((n, planner))
+        elif trained.generalist_ranges(planner.manifest):
+            out.append((n, planner))
     return out
 
 
 def check_required(available: dict[str, Path], scenarios: list[Scenario], where: str) -> None:
-    missing = [trained.default_planner_name(s) for s in scenarios if trained.default_planner_name(s) not in available]
+    missing = [name for name in map(trained.default_planner_name, scenarios) if name not in available]
     if missing:
         have = ", ".join(sorted(available)) or "none"
         raise ValueError(

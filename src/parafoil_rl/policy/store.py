@@ -42,14 +42,18 @@ class TrainedPlanner(NamedTuple):
         or not (`reward.wind_aware`) as it was in training, whatever the scenario file says.
         Manifests written before the option was recorded were trained without it."""
         trained = (self.manifest.get("scenario") or {}).get("reward") or {}
-        wind_aware = bool(trained.get("wind_aware", False))
-        if wind_aware != scenario.reward.wind_aware:
-            scenario = scenario.replace(reward={**dataclasses.asdict(scenario.reward), "wind_aware": wind_aware})
-        return scenario
+        return with_wind_aware(scenario, bool(trained.get("wind_aware", False)))
 
     def params_for(self, scenario: Scenario) -> env.EnvParams:
         """`scenario_for(scenario)` as EnvParams: the parameters this planner flies `scenario` with."""
         return env.make_params(self.scenario_for(scenario))
+
+
+def with_wind_aware(scenario: Scenario, wind_aware: bool) -> Scenario:
+    """`scenario` with its observation's glide mismatch wind-aware or not (`reward.wind_aware`)."""
+    if wind_aware == scenario.reward.wind_aware:
+        return scenario
+    return scenario.replace(reward={**dataclasses.asdict(scenario.reward), "wind_aware": wind_aware})
 
 
 @jax.jit
