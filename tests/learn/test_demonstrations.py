@@ -90,7 +90,9 @@ def test_train_refuses_demonstrations_of_another_run_in_one_line(demos, open_tom
     assert len(err) == 1 and "other starts" in err[0] and "Traceback" not in err[0]
     assert not (tmp_path / "run" / "checkpoint").exists()
     assert cli_main([*args, "--set", f"demonstrations={stem}", "--set", "scenario_ranges=default"]) == 2
-    assert "not with scenario_ranges" in capsys.readouterr().err
+    assert "flown on one scenario" in capsys.readouterr().err  # a distribution's run needs --ranges ones
+    assert cli_main([*args, "--set", f"demonstrations={stem}", "--set", "disturbance=moderate"]) == 2
+    assert "not with a disturbance" in capsys.readouterr().err
 
 
 def test_the_demonstrations_command_writes_a_file_and_refuses_bad_input(open_toml, tmp_path, capsys):
@@ -112,3 +114,27 @@ def test_a_manifest_claiming_too_many_transitions_is_refused_before_allocating(d
     huge.with_suffix(".json").write_text(json.dumps(manifest))
     with pytest.raises(ValueError, match=r"claims 1,000,000,000,000 transitions .* at most 4 GiB"):
         demonstrations.load(huge, open_scenario, config, env.OBS_SIZE)
+
+
+def test_demonstrations_over_a_distribution_go_with_runs_over_it_only(demos, open_scenario, tmp_path):
+    from parafoil_rl.sim import sampler
+
+    _, _, single, config = demos
+    ranges = sampler.load_ranges()
+    base = agents.load_config("itd3", FULL_HEIGHT)
+    d, summary = demonstrations.make_over_ranges(open_scenario, base, ranges, 2, 1, seed=5)
+    assert summary["scenarios"] == 2 and summary["flights"] == 2 - summary["scenarios_without_any"] >= 1
+    assert int(d.done.sum()) == summary["landed"] + summary["crashed"]  # one terminal per flown flight
+    stem = demonstrations.save(tmp_path / "general", d, open_scenario, base, summary, ranges=ranges).with_suffix("")
+    over = agents.load_config("itd3", {**FULL_HEIGHT, "scenario_ranges": "default"})
+    back = demonstrations.load(stem, open_scenario, over, env.OBS_SIZE)
+    np.testing.assert_array_equal(back.obs, d.obs)
+    with pytest.raises(ValueError, match="over a scenario distribution"):
+        demonstrations.load(stem, open_scenario, config, env.OBS_SIZE)
+    with pytest.raises(ValueError, match="flown on one scenario"):
+        demonstrations.load(single, open_scenario, over, env.OBS_SIZE)
+    narrow = tmp_path / "narrow.toml"
+    narrow.write_text((sampler.ranges_path("default")).read_text().replace("zones_max = 6", "zones_max = 3"))
+    other = agents.load_config("itd3", {**FULL_HEIGHT, "scenario_ranges": str(narrow)})
+    with pytest.raises(ValueError, match="other scenario ranges"):
+        demonstrations.load(stem, open_scenario, other, env.OBS_SIZE)

@@ -3,6 +3,8 @@ training starts and store every transition as training would (learning guided by
 
     parafoil-rl demonstrations --scenario env1 --starts 400 --seed 0 --out demos/env1
     parafoil-rl train --scenario env1 --set demonstrations=demos/env1 --out runs/itd3-demos
+    parafoil-rl demonstrations --ranges default --scenarios 150 --starts 4 --seed 11 --out demos/general
+    parafoil-rl train --set scenario_ranges=default --set demonstrations=demos/general --out runs/general
 
 Writes OUT.npz and OUT.json (no pickle; the manifest records the scenario, the reward and the
 start distribution, so a run on another scenario refuses the file). One OCP solve per flight,
@@ -19,7 +21,19 @@ from parafoil_rl.app import grammar
 def configure_cli(p) -> None:
     p.add_argument("--scenario", default="env1", help="scenario name or TOML path (default env1)")
     p.add_argument("--algo", default="itd3", help="the config whose training starts are used (default itd3)")
-    p.add_argument("--starts", type=int, default=400, help="training starts flown by the OCP (default 400)")
+    p.add_argument(
+        "--starts",
+        type=int,
+        default=400,
+        help="training starts flown by the OCP (default 400; per scenario with --ranges)",
+    )
+    p.add_argument(
+        "--ranges",
+        default="",
+        help="draw the scenarios from these ranges ('default' or a ranges TOML file) for a run with "
+        "scenario_ranges; --scenario then gives only the vehicle and the reward",
+    )
+    p.add_argument("--scenarios", type=int, default=100, help="scenarios drawn with --ranges (default 100)")
     grammar.deprecated(p, "--flights", "--starts", dest="starts", type=int)
     grammar.add_seed(p, "the starts")
     p.add_argument(
@@ -46,7 +60,19 @@ def run_cli(args) -> int:
         if tty:
             print(f"\r  OCP demonstrations {i}/{n}", end="" if i < n else "\n", file=sys.stderr, flush=True)
 
-    demos, summary = make(scenario, config, args.starts, args.seed, progress, args.margin)
-    path = save(args.out, demos, scenario, config, summary)
+    if args.ranges:
+        from parafoil_rl.learn.demonstrations import make_over_ranges
+        from parafoil_rl.sim.sampler import load_ranges
+
+        if args.scenarios < 1:
+            raise ValueError(f"--scenarios must be >= 1, got {args.scenarios}")
+        ranges = load_ranges(args.ranges)
+        demos, summary = make_over_ranges(
+            scenario, config, ranges, args.scenarios, args.starts, args.seed, progress, args.margin
+        )
+        path = save(args.out, demos, scenario, config, summary, ranges=ranges)
+    else:
+        demos, summary = make(scenario, config, args.starts, args.seed, progress, args.margin)
+        path = save(args.out, demos, scenario, config, summary)
     print(f"wrote {path} and its .npz: {summary}")
     return 0

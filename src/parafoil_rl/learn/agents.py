@@ -129,10 +129,8 @@ class AgentConfig:
                 problems.append(f"scenario_ranges: {exc}")
         if self.warmup_steps < self.batch_size:
             problems.append(f"warmup_steps ({self.warmup_steps}) must be >= batch_size ({self.batch_size})")
-        if self.demonstrations and (self.scenario_ranges or self.disturbance):
-            problems.append(
-                "demonstrations are flown on one nominal scenario: not with scenario_ranges or a disturbance"
-            )
+        if self.demonstrations and self.disturbance:
+            problems.append("demonstrations are flown on the nominal model: not with a disturbance")
         if problems:
             raise ValueError("invalid training config: " + "; ".join(problems))
         return self

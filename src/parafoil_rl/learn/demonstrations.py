@@ -20,6 +20,7 @@ on another scenario, or with another start distribution, refuses it.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -78,18 +79,13 @@ def make(
     for i in range(flights):
         _, state = reset(jax.random.fold_in(jax.random.PRNGKey(seed), i), params)
         start = (float(state.x), float(state.y), float(state.heading))
-        result = None
-        for guess in ("geometric", "geometric+", "geometric-"):
-            try:
-                result = ocp.plan(
-                    params, start, guess=guess, altitude=float(state.z), extra_margin=margin, raise_on_failure=False
-                )
-            except ocp.OCPError:
-                result = None
-            if result is not None:
-                cpu += result.cpu_time_s
-                if result.success:
-                    break
+        try:  # the robust recipe (docs/ocp.md): several guesses, restarts and a taper, or a clear failure
+            result = ocp.plan_robust(
+                params, start, altitude=float(state.z), extra_margin=margin, raise_on_failure=False
+            )
+            cpu += result.cpu_time_s
+        except ocp.OCPError:
+            result = None
         if result is None or not result.success:
             failed += 1
             continue
@@ -132,7 +128,50 @@ def make(
     return demos, summary
 
 
-def save(path: str | Path, demos: Demonstrations, scenario, config, summary: dict) -> Path:
+def _ranges_record(ranges) -> dict:
+    return {k: v for k, v in dataclasses.asdict(ranges).items() if k != "source"}
+
+
+def make_over_ranges(
+    base, config, ranges, scenarios: int, starts: int, seed: int = 0, progress=None, margin: float = 0.05
+) -> tuple[Demonstrations, dict]:
+    """OCP demonstrations for a run over a scenario distribution (`scenario_ranges`): `scenarios`
+    scenarios drawn from `ranges` with `seed` (`sampler.sample_scenarios`), each flown by `make`
+    from `starts` of its own training starts. Every drawn scenario keeps `base`'s vehicle and
+    reward, as the training draws do (`randomization.ScenarioDraws`). The observation is relative
+    to the vehicle, so the transitions of all scenarios share one replay buffer. A scenario on
+    which no start can be solved is counted in the summary and skipped."""
+    from parafoil_rl.sim import sampler
+
+    drawn = sampler.sample_scenarios(scenarios, seed, ranges, prefix="demonstration")
+    parts, totals = [], {"scenarios": scenarios, "scenarios_without_any": 0}
+    for i, s in enumerate(drawn):
+        s = s.replace(vehicle=base.vehicle, reward=base.reward)
+        try:
+            demos, summary = make(s, config, starts, seed=seed + i, margin=margin)
+        except ValueError:  # not one start solved: nothing to learn from this scenario
+            totals["scenarios_without_any"] += 1
+            continue
+        parts.append(demos)
+        for k in ("flights", "failed_solves", "landed", "crashed", "transitions", "solver_cpu_s"):
+            totals[k] = totals.get(k, 0) + summary[k]
+        totals["landing_error_sum_m"] = totals.get("landing_error_sum_m", 0.0) + (
+            (summary["mean_landing_error_m"] or 0.0) * summary["landed"]
+        )
+        if progress is not None:
+            progress(i + 1, scenarios)
+    if not parts:
+        raise ValueError(f"no OCP demonstration could be flown on any of the {scenarios} drawn scenarios")
+    demos = Demonstrations(*(np.concatenate(a) for a in zip(*parts)))
+    landed = totals.pop("landing_error_sum_m")
+    totals["mean_landing_error_m"] = landed / totals["landed"] if totals["landed"] else None
+    totals["ocp_extra_margin_m"], totals["starts_per_scenario"], totals["seed"] = margin, starts, seed
+    return demos, totals
+
+
+def save(path: str | Path, demos: Demonstrations, scenario, config, summary: dict, ranges=None) -> Path:
+    """Write `demos` as a checkpoint pair. With `ranges` (demonstrations over a distribution) the
+    manifest records the ranges beside `scenario`, the base whose vehicle and reward they carry."""
     manifest = {
         "kind": KIND,
         "scenario": _scenario_record(scenario),
@@ -140,6 +179,8 @@ def save(path: str | Path, demos: Demonstrations, scenario, config, summary: dic
         "obs_size": int(demos.obs.shape[1]),
         "summary": summary,
     }
+    if ranges is not None:
+        manifest["scenario_ranges"] = _ranges_record(ranges)
     return ckpt.save(Path(path), demos, manifest, compress=True)
 
 
@@ -177,7 +218,13 @@ def load(path: str | Path, scenario, config, obs_size: int) -> Demonstrations:
         flown = scenario_from_dict(manifest.get("scenario"), f"demonstrations {path}")
     except ScenarioError as exc:
         raise ValueError(str(exc)) from None
-    if not same_scenario(flown, scenario, with_reward=True):  # the rewards they carry are the run's
+    _check_ranges(path, manifest.get("scenario_ranges"), config)
+    if manifest.get("scenario_ranges") is not None:  # a distribution's: the base's vehicle and reward
+        if flown.reward != scenario.reward or flown.vehicle != scenario.vehicle:
+            raise ValueError(
+                f"demonstrations {path} carry the reward and vehicle of '{flown.name}', not this run's '{scenario.name}'"
+            )
+    elif not same_scenario(flown, scenario, with_reward=True):  # the rewards they carry are the run's
         raise ValueError(
             f"demonstrations {path} were flown on another scenario "
             f"('{flown.name}'; world or reward differ), not this run's '{scenario.name}'"
@@ -191,6 +238,29 @@ def load(path: str | Path, scenario, config, obs_size: int) -> Demonstrations:
     if not all(np.all(np.isfinite(a)) for a in demos):
         raise ValueError(f"demonstrations {path}: non-finite values")
     return demos
+
+
+def _check_ranges(path, recorded, config) -> None:
+    """Demonstrations over a distribution go with a run over the same distribution, and only those."""
+    if not config.scenario_ranges:
+        if recorded is not None:
+            raise ValueError(
+                f"demonstrations {path} were flown over a scenario distribution; this run flies one scenario "
+                "(set scenario_ranges, or make them with --scenario alone)"
+            )
+        return
+    from parafoil_rl.sim.sampler import load_ranges
+
+    if recorded is None:
+        raise ValueError(
+            f"demonstrations {path} were flown on one scenario; this run draws from scenario_ranges="
+            f"{config.scenario_ranges} (make them with --ranges)"
+        )
+    if recorded != _ranges_record(load_ranges(config.scenario_ranges)):
+        raise ValueError(
+            f"demonstrations {path} were flown over other scenario ranges than this run's "
+            f"scenario_ranges={config.scenario_ranges}"
+        )
 
 
 def prefill(buffer, demos: Demonstrations):
