@@ -7,3 +7,10 @@ taskset -c 1 parafoil-rl demonstrations --ranges default --scenarios 200 --start
 taskset -c 1 parafoil-rl train --algo itd3 --scenario env1 --set scenario_ranges=default \
     --set demonstrations=results/demonstrations/general-s11 --episodes 20000 --seeds 0 \
     --out runs/itd3-general-demos --quiet
+# the held-out benchmark (no OCP rows: the OCP's were measured with the shipped generalist)
+taskset -c 1 python benchmarks/generalist.py --model results/policies/itd3-general-demos --ocp-scenarios 0 \
+    --out results/generalist-demos/seed_0
+# a second seed of the same recipe
+taskset -c 1 parafoil-rl train --algo itd3 --scenario env1 --set scenario_ranges=default \
+    --set demonstrations=results/demonstrations/general-s11 --episodes 20000 --seeds 1 \
+    --out runs/itd3-general-demos --quiet
