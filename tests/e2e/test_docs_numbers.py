@@ -1,0 +1,740 @@
+"""The constants and definitions that README.md and docs/*.md state, read out of the docs' own
+sentences and compared with the code: a scenario file, a training config, a CLI default, a
+module constant, or a number the code computes in a moment (a margin, a flight's step count).
+
+Each check names the doc's words around its numbers, so it fails when the doc's sentence or
+the code's value changes. Measured results (rates, errors, timings) are not here: each carries
+the command and the date that produced it, beside it in the doc. No training, no rollout: the
+whole file takes seconds."""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from parafoil_rl.learn.agents import AgentConfig, load_config
+from parafoil_rl.sim.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+NUM = r"([-+]?\d[\d,]*(?:\.\d+)?(?:e[-+]?\d+)?)"
+
+
+@functools.cache
+def _text(doc: str) -> str:
+    """The doc with every run of whitespace as one space (a rewrapped line reads the same)."""
+    return " ".join((ROOT / doc).read_text().split())
+
+
+def numbers(doc: str, line: str, text: str | None = None) -> list[float]:
+    """The numbers at the `{}` places of `line`, which must occur exactly once in `doc`."""
+    parts = [re.escape(" ".join(p.split(" "))) for p in " ".join(line.split()).split("{}")]
+    hits = re.findall(NUM.join(parts), _text(doc) if text is None else text)
+    assert len(hits) == 1, f"{doc}: {len(hits)} places read {line!r} (the doc's sentence changed?)"
+    found = hits[0] if isinstance(hits[0], tuple) else (hits[0],)
+    return [float(s.replace(",", "")) for s in found]
+
+
+def number(doc: str, line: str) -> float:
+    (value,) = numbers(doc, line)
+    return value
+
+
+def says(doc: str, line: str) -> None:
+    """`line` (no number to read: a value spelled out) occurs in `doc`."""
+    assert " ".join(line.split()) in _text(doc), f"{doc} no longer says {line!r}"
+
+
+def cli_defaults(command: str, sub: str | None = None) -> dict[str, object]:
+    """`parafoil-rl COMMAND [SUB]`'s flags and their defaults, from its argparse parser."""
+    from parafoil_rl.app import cli
+
+    def subparser(parser, name):
+        action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        return action.choices[name]
+
+    p = subparser(cli.build_parser([command]), command)
+    p = subparser(p, sub) if sub else p
+    return {a.option_strings[0]: a.default for a in p._actions if a.option_strings}
+
+
+@functools.cache
+def _params(name: str):
+    from parafoil_rl.sim import env
+
+    return env.make_params(name)
+
+
+# ---------------------------------------------------------------------------------------------
+# The helpers can fail
+
+
+def test_a_changed_sentence_or_value_fails():
+    text = "the airspeed `v_xy` | 7.5 m/s | and more"
+    assert numbers("README.md", "airspeed `v_xy` | {} m/s |", text) == [7.5]
+    with pytest.raises(AssertionError, match="0 places"):
+        numbers("README.md", "airspeed `v_xy` | {} km/h |", text)
+    with pytest.raises(AssertionError, match="2 places"):
+        numbers("README.md", "v {}", "v 1 and v 2")
+    with pytest.raises(AssertionError, match="no longer says"):
+        says("README.md", "a sentence the README does not have")
+
+
+# ---------------------------------------------------------------------------------------------
+# README.md
+
+
+def test_readme_defaults():
+    from parafoil_rl.sim import env
+
+    doc = "README.md"
+    demo_tests = number(doc, "shipped planners on the paper's cases, {} tests per scenario")
+    assert demo_tests == cli_defaults("demo")["--tests"]
+    assert number(doc, "on the batch of observations ((N, {}) in, (N, 1) out)") == env.OBS_SIZE
+    assert numbers(doc, "# ({}, {}) jax array") == [64, env.OBS_SIZE]
+    eval_tests = number(doc, "the deterministic policy on {} fixed validation starts every `--eval-every`")
+    assert eval_tests == cli_defaults("train")["--eval-tests"]
+
+
+# ---------------------------------------------------------------------------------------------
+# docs/model.md
+
+
+def test_model_vehicle_table():
+    from parafoil_rl.sim import env
+
+    sc = load_scenario("env1")
+    v = sc.vehicle
+    doc = "docs/model.md"
+    assert number(doc, "| airspeed `v_xy` | {} m/s |") == v.airspeed
+    sink, seconds, altitude, _ = numbers(
+        doc, "| sink rate `v_z` | {} m/s ({} s from {} m; the paper's case figures suggest {})"
+    )
+    assert sink == v.sink_rate and altitude == sc.altitude and seconds == round(sc.flight_time)
+    radius, omega = numbers(doc, "| minimum turn radius `R_min` | {} m, so `omega_max = {} rad/s` |")
+    assert radius == v.min_turn_radius and omega == v.airspeed / v.min_turn_radius
+    assert number(doc, "| yaw-rate bias `omega` | {} rad/s |") == v.yaw_rate_bias
+    assert number(doc, "| actuator lag `tau` | {} s (none);") == v.actuator_lag
+    assert number(doc, "| decision period `dt` | {} s |") == v.dt == number(doc, "decision step has `dt = {} s`")
+    assert number(doc, "which is {} m of change per step, two") == 2 * v.airspeed * v.dt
+    steps, altitude = numbers(doc, "A full flight lasts `ceil(z0 / (v_z dt))` steps ({} from {} m)")
+    assert steps == env.max_steps(_params("env1")) == math.ceil(altitude / (v.sink_rate * v.dt))
+
+
+def test_model_shipped_scenarios():
+    doc = "docs/model.md"
+    x0, x1, y0, y1, z0, tx, ty, radius = numbers(
+        doc, "area [{}, {}] x [{}, {}] m, `z0 = {} m`, target ({}, {}), three zones of radius {} m"
+    )
+    for name in ("env1", "env2"):
+        sc = load_scenario(name)
+        assert sc.area == (x0, x1, y0, y1) and sc.altitude == z0 and sc.target == (tx, ty)
+        assert len(sc.zones) == 3 and {z.radius for z in sc.zones} == {radius}
+        row = numbers(doc, f"| {name} | ({{}}, {{}}), ({{}}, {{}}), ({{}}, {{}}) | ({{}}, {{}}) |")
+        assert row[:6] == [c for z in sc.zones for c in (z.x, z.y)] and row[6:] == list(sc.wind)
+
+
+def test_model_reward_defaults():
+    from parafoil_rl.sim.scenario import RewardConfig
+
+    doc, r = "docs/model.md", RewardConfig()
+    assert numbers(doc, "`W = precision_weight` ({}) and `s_p = precision_scale` ({} m)") == [
+        r.precision_weight,
+        r.precision_scale,
+    ]
+    assert number(doc, "(`clearance_weight` `w_c`, default {} = off;") == r.clearance_weight
+    assert numbers(doc, "`clearance_margin` `m`, {} m; `shaping_gamma`, {})") == [r.clearance_margin, r.shaping_gamma]
+    assert numbers(doc, "Defaults are `K = {}` and `M = {}`; loading enforces `K > {}` and `M < {}`") == [
+        r.K,
+        r.M,
+        50,
+        0,
+    ]
+    assert load_scenario("env1").reward == r
+    says(doc, '- `kind = "precision"` (the default)')
+    assert r.kind == "precision"
+
+
+def test_model_observation_constants():
+    from parafoil_rl.policy import observation_numpy
+    from parafoil_rl.sim import env
+
+    doc = "docs/model.md"
+    assert number(doc, "returns `env.OBS_SIZE = {}` float32 values") == env.OBS_SIZE == len(env.OBS_NAMES)
+    assert numbers(doc, "Definitions: `L = {} m` and `F = {} m`.") == [env.OBS_SCALE, env.FINE_SCALE]
+    assert numbers(doc, "`fwd / max(D, {})`, `left / max(D, {})`") == [observation_numpy.MIN_BEARING_DISTANCE] * 2
+    n, pad = (
+        number(doc, "i = 0..{} | for the four zones of least clearance"),
+        numbers(doc, "Slots without a zone (fewer than four zones): `{}, {}, {}` |"),
+    )
+    assert n + 1 == env.N_ZONE_OBS == 4
+    open_params = env.make_params(ROOT / "tests" / "data" / "open.toml")  # no zones: four empty slots
+    obs = np.asarray(env.observation(env.state_at(200.0, 200.0, 0.0, open_params), open_params))
+    assert obs[18:30].reshape(4, 3).tolist() == [pad] * 4
+    assert tuple(env.OBS_NAMES[18:30:3]) == tuple(f"zone{i}_forward" for i in range(4))
+    # the table's slot numbers are the names' places in env.OBS_NAMES
+    for first, sep, shown, name, last_name in [
+        (16, ", ", "wind_x", "wind_x", "wind_y"),
+        (18, "-", "zone{i}_forward", "zone0_forward", "zone3_clearance"),
+        (30, "-", "edge_west", "edge_west", "edge_north"),
+    ]:
+        last = int(number(doc, f"| {first}{sep}{{}} | `{shown}`"))
+        assert env.OBS_NAMES[first] == name and env.OBS_NAMES[last] == last_name
+    assert number(doc, "| 30-{} | `edge_west`") == env.OBS_SIZE - 1
+
+
+def test_model_paper_rows_and_case_starts():
+    from parafoil_rl.experiments import paper_cases
+
+    doc = "docs/model.md"
+    for sc, rows in paper_cases.PAPER_TABLES.items():
+        for algo, (lr10, lr20, lr50, crash, err) in rows.items():
+            got = numbers(doc, f"| {sc} | {algo.upper()} | {{}}% | {{}}% | {{}}% | {{}}% | {{}} m |")
+            assert got == [round(100 * lr10), round(100 * lr20), round(100 * lr50), round(100 * crash), err]
+    table5 = numbers(doc, "Table 5 (env1: ({}, {}), ({}, {}), ({}, {}); env2: ({}, {}), ({}, {}))")
+    assert table5 == [c for sc in ("env1", "env2") for xy in paper_cases.TABLE5[sc] for c in xy]
+    figures = numbers(
+        doc,
+        "Figures 10-17 (env1: ({}, {}), ({}, {}), ({}, {}), ({}, {}); env2: ({}, {}), ({}, {}), ({}, {}), ({}, {}))",
+    )
+    assert figures == [c for sc in ("env1", "env2") for _, xy in paper_cases.FIGURES[sc] for c in xy]
+
+
+def test_model_agents_table_2():
+    from parafoil_rl.experiments.reproduce import PAPER_RECIPE
+    from parafoil_rl.learn.agents import preview_sigma
+
+    doc = "docs/model.md"
+    episodes, ours = numbers(doc, "They share the paper's Table 2: {} episodes (the paper's recipe; ours runs {}")
+    gamma, tau, critic_lr, actor_lr, buffer, batch, delay, noise, clip = numbers(
+        doc,
+        "`gamma = {}`, `tau = {}`, learning rates {} (critic) and {} (actor), a replay buffer of {} transitions, "
+        "batches of {}, and for TD3 and ITD3 a policy delay of {} and target smoothing noise with std {}, "
+        "clipped at {}.",
+    )
+    assert episodes == PAPER_RECIPE["episodes"] and ours == AgentConfig().episodes
+    for algo in ("ddpg", "td3", "itd3"):
+        c = load_config(algo)
+        assert (c.gamma, c.tau, c.critic_lr, c.actor_lr, c.buffer_size, c.batch_size) == (
+            gamma,
+            tau,
+            critic_lr,
+            actor_lr,
+            buffer,
+            batch,
+        )
+        assert c.episodes == AgentConfig().episodes
+        if algo != "ddpg":
+            assert (c.policy_delay, c.target_noise, c.target_noise_clip) == (delay, noise, clip)
+    a, b, otherwise = numbers(doc, "`sigma = 1 / ({} r_predict + {})` if `r_predict > 0`, else {}.")
+    for r in (0.3, 1.0, 2.5):
+        assert float(preview_sigma(r)) == pytest.approx(1 / (a * r + b))
+    assert float(preview_sigma(-1.0)) == float(preview_sigma(0.0)) == otherwise
+
+
+# ---------------------------------------------------------------------------------------------
+# docs/design.md
+
+
+def test_design_vehicle_and_crash_check():
+    from parafoil_rl.sim import env
+
+    doc, sc = "docs/design.md", load_scenario("env1")
+    v, p = sc.vehicle, _params("env1")
+    omega, airspeed, radius = numbers(doc, "`omega_max = v_xy / R_min = {} rad/s` ({} m/s, {} m)")
+    assert (airspeed, radius, omega) == (v.airspeed, v.min_turn_radius, v.airspeed / v.min_turn_radius)
+    assert number(doc, "The radius at `|a| = 1` is {} m to float precision") == v.min_turn_radius
+    seconds, altitude, full, last, steps = numbers(
+        doc, "`z0 / v_z` ({} s from {} m: {} full steps and one of {} s, `env.max_steps = {}`)"
+    )
+    assert seconds == round(sc.flight_time, 1) and altitude == sc.altitude
+    assert full == math.floor(sc.flight_time) and last == round(sc.flight_time - full, 3)
+    assert steps == env.max_steps(p) == full + 1
+    sub, each = numbers(doc, "The path is split into {} sub-arcs ({} m each)")
+    assert sub == env.N_SUBSTEPS and each == round(v.airspeed * v.dt / sub, 2)
+    sag = number(doc, "`s^2 / (8 R) = {} mm` at the 20 m radius")
+    assert sag == round(1000 * (v.airspeed * v.dt / env.N_SUBSTEPS) ** 2 / (8 * v.min_turn_radius), 1)
+
+
+def test_design_reward_scale():
+    import jax.numpy as jnp
+
+    from parafoil_rl.sim.reward import terminal_reward
+
+    doc, sc = "docs/design.md", load_scenario("env1")
+    v, r, steps = sc.vehicle, sc.reward, math.ceil(sc.flight_time)
+    assert number(doc, "`|d_t - d_{t+1}|` is at most {} m per step") == 2 * v.airspeed * v.dt
+    assert number(doc, "a step earns at most {} (and at least -2.5)") == 2 + 0.5
+    gamma, n, discounted, plain = numbers(
+        doc,
+        "Over the ~136-step flight with `gamma = {}` the discounted shaping is at most "
+        "`2.5 (1 - 0.99^{}) / 0.01 = {}`; undiscounted, at most {}.",
+    )
+    assert gamma == load_config("itd3").gamma and n == steps
+    assert discounted == round(2.5 * (1 - gamma**n) / (1 - gamma)) and plain == 2.5 * n
+    tiers = numbers(doc, "the tiers pay {}-{} (within 5 m), {}-{} (5-20 m), {}-{} (20-50 m)")
+
+    def pays(d):
+        return float(terminal_reward(jnp.float32(d), r.K, r.M))
+
+    assert tiers == [pays(5), pays(0), pays(20), round(pays(5.001), 2), round(pays(50), 1), round(pays(20.001), 1)]
+    assert number(doc, "each tier boundary is a step of {}x or more") == round(
+        min(pays(5) / pays(5.001), pays(20) / pays(20.001)), 1
+    )
+    assert number(doc, "which is {} below the worst landing inside 50 m") == round(pays(50) - r.M)
+
+
+def test_design_escape_family():
+    from parafoil_rl.evaluation import feasibility
+
+    doc, p = "docs/design.md", _params("env1")
+    tc = feasibility.circle_steps(p)
+    t1, step, t2max, circle = numbers(
+        doc,
+        "full-rate turn s1 (left/right) for T1 = 0..{} s, straight for T2 = 0, {}, .., {} s, then full-rate turn s2 "
+        "(left/right) for one full circle (T_circle = ceil(2 pi R / v) = {} s)",
+    )
+    assert t1 == circle == tc and feasibility.T2_CHOICES == tuple(range(0, int(t2max) + 1, int(step)))
+    assert number(doc, "({} manoeuvres). It survives") == len(feasibility.manoeuvres(p))
+    lo, hi = numbers(doc, "T1 + T2 + one full circle ({}-{} s)")
+    assert (lo, hi) == (tc, tc + max(feasibility.T2_CHOICES) + tc)
+    assert number(doc, "the final phase to three circles ({} s)") == 3 * tc
+    w = math.hypot(*load_scenario("env2").wind)
+    speed, drift = numbers(doc, "With wind the circle drifts ({} m/s in env2, {} m per circle)")
+    assert speed == round(w, 1) and drift == round(w * tc)
+
+
+def test_design_unavoidable_share_intervals():
+    """The Wilson intervals of the measured counts are what `feasibility.wilson` gives."""
+    from parafoil_rl.evaluation.feasibility import wilson
+
+    for sc in ("env1", "env2"):
+        k, n, share, lo, hi = numbers("docs/design.md", f"| {sc} | {{}} / {{}} | **{{}}% [{{}}, {{}}]** |")
+        assert share == round(100 * k / n, 2)
+        assert [round(100 * x, 2) for x in wilson(int(k), int(n))] == [lo, hi]
+    assert cli_defaults("feasibility")["--starts"] == number(
+        "docs/design.md", "python -m parafoil_rl.evaluation.feasibility --starts {} --seed 0 --validate 100"
+    )
+
+
+def test_design_random_search_and_precision_reward():
+    import inspect
+
+    from parafoil_rl.evaluation import feasibility
+    from parafoil_rl.learn.agents import preview_sigma
+
+    doc = "docs/design.md"
+    n_seq, a, b, c, d, e, h1, h2, horizon = numbers(
+        doc,
+        "({} random piecewise-constant action sequences with levels {{}, {}, {}, {}, {}} held {}-{} s, {} s horizon)",
+    )
+    sig = inspect.signature(feasibility.random_search_escapes).parameters
+    assert n_seq == sig["n_seq"].default and horizon == sig["horizon"].default
+    assert (a, b, c, d, e) == sig["levels"].default and (h1, h2) == (1, sig["hold_max"].default)
+    r = load_scenario("env1").reward
+    assert numbers(doc, "(`K = {}`, `W = {}`, `s = {} m`) has no tiers") == [r.K, r.precision_weight, r.precision_scale]
+    assert number(doc, "by `W/s + K/100 = {}` per metre at the target") == r.precision_weight / r.precision_scale + (
+        r.K / 100
+    )
+    assert number(doc, "(the line reaches `M` at {} m)") == (r.K / 2 - r.M) / (r.K / 100)
+    assert number(doc, "gives `sigma <= {}` before the decay") == round(float(preview_sigma(r.K / 2)), 3)
+    c = load_config("itd3")
+    assert number(doc, "**Exploring starts** (`start_altitude_min = {}`)") == c.start_altitude_min
+    assert numbers(doc, "drawn uniformly in [{}, {}] x 500 m") == [c.start_altitude_min, 1]
+    assert c.start_reachable and number(doc, "The budget: {} exploring-start episodes") == c.episodes
+
+
+def test_design_agents():
+    from parafoil_rl.experiments.reproduce import PAPER_RECIPE
+    from parafoil_rl.learn.training_run import MIN_CHUNK, PROGRESS_CHUNKS
+    from parafoil_rl.sim import env
+
+    doc = "docs/design.md"
+    configs = {algo: load_config(algo) for algo in ("ddpg", "td3", "itd3")}
+    d = numbers(doc, "| DDPG | {} | {} (every step) | none | Gaussian, fixed std {} |")
+    assert d == [configs["ddpg"].n_critics, configs["ddpg"].policy_delay, configs["ddpg"].exploration_std]
+    t = numbers(doc, "| TD3 | {} (min of targets) | {} | N(0, {}) clipped to {} | Gaussian, fixed std {} |")
+    c = configs["td3"]
+    assert t == [c.n_critics, c.policy_delay, c.target_noise, c.target_noise_clip, c.exploration_std]
+    i = numbers(doc, "| ITD3 | {} | {} | N(0, {}) clipped to {} | eq. 12 std")
+    c = configs["itd3"]
+    assert i == [c.n_critics, c.policy_delay, c.target_noise, c.target_noise_clip] and c.exploration == "reward_preview"
+    assert configs["ddpg"].target_noise == 0 and configs["ddpg"].exploration == configs["td3"].exploration == "fixed"
+    table2 = numbers(
+        doc,
+        "(paper Table 2: gamma {}, tau {}, critic/actor lr {}/{}, buffer {}, batch {}, {} episodes; our recipe runs {}",
+    )
+    assert table2[:6] == [c.gamma, c.tau, c.critic_lr, c.actor_lr, c.buffer_size, c.batch_size]
+    assert table2[6:] == [PAPER_RECIPE["episodes"], c.episodes]
+    wide, high = numbers(doc, "**Widths {} x {} (ReLU, tanh actor output).**")
+    assert all(tuple(cfg.hidden) == (wide, high) for cfg in configs.values())
+    assert number(doc, "**DDPG/TD3 exploration std {}**") == configs["td3"].exploration_std
+    final, frac, low, top = numbers(
+        doc, "to `noise_final_scale = {}` at the last (`noise_decay_fraction = {}`), ending at {}-{}, around"
+    )
+    assert (final, frac) == (c.noise_final_scale, c.noise_decay_fraction)
+    assert number(doc, "Eq. 12 never goes below {}, a fifth") == 1 / (0.8 * 2.5 + 0.5)
+    assert (low, top) == (round(final * 0.4, 2), final * 2)
+    assert number(doc, "**Warm-up {} steps** of uniform random actions") == c.warmup_steps
+    assert number(doc, "(`updates_per_step = {}`), as Algorithm 1") == c.updates_per_step
+    assert number(doc, "A chunk is a `lax.scan` over {} steps of") == cli_defaults("train")["--chunk-steps"]
+    mb = number(doc, "donated to each chunk so the {} MB buffer is updated in place")
+    assert mb == round(c.buffer_size * (2 * env.OBS_SIZE + 3) * 4 / 1e6)
+    assert numbers(doc, "a power of two near a {}th of its upper bound of steps, at least {}") == [
+        PROGRESS_CHUNKS,
+        MIN_CHUNK,
+    ]
+
+
+def test_design_code_sizes():
+    """The sizes of hand-written pieces the design states ("about N lines") are still about right."""
+    doc, src = "docs/design.md", ROOT / "src" / "parafoil_rl"
+
+    def lines(path):
+        return len(path.read_text().splitlines())
+
+    assert number(doc, "Why the checkpoints stay hand-written (about {} lines)") == pytest.approx(
+        lines(src / "policy" / "checkpoint.py"), rel=0.25
+    )
+    assert number(doc, "the training loop (~{} lines)") == pytest.approx(lines(src / "learn" / "buffer.py"), rel=0.25)
+    says(doc, "It is about a tenth of the source.")
+    app = sum(lines(p) for p in (src / "app").rglob("*.py"))
+    assert 0.07 <= app / sum(lines(p) for p in src.rglob("*.py")) <= 0.13
+    architecture = (ROOT / "tests" / "test_architecture.py").read_text()
+    assert f"MAX_FUNCTION_LINES = {number(doc, 'or a function over {} lines'):.0f}" in architecture
+
+
+def test_design_onnx_export():
+    from parafoil_rl.policy import onnx
+    from parafoil_rl.sim import env
+
+    doc, export = "docs/design.md", cli_defaults("export")
+    b = numbers(doc, "The graph takes `observation`, float32 (B, {}) with a dynamic batch")
+    assert b == [env.OBS_SIZE]
+    assert number(doc, "runs it in onnxruntime on {} observations of states") == export["--check-samples"]
+    assert number(doc, "max |a_onnx - a_jax| exceeds `--tolerance` ({})") == export["--tolerance"]
+    assert onnx.MAX_CHECK_SAMPLES >= export["--check-samples"]
+    assert numbers(doc, "| `obs_scale`, `fine_scale`, `n_zone_obs` | L = {} m, F = {} m, {} zone slots |") == [
+        env.OBS_SCALE,
+        env.FINE_SCALE,
+        env.N_ZONE_OBS,
+    ]
+    assert number(doc, "`env.OBS_NAMES` comma-joined, {} |") == env.OBS_SIZE
+    ratio = number(doc, "magnify the float32 rounding of a glide mismatch of hundreds of metres by L / F = {})")
+    assert ratio == env.OBS_SCALE / env.FINE_SCALE
+
+
+# ---------------------------------------------------------------------------------------------
+# docs/cli.md
+
+
+def test_cli_defaults_table():
+    import inspect
+
+    from parafoil_rl.app import cli, grammar
+    from parafoil_rl.experiments import reproduce
+    from parafoil_rl.planners import mpc
+
+    doc = "docs/cli.md"
+    tests = number(doc, "| random starts flown and scored | `--tests` | evaluate, demo, reproduce | {} |")
+    assert cli_defaults("evaluate")["--tests"] == cli_defaults("demo")["--tests"] == tests
+    assert cli_defaults("reproduce")["--tests"] is None  # resolved by experiments/reproduce.py, as its help says
+    assert f"(default {tests:.0f}; quick 200)" in inspect.getsource(reproduce.ReproduceOptions)
+    assert f"else (200 if o.quick else {tests:.0f})" in inspect.getsource(reproduce.reproduce)
+    count = number(doc, "| how many scenarios | `--count` | scenarios sample | {} |")
+    assert count == cli_defaults("scenarios", "sample")["--count"]
+    seed = number(doc, "| the seed of the command's random draws | `--seed` | every command but train | {} |")
+    assert seed == grammar.SEED_DEFAULT
+    for command in cli.COMMANDS:
+        flags = cli_defaults(command, "sample" if command == "scenarios" else None)
+        if command != "train" and "--seed" in flags:
+            assert flags["--seed"] == seed, command
+    assert number(doc, "| the training seed(s) | `--seed`, `--seeds` | train | {} |") == AgentConfig().seed
+    assert number(doc, "| seconds between MPC replans | `--replan-every` | plan, evaluate | {} |") == mpc.REPLAN_EVERY
+    says(doc, "| the model flown | `--plant` | plan, evaluate, demo | `4dof` |")
+    says(doc, "| every command that flies | `env1` (demo, feasibility: both) |")
+    for command in ("plan", "evaluate", "demo"):
+        assert cli_defaults(command)["--plant"] == "4dof"
+    for command in ("plan", "evaluate", "simulate", "demonstrations"):
+        assert cli_defaults(command)["--scenario"] == "env1"
+    assert cli_defaults("demo")["--scenario"] is None and cli_defaults("feasibility")["--scenario"] is None
+
+
+# ---------------------------------------------------------------------------------------------
+# docs/ocp.md
+
+
+def test_ocp_method():
+    import inspect
+
+    from parafoil_rl.planners import mpc, ocp
+
+    doc = "docs/ocp.md"
+    prob, _ = ocp.problem_for("env1")
+    steps, last = numbers(doc, "(env1/env2: {} steps, the last {} s)")
+    assert steps == prob.n_steps(prob.altitude) and last == round(float(prob.durations(prob.altitude)[-1]), 3)
+    degree, exact = numbers(doc, "`sinc` is its degree-{} Taylor polynomial: exact to {} for turns up to 2 pi per step")
+    assert degree == 2 * (len(ocp._SINC_COEF) - 1)
+    t = np.linspace(1e-6, math.pi, 2001)  # theta / 2 for turns up to 2 pi per step
+    poly = sum(c * t ** (2 * n) for n, c in enumerate(ocp._SINC_COEF))
+    assert np.max(np.abs(poly - np.sin(t) / t)) < exact
+    plan = inspect.signature(ocp.plan).parameters
+    w_u = numbers(doc, "`w_u = {}`, `a_{-1}` = the previous action")
+    assert w_u == [plan["effort_weight"].default] == numbers(doc, "with `w_u = {}` the effort moves")
+    assert number(doc, "(`n_sub = {}` exact arc points per step)") == plan["n_sub"].default
+    tol, cap = numbers(doc, "`mu_strategy adaptive`, `tol {}`, `max_iter {}` (benchmark cap)")
+    assert (tol, cap) == (plan["tol"].default, plan["max_iter"].default) and cap == mpc.MAX_ITER
+    zone1, zone2, area1, area2 = numbers(doc, "**{} m in env1, {} m in env2** (zone), {} / {} m (area)")
+    nodes1, nodes2 = numbers(doc, "(nodes only: {} m / {} m)")
+    extra = plan["extra_margin"].default
+    assert number(doc, "plus {} cm for the simulator's float32 rounding") == 100 * extra
+    p2, _ = ocp.problem_for("env2")
+    assert [round(x, 2) for x in (*prob.margins(2, extra), *p2.margins(2, extra))] == [zone1, area1, zone2, area2]
+    assert [round(prob.margins(1, extra)[0], 2), round(p2.margins(1, extra)[0], 2)] == [nodes1, nodes2]
+    r_g, calm = numbers(doc, "radius of curvature of the *ground* path in wind ({} m in env2, {} m without wind)")
+    v, w = p2.airspeed, math.hypot(*p2.wind)
+    assert r_g == round((v - w) ** 2 / (v * p2.max_turn_rate), 1) and calm == prob.airspeed / prob.max_turn_rate
+    guess = inspect.signature(ocp.geometric_guess).parameters
+    radii, circles, clearance, ahead, options = numbers(
+        doc,
+        "once within {} turn radii with more than {} circles of spare glide distance, burn it in full-rate "
+        "circles; if a zone or the area edge comes within {} m in a {}-step look-ahead, pick the action (of {} candidates)",
+    )
+    source = inspect.getsource(ocp.geometric_guess)
+    assert f"spare > {circles} * circle and dist < {radii:.0f} * radius" in source
+    assert (clearance, ahead) == (guess["clearance"].default, guess["lookahead"].default)
+    assert source.count("direction, 0.0, 0.5 * direction, -0.5 * direction]") == 1 and options == 6
+    says(doc, "The default recipe, `" + ", ".join(ocp.ROBUST_TRIES) + "`,")
+    taper_cm, taper_steps = numbers(doc, "rises linearly from {} cm at the first step to the full margin at step {}")
+    assert (taper_cm, taper_steps) == (100 * ocp.HOMOTOPY_MARGIN, ocp.TAPER_STEPS)
+    n, variables = numbers(doc, "(median ~180) because the flight is long ({} steps, {} variables")
+    assert n == steps and variables == 4 * steps  # an action and a node (x, y, phi) per step
+
+
+# ---------------------------------------------------------------------------------------------
+# docs/reliability.md
+
+
+def test_reliability_bounds_table():
+    from parafoil_rl.evaluation.trials import MAX_TESTS
+    from parafoil_rl.learn import agents, training_run
+    from parafoil_rl.planners.ocp import MAX_OCP_ZONES
+    from parafoil_rl.sim import scenario, validate
+    from parafoil_rl.sim.env import OBS_SIZE
+
+    doc = "docs/reliability.md"
+    coord, side_lo, side_hi = numbers(doc, "| area coordinates | within ±{} m; each side {} m to {} m |")
+    assert (coord, side_hi) == (scenario.MAX_COORD, scenario.MAX_AREA_SIDE) and side_lo == 1
+    assert numbers(doc, "| start altitude | ({}, {}] m |") == [0, scenario.MAX_ALTITUDE]
+    assert tuple(numbers(doc, "| `vehicle.dt` | [{}, {}] s |")) == scenario.DT_RANGE
+    assert number(doc, "| steps per flight (altitude / (sink rate x dt)) | at most {} |") == scenario.MAX_FLIGHT_STEPS
+    vehicle = numbers(
+        doc, "| `vehicle.airspeed` / `sink_rate` / `min_turn_radius` | [{}, {}] m/s / [{}, {}] m/s / [{}, {}] m |"
+    )
+    assert vehicle == [1e-3, 200, 1e-3, 100, 0.01, scenario.MAX_AREA_SIDE]
+    assert numbers(doc, "| `vehicle.yaw_rate_bias` / `actuator_lag` | [{}, {}] rad/s / [{}, {}] s |") == [
+        -10,
+        10,
+        0,
+        1000,
+    ]
+    source = Path(scenario.__file__).read_text()
+    for key, lo, hi in [
+        ("airspeed", "1e-3", "200.0"),
+        ("sink_rate", "1e-3", "100.0"),
+        ("min_turn_radius", "1e-2", "MAX_AREA_SIDE"),
+        ("yaw_rate_bias", "-10.0", "10.0"),
+        ("actuator_lag", "0.0", "1e3"),
+    ]:
+        assert f'"vehicle.{key}", vehicle.{key}, {lo}, {hi},' in source, key
+    assert number(doc, "| `reward.*` constants | within ±{} |") == 1e6 and "getattr(reward, key), -1e6, 1e6)" in source
+    zones, ocp_zones = numbers(doc, "| no-fly zones | at most {} per scenario; at most {} for the OCP planner |")
+    assert (zones, ocp_zones) == (scenario.MAX_ZONES, MAX_OCP_ZONES)
+    grid, share = numbers(doc, "| free area (outside every zone, {} x 200 grid) | at least {}% of the area |")
+    assert grid == 200 and share / 100 == scenario.MIN_FREE_SHARE
+    assert "def free_share(area, zones, grid: int = 200)" in source
+    assert number(doc, "| scenario file | at most {} MB (refused before parsing) |") * 1e6 == validate.MAX_FILE_BYTES
+    says(doc, "| seeds (every command) | 0 .. 2^32 - 1 |")
+    assert validate.SEED_MAX == 2**32 - 1
+    agents_source = Path(agents.__file__).read_text()
+    says(doc, "| config integers | at most 2^31 - 1;")
+    layers, units = numbers(doc, "`hidden` at most {} layers of {} |")
+    assert "value > 2**31 - 1:" in agents_source
+    assert f"if any(int(h) > {units:.0f} for h in self.hidden) or len(self.hidden) > {layers:.0f}:" in agents_source
+    gib, most = numbers(
+        doc, "| `buffer_size` | replay buffer and its checkpoint copy at most {} GiB: at most {} transitions |"
+    )
+    assert gib * 2**30 == agents.MAX_BUFFER_BYTES
+    per = agents.replay_buffer_bytes(1, OBS_SIZE)
+    assert most == agents.MAX_BUFFER_BYTES // per
+    assert numbers(doc, "with {} observations, {} transitions; the shipped {} take {} GiB") == [
+        OBS_SIZE,
+        most,
+        load_config("itd3").buffer_size,
+        round(agents.replay_buffer_bytes(load_config("itd3").buffer_size, OBS_SIZE) / 2**30, 2),
+    ]
+    assert number(doc, "| config file (`--config`) | a regular file of at most {} MB") * 1e6 == agents.CONFIG_MAX_BYTES
+    assert number(doc, "so is a file over {} MB (`agents.CONFIG_MAX_BYTES`)") * 1e6 == agents.CONFIG_MAX_BYTES
+    assert numbers(doc, "| `evaluate --tests` | {} .. {} |") == [1, MAX_TESTS]
+    assert number(doc, "one expected to take fewer than {} updates gets a warning") == training_run.MIN_UPDATES
+
+
+def test_reliability_fuzz_settings():
+    doc = "docs/reliability.md"
+    fuzz = (ROOT / "tests" / "e2e" / "test_fuzz.py").read_text()
+    examples = number(doc, "{} generated examples each for the scenario loader")
+    zones = number(doc, "extreme fields, up to {} zones, trailing junk bytes)")
+    deadline = number(doc, "with a {} s deadline per example")
+    assert f"max_examples={examples:.0f}, deadline={1000 * deadline:.0f}," in fuzz
+    assert f"max_size={zones:.0f})," in fuzz
+
+
+# ---------------------------------------------------------------------------------------------
+# docs/robustness.md
+
+
+def test_robustness_disturbance_table():
+    from parafoil_rl.sim import disturbance
+
+    doc = "docs/robustness.md"
+    moderate, strong = disturbance.load_disturbance("moderate"), disturbance.load_disturbance("strong")
+    for field in (
+        "wind_bias_std",
+        "gust_std",
+        "gust_time_constant",
+        "shear",
+        "airspeed_rel_std",
+        "sink_rate_rel_std",
+        "yaw_rate_bias_std",
+        "actuator_lag",
+    ):
+        (m, s), *_ = re.findall(rf"\| `{field}` \|[^|]*\|[^|]*\| {NUM} \| {NUM} \|", _text(doc))
+        assert (float(m), float(s)) == (getattr(moderate, field), getattr(strong, field)), field
+    calm = disturbance.load_disturbance("calm")
+    assert all(getattr(calm, f) == 0 for f in disturbance.BOUNDS)
+    wind, rel, shear, yaw, lag = numbers(
+        doc,
+        "stds of the winds and gusts ≤ {} m/s, relative stds ≤ {}, shear ≤ {}, yaw bias std ≤ {} rad/s, lag ≤ {} s.",
+    )
+    b = {k: v for k, (v, _) in disturbance.BOUNDS.items()}
+    assert (wind, wind, rel, rel, shear, yaw, lag) == (
+        b["wind_bias_std"],
+        b["gust_std"],
+        b["airspeed_rel_std"],
+        b["sink_rate_rel_std"],
+        b["shear"],
+        b["yaw_rate_bias_std"],
+        b["actuator_lag"],
+    )
+    assert number(doc, "Relative speed errors are clipped at {} std") == disturbance.TRUNCATE
+
+
+def test_robustness_estimator_mpc_and_training():
+    from parafoil_rl.experiments.reproduce import ROBUST, VALIDATION_SEED, VALIDATION_TESTS
+    from parafoil_rl.planners import mpc
+    from parafoil_rl.sim import estimator
+
+    doc = "docs/robustness.md"
+    t_f = number(doc, "Both are low-pass filtered with the exact factor 1 - exp(-h / {} s)")
+    assert t_f == estimator.TIME_CONSTANT == number(doc, "so the error decays as exp(-t / {} s)")
+    share, after = numbers(doc, "to {}% of the initial error after {} s")
+    assert share == round(100 * math.exp(-after / t_f))
+    lo, hi = numbers(doc, "training uses ({}, {}) x `moderate`: calm to strong")
+    assert (lo, hi) == (ROBUST["disturbance_level_min"], ROBUST["disturbance_level_max"])
+    assert ROBUST["disturbance"] == "moderate"
+    assert number(doc, "The MPC keeps {} m of extra clearance to zones and edges") == mpc.MARGIN
+    assert number(doc, "We ship {} s (`mpc.REPLAN_EVERY`)") == mpc.REPLAN_EVERY
+    assert numbers(doc, "The shipped seed was picked on {} validation flights (seed {}) under `moderate`") == [
+        VALIDATION_TESTS,
+        VALIDATION_SEED,
+    ]
+
+
+# ---------------------------------------------------------------------------------------------
+# docs/shield.md
+
+
+def test_shield_escape_family_and_stages():
+    from parafoil_rl.evaluation import feasibility, shield
+
+    doc, p = "docs/shield.md", _params("env1")
+    tc = feasibility.circle_steps(p)
+    says(doc, "try the nine candidates -1, -0.75, .., 1, nearest to a first")
+    assert shield.CANDIDATES.tolist() == [-1.0, -0.75, -0.5, -0.25, 0.0, 0.25, 0.5, 0.75, 1.0]
+    t1, t2, circle = numbers(
+        doc,
+        "full-rate turn s1 in {left, right} for T1 = 0 .. {} steps, straight for T2 = 0 .. {} steps, full-rate "
+        "turn s2 in {left, right} for one full circle (T_circle = {} steps)",
+    )
+    assert (t1, t2, circle) == (tc, shield.STRAIGHT_MAX, tc)
+    first_legs = 1 + 2 * tc  # no first turn, or a left or right one of 1 .. T_circle steps
+    assert number(doc, "{} manoeuvres. They are flown as a tree") == first_legs * (t2 + 1) * 2
+    turns, straights = numbers(doc, "(the turns and straight legs share their prefixes: {} + {} steps of `env.step`)")
+    assert (turns, straights) == (2 * tc, first_legs * t2)
+    assert number(doc, "its disk (radius v / omega_max = {} m)") == float(p.vehicle.airspeed / p.vehicle.max_turn_rate)
+    assert number(doc, "(circle after 0 .. {} straight steps;") == shield.CHEAP_STRAIGHT
+    assert number(doc, "by `env.step`: after 0 or {})") == shield.CHEAP_STRAIGHT
+    assert number(doc, "on the vehicles that need it, gathered {} at a time") == shield.CHUNK
+    assert number(doc, "per state, {} circles x 34 chords x 4 zone slots") == first_legs * (t2 + 1) * 2
+
+
+def test_shield_trochoid_margins():
+    from parafoil_rl.evaluation import shield
+    from parafoil_rl.sim import env
+
+    doc = "docs/shield.md"
+    v = load_scenario("env1").vehicle
+    v_omega = v.airspeed * v.airspeed / v.min_turn_radius  # v |Omega| at the full turn rate
+
+    def sag(samples_per_step):
+        return v_omega * (v.dt / samples_per_step) ** 2 / 8
+
+    float_cm = 100 * shield.FLOAT_MARGIN
+    ours, chords, one, total = numbers(doc, "(dt/8)^2 / 8 + 1 cm ({} + {} + {} cm = {} cm for the paper's vehicle)")
+    assert ours == round(100 * sag(shield.TROCHOID_SUBSTEPS), 1) and chords == round(100 * sag(env.N_SUBSTEPS), 2)
+    assert one == float_cm and total == round(100 * (sag(shield.TROCHOID_SUBSTEPS) + sag(env.N_SUBSTEPS)) + float_cm, 1)
+    assert number(doc, "The path is sampled every dt / {} (`ShieldConfig.substeps`") == shield.TROCHOID_SUBSTEPS
+    assert number(doc, "Its margin is {} cm and it doubts") == round(100 * (sag(1) + sag(env.N_SUBSTEPS)) + float_cm)
+    assert number(doc, "(its {} cm sag bound is small beside the tube)") == round(100 * sag(1))
+    assert number(doc, "with T = min(17 dt, (z + {} cm) / v_z)") == 100 * shield.Z_MARGIN
+    assert number(doc, "The circle passes when these extremes lie {} cm inside the area.") == float_cm
+    assert number(doc, "40,000 circles except 29, all of them within its {} cm margin") == total
+
+
+def test_shield_confidence():
+    from parafoil_rl.evaluation import belief
+    from parafoil_rl.sim import estimator
+
+    doc = "docs/shield.md"
+    p, k = numbers(doc, "**The confidence p = {} (k = {})** was picked on validation starts")
+    assert p == belief.CONFIDENCE and k == round(math.sqrt(-2 * math.log(p)), 2)
+    assert number(doc, "(per axis Gaussian, p = {}), not a bound") == belief.CONFIDENCE
+    assert number(doc, "at the default p = {}.") == belief.CONFIDENCE
+    for p in (0.7, 0.5, 0.3, 0.1, 0.01):
+        assert number(doc, f"| {p} ({{}}) |") == round(math.sqrt(-2 * math.log(p)), 2)
+    assert number(doc, "learned at the filter's rate T_f = {} s (`estimator.TIME_CONSTANT`)") == estimator.TIME_CONSTANT
+
+
+# ---------------------------------------------------------------------------------------------
+# docs/benchmarks.md (the definitions its measurements rest on)
+
+
+def test_benchmark_definitions():
+    from parafoil_rl.evaluation import feasibility, shield
+    from parafoil_rl.evaluation.trials import TIMED_DECISIONS
+    from parafoil_rl.sim import env
+
+    doc, p, c = "docs/benchmarks.md", _params("env1"), load_config("itd3")
+    assert number(doc, "env1, `lax.scan` over {} steps of `vmap(env.step)`") == env.max_steps(p)
+    episodes, most, per = numbers(doc, "{} episodes are at most {}k steps ({} per flight)")
+    assert per == env.max_steps(p) and most == round(episodes * per / 1000)
+    assert number(doc, "One ITD3 run of our recipe ({} exploring-start episodes)") == c.episodes
+    assert number(doc, "(seed 2024, {} timed decisions, 3.3% of the") == TIMED_DECISIONS
+    assert number(doc, "The observation itself ({} values, docs/model.md)") == env.OBS_SIZE
+    family = (1 + 2 * feasibility.circle_steps(p)) * (shield.STRAIGHT_MAX + 1) * 2
+    assert number(doc, "the full {}-manoeuvre check included") == family
