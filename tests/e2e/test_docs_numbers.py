@@ -3,8 +3,9 @@ sentences and compared with the code: a scenario file, a training config, a CLI 
 module constant, or a number the code computes in a moment (a margin, a flight's step count).
 
 Each check names the doc's words around its numbers, so it fails when the doc's sentence or
-the code's value changes. Measured results (rates, errors, timings) are not here: each carries
-the command and the date that produced it, beside it in the doc. No training, no rollout: the
+the code's value changes. Measured results (rates, errors, timings) carry the command and the
+date that produced them, beside them in the doc; the last tests compare some of them with the
+committed results files they cite (nothing is measured here). No training, no rollout: the
 whole file takes seconds."""
 
 from __future__ import annotations
@@ -738,3 +739,132 @@ def test_benchmark_definitions():
     assert number(doc, "The observation itself ({} values, docs/model.md)") == env.OBS_SIZE
     family = (1 + 2 * feasibility.circle_steps(p)) * (shield.STRAIGHT_MAX + 1) * 2
     assert number(doc, "the full {}-manoeuvre check included") == family
+
+
+# ---------------------------------------------------------------------------------------------
+# Measured numbers against the committed results files the docs cite (no measurement here)
+
+
+def _json(path: str) -> dict:
+    import json
+
+    return json.loads((ROOT / path).read_text())
+
+
+def test_shipped_defaults_as_their_evaluation_files_say():
+    doc = "README.md"
+    env1, env2 = numbers(doc, "they land {} m (env1) and {} m (env2) from the target on average")
+    says(doc, "no avoidable crash on 1000 fresh test starts")
+    for n, shown in ((1, env1), (2, env2)):
+        off = _json(f"results/eval/shipped-itd3-env{n}-seed999.json")
+        on = off["with_shield"]
+        assert (off["tests"], off["seed"]) == (1000, 999)
+        assert round(on["mean_landing_error_m"], 1) == shown and on["avoidable_crash_rate"] == 0
+        for row, shield, bold in ((off, "off", ""), (on, "on", "**")):
+            seed, lr10, lo, hi = numbers(
+                "docs/results.md",
+                f"| itd3-env{n} (demonstrations, seed {{}}) | {shield} | {bold}{{}}%{bold} [{{}}, {{}}]",
+            )
+            assert [round(100 * x, 1) for x in (row["lr10"], *row["ci95"]["lr10"])] == [lr10, lo, hi], (n, shield)
+            assert _json(f"src/parafoil_rl/zoo/itd3-env{n}/policy.json")["seed"] == seed
+
+
+def test_training_benchmark_as_its_file_says():
+    doc, bench = "docs/benchmarks.md", _json("results/bench/train_speed.json")
+    for algo in ("ddpg", "td3", "itd3"):
+        label = {"ddpg": "DDPG", "td3": "TD3", "itd3": "ITD3 (with the reward preview)"}[algo]
+        cpu, wall = numbers(doc, f"| ours, {label} | {{}} | {{}} |")
+        assert (cpu, wall) == (round(bench[f"{algo}_steps_per_cpu_s"]), round(bench[f"{algo}_steps_per_s"]))
+    sb3 = numbers(doc, "delay 3, noise 0.1, train_freq 1 | {} | {} |")
+    assert sb3 == [round(bench["sb3_td3_steps_per_cpu_s"]), round(bench["sb3_td3_steps_per_s"])]
+    ratio = number(doc, "| **ratio ours TD3 / SB3 TD3** | **{}x** |")
+    assert ratio == round(bench["td3_steps_per_cpu_s"] / bench["sb3_td3_steps_per_cpu_s"], 1)
+    mflop, gflops, bound, ours = numbers(
+        doc,
+        "is {} MFLOP; the core's float32 matmul throughput measured in the same script is {} GFLOP/s, so the "
+        "update cannot take less than {} ms. Ours takes {} ms of CPU",
+    )
+    assert [mflop, gflops, bound, ours] == [
+        round(bench["td3_update_mflop"], 1),
+        round(bench["matmul_gflops"], 1),
+        round(bench["update_bound_ms"], 3),
+        round(bench["td3_update_ms"], 3),
+    ]
+    assert number("docs/design.md", "costs ~0.5 ms on one core ({} ms,") == round(bench["td3_update_ms"], 2)
+
+
+def test_command_latency_as_its_file_says():
+    doc, bench = "docs/benchmarks.md", _json("results/bench/command_latency.json")
+    rows = {
+        "plan": "| `plan --scenario env1 --start 150 150 --heading 45` (shield on, figure written) |",
+        "evaluate --tests 100": "| `evaluate --tests 100` |",
+        "export": "| `export --model itd3-env1` |",
+        "scenarios show": "| `scenarios show env1` |",
+    }
+    for name, row in rows.items():
+        shown = numbers(doc, row + " {} s | {} s, {} s |")
+        assert shown == [round(s, 1) for s in bench["commands_wall_s"][name]], name
+
+
+def test_mpc_replanning_table_as_its_file_says():
+    doc, data = "docs/robustness.md", _json("results/robustness/mpc_replan.json")
+    assert data["command"] == "python benchmarks/mpc_replan.py --flights 50" and data["flights"] == 50
+    says(doc, "`python benchmarks/mpc_replan.py --flights 50`")
+    for r in data["rows"]:
+        shown = numbers(
+            doc, f"| {r['replan_every_s']} s | {{}}% | {{}}% ({{}}%) | {{}} m | {{}} m | {{}} m | {{}} ms |"
+        )
+        assert shown == [
+            round(100 * r["lr10"]),
+            round(100 * r["crash_rate"]),
+            round(100 * r["avoidable_crash_rate"]),
+            round(r["mean_landing_error_m"], 1),
+            round(r["cep50_m"], 1),
+            round(r["cep90_m"], 1),
+            round(r["decision_time_us"] / 1000, 1),
+        ]
+
+
+def test_run_lengths_as_the_run_summaries_say():
+    import csv
+    import gzip
+
+    def steps(pattern):
+        found = [_json(str(p.relative_to(ROOT))) for p in sorted(ROOT.glob(pattern))]
+        assert found, pattern
+        return found
+
+    ours = [s["steps"] for s in steps("results/logs/itd3-env[12]/seed_*/train_summary.json")]
+    paper = [s["steps"] for s in steps("results/paper/logs/itd3-env[12]/seed_*/train_summary.json")]
+    every = [s["steps"] for s in steps("results/logs/*/seed_*/train_summary.json") if s["episodes"] == 6000]
+    k = 1000
+    assert numbers("docs/benchmarks.md", "took {}k-{}k environment steps on env1 and env2") == [
+        round(min(ours) / k),
+        round(max(ours) / k),
+    ]
+    assert numbers("docs/design.md", "took ITD3 {}k-{}k environment steps") == [
+        round(min(ours) / k),
+        round(max(ours) / k),
+    ]
+    assert numbers("docs/design.md", "full-height episodes took it ({}k-{}k,") == [
+        round(min(paper) / k),
+        round(max(paper) / k),
+    ]
+    assert numbers("docs/results.md", "(6000 exploring-start episodes: {}k-{}k steps") == [
+        round(min(every) / k),
+        round(max(every) / k),
+    ]
+    rate = number("docs/benchmarks.md", "At the training benchmark's {} ITD3 steps per CPU-second")
+    lo, hi = numbers("docs/benchmarks.md", "that is {}-{} CPU-minutes of one core")
+    assert (lo, hi) == (round(min(ours) / rate / 60, 1), round(max(ours) / rate / 60, 1))
+    first = _json("results/paper/logs/itd3-env1/seed_0/train_summary.json")["steps"]
+    assert number("docs/benchmarks.md", "env1 ITD3 seed 0 took {} steps") == first
+    warmup = load_config("itd3").warmup_steps
+    episodes = []
+    for log in [
+        *ROOT.glob("results/logs/*/seed_*/episodes.csv.gz"),
+        *ROOT.glob("results/paper/logs/*/seed_*/episodes.csv.gz"),
+    ]:
+        with gzip.open(log, "rt") as f:
+            episodes.append(next(int(r["episode"]) for r in csv.DictReader(f) if int(r["step"]) >= warmup))
+    assert numbers("docs/design.md", "budget; {}-{} episodes in the committed runs") == [min(episodes), max(episodes)]
