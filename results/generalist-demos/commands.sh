@@ -2,7 +2,7 @@
 # OCP demonstrations over the scenario distribution, then the generalist's recipe with them in
 # its replay buffer (one seed; core 1, the other core busy with other work). Run from the repo root.
 set -e
-taskset -c 1 parafoil-rl demonstrations --ranges default --scenarios 200 --starts 3 --seed 11 \
+taskset -c 1 parafoil-rl demonstrations --ranges default --count 200 --starts 3 --seed 11 \
     --out results/demonstrations/general-s11 --quiet
 taskset -c 1 parafoil-rl train --algo itd3 --scenario env1 --set scenario_ranges=default \
     --set demonstrations=results/demonstrations/general-s11 --episodes 20000 --seeds 0 \

@@ -55,7 +55,7 @@ OWN_FLAGS = {
     },  # fmt: skip
     "export": {"--check-samples", "--tolerance"},
     "simulate": set(),
-    "demonstrations": {"--algo", "--margin"},
+    "demonstrations": {"--algo", "--margin", "--ranges"},
     "feasibility": {"--validate"},
     "scenarios sample": {"--ranges", "--png"},
     "scenarios show": set(),

@@ -3,7 +3,7 @@ training starts and store every transition as training would (learning guided by
 
     parafoil-rl demonstrations --scenario env1 --starts 400 --seed 0 --out demos/env1
     parafoil-rl train --scenario env1 --set demonstrations=demos/env1 --out runs/itd3-demos
-    parafoil-rl demonstrations --ranges default --scenarios 150 --starts 4 --seed 11 --out demos/general
+    parafoil-rl demonstrations --ranges default --count 200 --starts 3 --seed 11 --out demos/general
     parafoil-rl train --set scenario_ranges=default --set demonstrations=demos/general --out runs/general
 
 Writes OUT.npz and OUT.json (no pickle; the manifest records the scenario, the reward and the
@@ -30,10 +30,10 @@ def configure_cli(p) -> None:
     p.add_argument(
         "--ranges",
         default="",
-        help="draw the scenarios from these ranges ('default' or a ranges TOML file) for a run with "
-        "scenario_ranges; --scenario then gives only the vehicle and the reward",
+        help="a ranges TOML file, or 'default' (the shipped ranges): draw --count scenarios from it, for a "
+        "run with scenario_ranges; --scenario then gives only the vehicle and the reward (default: off)",
     )
-    p.add_argument("--scenarios", type=int, default=100, help="scenarios drawn with --ranges (default 100)")
+    p.add_argument("--count", type=int, default=100, help="how many scenarios --ranges draws (default 100)")
     grammar.deprecated(p, "--flights", "--starts", dest="starts", type=int)
     grammar.add_seed(p, "the starts")
     p.add_argument(
@@ -64,11 +64,11 @@ def run_cli(args) -> int:
         from parafoil_rl.learn.demonstrations import make_over_ranges
         from parafoil_rl.sim.sampler import load_ranges
 
-        if args.scenarios < 1:
-            raise ValueError(f"--scenarios must be >= 1, got {args.scenarios}")
+        if args.count < 1:
+            raise ValueError(f"--count must be >= 1, got {args.count}")
         ranges = load_ranges(args.ranges)
         demos, summary = make_over_ranges(
-            scenario, config, ranges, args.scenarios, args.starts, args.seed, progress, args.margin
+            scenario, config, ranges, args.count, args.starts, args.seed, progress, args.margin
         )
         path = save(args.out, demos, scenario, config, summary, ranges=ranges)
     else:
