@@ -236,3 +236,20 @@ def test_docs_list_every_concept_and_old_spelling():
         assert f"`{flag}`" in text, f"docs/cli.md does not list {flag}"
     for command, old in OLD:
         assert old in text, f"docs/cli.md does not list the old spelling {command} {old}"
+
+
+def test_stages_name_each_step_on_a_terminal_and_nothing_in_a_pipe(monkeypatch, capsys):
+    from parafoil_rl.app import grammar
+
+    grammar.Stages(False, "plan")("loading")  # pytest's stderr is no terminal: nothing
+    assert capsys.readouterr().err == ""
+    monkeypatch.setattr(grammar, "show_progress", lambda quiet: not quiet)
+    stages = grammar.Stages(False, "plan")
+    stages("loading itd3-env1")
+    stages("flying")
+    stages.done()
+    err = capsys.readouterr().err
+    assert "plan: loading itd3-env1..." in err and "plan: flying..." in err
+    assert err.endswith("\r") and err.split("\r")[-2].strip() == ""  # the line is cleared for the output
+    grammar.Stages(True, "plan")("loading")  # --quiet
+    assert capsys.readouterr().err == ""

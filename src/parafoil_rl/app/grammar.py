@@ -80,3 +80,23 @@ def add_any_scenario(parser) -> None:
 def show_progress(quiet: bool) -> bool:
     """Whether to draw progress: on a terminal (standard error), unless --quiet."""
     return not quiet and sys.stderr.isatty()
+
+
+class Stages:
+    """One status line on a terminal (standard error) naming what a command is doing now, for
+    the steps that take seconds without a count to show (loading, compiling, solving); nothing
+    in a pipe or with --quiet. `done()` clears the line before the command's own output."""
+
+    def __init__(self, quiet: bool, command: str):
+        self.on, self.command, self.width = show_progress(quiet), command, 0
+
+    def __call__(self, stage: str) -> None:
+        if self.on:
+            text = f"  {self.command}: {stage}..."
+            print("\r" + text.ljust(self.width), end="", file=sys.stderr, flush=True)
+            self.width = len(text)
+
+    def done(self) -> None:
+        if self.on and self.width:
+            print("\r" + " " * self.width + "\r", end="", file=sys.stderr, flush=True)
+            self.width = 0

@@ -87,6 +87,7 @@ def configure_cli(p) -> None:
     )
     grammar.add_any_scenario(p)
     p.add_argument("--out", default="plan-out", help="output folder (default ./plan-out)")
+    grammar.add_quiet(p)
     p.add_argument(
         "--animate",
         metavar="FILE",
@@ -110,6 +111,7 @@ def run_cli(args) -> int:
         raise ValueError(f"--html {args.html}: the file must end in .html")
     check_output_folder(args.out)  # before the flight: a read-only --out fails at once
     x, y = args.start
+    stages = grammar.Stages(args.quiet, "plan")
     planned = plan_flight(
         args.scenario,
         x,
@@ -124,13 +126,17 @@ def run_cli(args) -> int:
         ocp_guess=args.ocp_guess,
         any_scenario=args.any_scenario,
         plant=args.plant,
+        progress=stages,
     )
     flight, scenario, title, timing = planned.flight, planned.scenario, planned.title, planned.timing
+    stages("drawing the figure")
     paths = write_outputs(args.out, flight, planned.result, scenario, title)
     if args.animate:
+        stages("drawing the animation")
         paths.append(replay.animate([flight], scenario, args.animate))
     if args.html:
         paths.append(replay.write_html([flight], scenario, args.html, title=title))
+    stages.done()
 
     lx, ly = flight.landing_point
     err = "-" if not math.isfinite(flight.landing_error) else f"{flight.landing_error:.2f} m"

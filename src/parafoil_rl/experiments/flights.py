@@ -11,6 +11,7 @@ import os
 import shutil
 import time
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -277,6 +278,7 @@ def plan_flight(
     ocp_guess: str = "geometric",
     any_scenario: bool = False,
     plant: str = "4dof",
+    progress: Callable[[str], None] | None = None,
 ) -> PlannedFlight:
     """Plan one flight from (x, y) at `heading_deg` (degrees CCW from +x; None: toward the target),
     with `planner` "policy" (the trained `model`, default the shipped itd3-SCENARIO), "ocp" or "mpc".
@@ -284,7 +286,9 @@ def plan_flight(
     disturbance, the robust one: it plans on the estimate). `plant` "6dof" flies the 6-DOF plant
     (docs/plant.md): a policy only, without the shield (plant_rollout.shield_for: `shield=True`
     is refused, the default turned off with a warning).
-    What `parafoil-rl plan` prints and writes. `model` "ocp" or "mpc" is the same as that `planner`."""
+    What `parafoil-rl plan` prints and writes. `model` "ocp" or "mpc" is the same as that `planner`.
+    `progress(stage)` is told each stage as it begins (loading, flying, solving)."""
+    say = progress or (lambda stage: None)
     if model in BASELINES:  # --model ocp / mpc: the solver planners
         planner, model = model, None
     if planner not in ("policy", *BASELINES):
@@ -312,17 +316,21 @@ def plan_flight(
         if note:
             warnings.warn(note, stacklevel=2)
     if planner == "policy" or ocp_guess == "policy":
+        say(f"loading {short_model_name(model)}")
         policy = load_for(model, scenario, any_scenario)
     if planner == "policy":
+        say("flying (the first flight compiles the planner" + (" and the shield)" if use_shield else ")"))
         flight, timing = plan_policy(policy, scenario, start, use_shield, disturbance, seed, plant)
         label, source = short_model_name(model) + (" + shield" if use_shield else ""), policy.source
     elif planner == "mpc" or not disturbance.is_calm:  # under a disturbance the OCP plan is flown in it
         from parafoil_rl.planners import mpc
 
         every = (replan_every or mpc.REPLAN_EVERY) if planner == "mpc" else None
+        say("solving and flying the OCP" + (f", replanned every {every} s" if every else " in the disturbance"))
         flight, timing = plan_mpc(scenario, start, disturbance, seed, every)
         label, source = planner, f"parafoil_rl.planners.mpc (replan every {every} s)" if every else "ocp, open loop"
     else:
+        say("solving the OCP (CasADi/IPOPT)")
         flight, timing = plan_ocp(scenario, start, ocp_guess, policy)
         label, source = "ocp", f"parafoil_rl.planners.ocp (guess: {timing.get('guess')})"
     result = result_dict(flight, scenario, model if planner == "policy" else planner, planner, heading, timing, source)
