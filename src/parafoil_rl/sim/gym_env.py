@@ -142,6 +142,12 @@ class ParafoilFuncEnv(FuncEnv):
     def reward(self, state, action, next_state=None, rng=None, params=None):
         return env.step(None, _unpack(state), action, self.params)[2]
 
+    def transition_reward(self, state, action):
+        """(next state, reward) from one env.step: a caller of both `transition` and `reward`
+        would trace and compile the step twice."""
+        _, nxt, reward, _, _ = env.step(None, _unpack(state), action, self.params)
+        return _pack(nxt), reward
+
     def terminal(self, state, rng=None, params=None):
         return state[_DONE] > 0.5
 
@@ -459,13 +465,9 @@ class ParafoilVectorEnv(FunctionalJaxVectorEnv):
         fe, n, limit = self._scalar, self.num_envs, self.time_limit
         v_initial, v_obs = jax.vmap(fe.initial), jax.vmap(fe.observation)
 
-        def one(packed, action):
-            _, nxt, reward, _, _ = env.step(None, _unpack(packed), action, fe.params)
-            return _pack(nxt), reward
-
         @jax.jit
         def step(state, steps, prev_done, action, rng):
-            nxt, reward = jax.vmap(one)(state, jnp.reshape(jnp.asarray(action, jnp.float32), (n,)))
+            nxt, reward = jax.vmap(fe.transition_reward)(state, jnp.reshape(jnp.asarray(action, jnp.float32), (n,)))
             steps = steps + 1
             rng, sub = jax.random.split(rng)
             fresh = jax.lax.cond(jnp.any(prev_done), lambda k: v_initial(jax.random.split(k, n)), lambda k: state, sub)
