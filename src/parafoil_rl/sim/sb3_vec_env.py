@@ -150,7 +150,7 @@ class SB3VecEnv:
         v = self.venv
         if getattr(v, "state", None) is None:
             raise RuntimeError("call reset() before step()")
-        a = jnp.reshape(jnp.asarray(v.check_actions(actions)), (self.num_envs,))
+        a = np.reshape(v.check_actions(actions), (self.num_envs,))
         self._pending, v.state, v.steps, v.rng = self._step(v.state, v.steps, a, v.rng)
 
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict]]:
