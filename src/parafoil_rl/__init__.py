@@ -9,6 +9,7 @@ The layers, in the order data flows (each a subpackage):
         env.py        the functional environment (gymnax style): reset, step, preview_reward
         contract.py   what the learner and rollout need from an env (FunctionalEnv)
         gym_env.py    the Gymnasium face of the same environment (ids parafoil_rl/Env1-v0, ...)
+        sb3_vec_env.py  Stable-Baselines3's VecEnv over the vector env (SB3VecEnv)
     learn/        learning
         networks.py   actor and critic MLPs as plain pytrees
         agents.py     one learner; DDPG, TD3 and ITD3 as configurations (configs/*.toml)

@@ -43,8 +43,10 @@ def test_the_python_api_examples_run(tmp_path, monkeypatch, capsys):
 
 
 @pytest.mark.slow
-def test_the_sb3_example_runs(capsys):
+@pytest.mark.parametrize("env", ["gym.make", "SB3VecEnv"])
+def test_the_sb3_examples_run(env, capsys):
+    """The SB3 blocks: TD3 on the single Gymnasium env, and on the vector env through SB3VecEnv."""
     pytest.importorskip("stable_baselines3")
-    (code,) = [b for b in _examples() if "stable_baselines3" in b]
+    (code,) = [b for b in _examples() if "stable_baselines3" in b and env in b]
     exec(compile(code, str(DOC), "exec"), {})
     assert "| planner | LR10 |" in capsys.readouterr().out
