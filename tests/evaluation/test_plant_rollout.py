@@ -47,3 +47,26 @@ def test_moderate_disturbance_flies_on_the_plant_and_is_the_same_for_the_same_ke
     assert np.max(np.abs(np.asarray(a.states.x) - np.asarray(calm.states.x))) > 1.0  # the wind moved it
     with pytest.raises(ValueError, match="disturbance_keys"):
         plant_rollout.fly_plant(guidance_policy, None, params, STARTS[:2], n_steps=15)
+
+
+@pytest.mark.slow
+def test_the_escape_family_flown_on_the_plant_labels_its_own_floor():
+    """feasibility.unavoidable with plant params flies the escapes on the plant: a start at the
+    area's centre is avoidable, one 1 m from an edge heading straight out is not, on either model,
+    and a start that only the plant's slower roll-in loses is unavoidable on the plant alone."""
+    from parafoil_rl.evaluation.feasibility import unavoidable
+
+    params = env.make_params("env1")
+    x_max = float(params.area[1])
+    starts = np.asarray([[400.0, 250.0, 0.0], [x_max - 1.0, 250.0, 0.0]], np.float32)
+    four = unavoidable(starts, params)
+    plant = unavoidable(starts, plant_env.make_params(params))
+    np.testing.assert_array_equal(four, [False, True])
+    np.testing.assert_array_equal(plant, [False, True])
+    # heading straight at the east edge from d m: the 4-DOF model turns at once (its circle needs
+    # one radius ahead); find a distance it just makes and the plant does not
+    gaps = np.arange(20.0, 30.0, 0.5, dtype=np.float32)
+    line = np.stack([x_max - gaps, np.full_like(gaps, 250.0), np.zeros_like(gaps)], axis=1)
+    four, plant = unavoidable(line, params), unavoidable(line, plant_env.make_params(params))
+    assert np.all(plant >= four)  # the plant never escapes where the 4-DOF model cannot, here
+    assert np.any(plant & ~four)  # and loses some the 4-DOF model saves

@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from parafoil_rl.evaluation import rollout
-from parafoil_rl.sim import env
+from parafoil_rl.sim import env, plant_env
 
 T2_CHOICES = tuple(range(0, 21, 2))
 
@@ -57,22 +57,38 @@ def manoeuvres(params: env.EnvParams, full: bool = True) -> np.ndarray:
     return np.asarray(rows, np.float32)
 
 
+def _model(params):
+    """(the 4-DOF params, batched states from (starts, keys), one batched step, the 4-DOF face of
+    a state) of the model that `params` fly: env.EnvParams the 4-DOF model, plant_env.PlantEnvParams
+    the 6-DOF plant (the escapes flown under its yaw-rate tracker)."""
+    if isinstance(params, plant_env.PlantEnvParams):
+
+        def states(starts, keys):
+            if keys is None:
+                return jax.vmap(lambda s: plant_env.state_at(s[0], s[1], s[2], params))(starts)
+            return jax.vmap(lambda s, k: plant_env.state_at(s[0], s[1], s[2], params, k))(starts, keys)
+
+        return params.env, states, jax.vmap(plant_env.step, in_axes=(None, 0, 0, None)), lambda s: s.flight
+    states = lambda starts, keys: rollout.starts_to_states(starts, params, keys)  # noqa: E731
+    return params, states, jax.vmap(env.step, in_axes=(None, 0, 0, None)), lambda s: s
+
+
 @partial(jax.jit, static_argnames=("n_steps", "t_circle"))
-def _survives(starts, man, params: env.EnvParams, n_steps: int, t_circle: int, keys=None):
+def _survives(starts, man, params, n_steps: int, t_circle: int, keys=None):
     """(N, M) bool: manoeuvre m flown from start n survives its horizon T1 + T2 + T_circle
-    (under a disturbance, in the flight's own draw from `keys` (N, 2))."""
+    (under a disturbance, in the flight's own draw from `keys` (N, 2)), on the model of `params`."""
     n, m = starts.shape[0], man.shape[0]
     keys = None if keys is None else jnp.repeat(keys, m, axis=0)
-    states = rollout.starts_to_states(jnp.repeat(starts, m, axis=0), params, keys)
+    ep, make_states, vstep, face = _model(params)
+    states = make_states(jnp.repeat(starts, m, axis=0), keys)
     s1, t1, t2, s2 = (jnp.tile(man[:, i], n) for i in range(4))
-    dt = params.vehicle.dt
-    vstep = jax.vmap(env.step, in_axes=(None, 0, 0, None))
-
+    dt = ep.vehicle.dt
     horizon = (t1 + t2 + t_circle) * dt
 
     def pending(state):  # still flying, not yet past its horizon, and its start not yet settled
-        flying = ~state.done & (state.time <= horizon + 1e-3 * dt)
-        survived = (~state.done | (state.outcome == env.LANDED)) & (state.time > horizon + 1e-3 * dt)
+        f = face(state)
+        flying = ~f.done & (f.time <= horizon + 1e-3 * dt)
+        survived = (~f.done | (f.outcome == env.LANDED)) & (f.time > horizon + 1e-3 * dt)
         settled = jnp.any(survived.reshape(n, m), axis=1)
         return flying & ~jnp.repeat(settled, m)
 
@@ -88,6 +104,7 @@ def _survives(starts, man, params: env.EnvParams, n_steps: int, t_circle: int, k
         return k + 1, nxt
 
     _, final = jax.lax.while_loop(cond, body, (jnp.int32(0), states))
+    final = face(final)
     crashed = (final.outcome == env.NO_FLY_ZONE) | (final.outcome == env.OUT_OF_AREA)
     ok = ~crashed | (final.time > horizon + 1e-3 * dt)
     return ok.reshape(n, m)
@@ -106,14 +123,16 @@ def unavoidable(starts, params: env.EnvParams, final_circles: int = 1, disturban
     rate); the scenario's numbers are traced, so env1 and env2 share the compiled code.
     `final_circles` > 1 lengthens the survival horizon (a sensitivity check for wind). Under a
     disturbance, `disturbance_keys` (N, 2) fly each start in its flight's own draw (the wind
-    and vehicle that flight really meets): the floor under that disturbance."""
+    and vehicle that flight really meets): the floor under that disturbance. `params` a
+    plant_env.PlantEnvParams: the family flown on the 6-DOF plant (its own floor)."""
     starts = np.asarray(starts, np.float32).reshape(-1, 3)
     n = starts.shape[0]
     if n == 0:
         return np.zeros(0, bool)
-    tc = circle_steps(params) * int(final_circles)
+    ep = _model(params)[0]
+    tc = circle_steps(ep) * int(final_circles)
     result = np.ones(n, bool)
-    keys = None if params.disturbance is None else np.asarray(disturbance_keys)
+    keys = None if ep.disturbance is None else np.asarray(disturbance_keys)
 
     def run(idx, man, per):
         """Survival of the starts `idx` under any of `man`, in padded chunks of `per`."""
@@ -133,11 +152,11 @@ def unavoidable(starts, params: env.EnvParams, final_circles: int = 1, disturban
         return ok
 
     all_idx = np.arange(n)
-    ok1 = run(all_idx, manoeuvres(params, full=False), STAGE1_CHUNK)
+    ok1 = run(all_idx, manoeuvres(ep, full=False), STAGE1_CHUNK)
     result[ok1] = False
     rest = all_idx[~ok1]
     if rest.size:
-        ok2 = run(rest, manoeuvres(params, full=True), STAGE2_CHUNK)
+        ok2 = run(rest, manoeuvres(ep, full=True), STAGE2_CHUNK)
         result[rest[ok2]] = False
     return result
 
