@@ -53,7 +53,7 @@ OWN_FLAGS = {
         "--ship-as",
         "--eval-every",
     },  # fmt: skip
-    "export": {"--check-samples", "--tolerance"},
+    "export": {"--check-samples", "--tolerance", "--state-input"},
     "simulate": set(),
     "demonstrations": {"--algo", "--margin", "--ranges"},
     "feasibility": {"--validate"},

@@ -5,7 +5,10 @@ states spread over the scenario (max |a_onnx - a_jax| must be <= --tolerance) an
 of one decision is reported. The observation is computed outside the graph: the file's metadata
 (`parafoil_rl.*` metadata_props: the scenario, `wind_aware`, the observation's constants) is all
 that policy/observation_numpy.py needs to build it on a flight computer (docs/design.md, "ONNX
-export"). A planner trained on another scenario than --scenario is refused unless --any-scenario.
+export"). With --state-input the observation is inside the graph instead: inputs `state` (B, 6:
+x, y, z, heading, previous action, turn rate) and `estimate` (B, 3: wind x, wind y, sink rate),
+checked the same way against the JAX policy flying env.observation of the same states.
+A planner trained on another scenario than --scenario is refused unless --any-scenario.
 Needs the onnx extra: pip install 'parafoil-rl[onnx]'.
 """
 
@@ -31,8 +34,20 @@ def configure_cli(p) -> None:
         help="a planner trained on another scenario is refused; this flag exports it (its metadata then "
         "describes --scenario)",
     )
+    p.add_argument(
+        "--state-input",
+        action="store_true",
+        help="put the observation inside the graph: it takes the state (x, y, z, heading, previous action, turn "
+        "rate) and the estimate (wind x, wind y, sink rate) instead of the 34 observation features",
+    )
     p.add_argument("--check-samples", type=int, default=10_000, help="observations compared (default 10000)")
-    p.add_argument("--tolerance", type=float, default=1e-5, help="largest allowed |a_onnx - a_jax| (default 1e-5)")
+    p.add_argument(
+        "--tolerance",
+        type=float,
+        default=None,
+        help="largest allowed |a_onnx - a_jax| (default 1e-5; 5e-5 with --state-input, whose float32 observation "
+        "in the graph differs from the simulator's by a few 1e-6 per feature)",
+    )
     grammar.add_seed(p, "the sampled observations")
 
 
@@ -52,7 +67,10 @@ def run_cli(args) -> int:
             f"--model {args.model}: its manifest names no scenario; give --scenario for the check's states"
         )
     out = Path(args.out)
-    report = export.export_checked(planner, out, scenario, args.check_samples, args.tolerance, args.seed)
+    tolerance = args.tolerance if args.tolerance is not None else (5e-5 if args.state_input else 1e-5)
+    report = export.export_checked(
+        planner, out, scenario, args.check_samples, tolerance, args.seed, state_input=args.state_input
+    )
     report.update(model=planner.source, scenario=scenario.name, out=str(out), seed=args.seed)
     print(
         f"wrote {out}: max |a_onnx - a_jax| = {report['max_abs_error']:.2e} over {report['n']} observations "

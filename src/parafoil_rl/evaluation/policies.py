@@ -179,7 +179,15 @@ def onnx_policy(path: str | Path, name: str | None = None, scenario: Scenario | 
 
 
 def session_policy(sess, name: str) -> HostPolicy:
-    """An onnxruntime `InferenceSession` as a host policy (its first input and first output)."""
+    """An onnxruntime `InferenceSession` as a host policy (its first input and first output).
+    A graph of several inputs (`export --state-input`: the observation inside) is refused: a
+    host policy maps the observation to the action."""
+    if len(sess.get_inputs()) != 1:
+        names = ", ".join(i.name for i in sess.get_inputs())
+        raise ValueError(
+            f"model {name}: the ONNX graph takes {names}, not one observation input (exported with --state-input?); "
+            "score the file exported without --state-input"
+        )
     inp, out = sess.get_inputs()[0].name, sess.get_outputs()[0].name
     return HostPolicy(name, lambda obs: sess.run([out], {inp: np.asarray(obs, np.float32)})[0])
 

@@ -5,16 +5,21 @@ batch B, output `action`, float32 (B,), the normalised asymmetric brake in [-1, 
 command = action * v_xy / R_min; onnxruntime's tanh can overshoot 1 by one ulp, so clip to
 [-1, 1] as the simulator does). The observation is computed outside the graph, exactly as
 `env.observation` computes it: `policy/observation_numpy.py` does it in numpy alone (a single
-file to copy to a flight computer), from the state and the file's metadata. (Putting the
-observation in the graph fails in the exporter: its nearest-zone selection is a `fori_loop` over
-the zones that closes over the position, which jax2onnx 0.17 cannot convert.)
+file to copy to a flight computer), from the state and the file's metadata.
+
+With `state_input` (`parafoil-rl export --state-input`) the observation is inside the graph
+instead (`policy/observation_graph.py`, the numpy file's computation in JAX, which jax2onnx
+converts; `env.observation` itself it cannot): inputs `state`, float32 (B, 6) = x, y, z,
+heading, previous action, turn rate, and `estimate`, float32 (B, 3) = wind x, wind y, sink rate
+(the scenario's wind and nominal sink rate without an estimator); the same output.
 
 The file carries what the observation needs in its `metadata_props`, every key prefixed
 `parafoil_rl.` (`metadata` writes them, `read_metadata` reads them back typed):
 
     version              the parafoil-rl version that exported it
     observation_version  env.OBS_VERSION; observation_names: env.OBS_NAMES, comma-joined; obs_size
-    input, output        the graph's input and output names
+    input, output        the graph's input and output names ("state,estimate" with the observation inside)
+    state_names, estimate_names   with the observation inside: the columns of its two inputs
     scenario             the scenario's name; scenario_sha256: its content hash (scenario.scenario_sha256)
     scenario_json        the whole scenario as JSON, as the planner flies it (`wind_aware` its own)
     wind_aware           "true"/"false": the glide mismatch with the ground speed or the airspeed
@@ -41,12 +46,13 @@ import numpy as np
 
 from parafoil_rl import __version__, files
 from parafoil_rl.policy import networks as nets
-from parafoil_rl.policy import observation_numpy
+from parafoil_rl.policy import observation_graph, observation_numpy
 from parafoil_rl.policy.store import TrainedPlanner
 from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import Scenario, load_scenario, scenario_sha256
 
 INPUT, OUTPUT = "observation", "action"
+STATE_INPUTS = ("state", "estimate")  # the inputs of a graph with the observation inside (--state-input)
 PREFIX = observation_numpy.PREFIX
 # largest |numpy reference - env.observation| export_checked accepts. The float32 rounding of the
 # simulator's arithmetic comes to <= 3e-6 (the tanh(. / 25) features; docs/design.md); a wrong
@@ -106,25 +112,34 @@ def read_metadata(path: str | Path) -> dict:
     return observation_numpy.parse_metadata({p.key: p.value for p in model.metadata_props})
 
 
-def to_onnx(actor_params, path: str | Path, scenario: Scenario | None = None) -> Path:
+def to_onnx(actor_params, path: str | Path, scenario: Scenario | None = None, state_input: bool = False) -> Path:
     """Write the actor (`nets.actor` with `actor_params`) as ONNX to `path`, atomically; with
-    `scenario`, its `metadata` in the file's metadata_props."""
+    `scenario`, its `metadata` in the file's metadata_props. With `state_input` (needs the
+    scenario) the graph computes the observation itself (`observation_graph`): its inputs are
+    `state` (B, 6) and `estimate` (B, 3) instead of `observation` (B, 34)."""
     for m in ("onnx", "jax2onnx"):
         _need(m)
     import onnx
     from jax2onnx import to_onnx as convert
 
     params = jax.tree_util.tree_map(jnp.asarray, actor_params)
-    model = convert(
-        lambda obs: nets.actor(params, obs),
-        [("B", env.OBS_SIZE)],
-        model_name="parafoil_planner",
-        input_names=[INPUT],
-        output_names=[OUTPUT],
-    )
-    if scenario is not None:  # set_model_props replaces the list: keep what the converter wrote
-        props = {p.key: p.value for p in model.metadata_props}
-        onnx.helper.set_model_props(model, {**props, **metadata(scenario)})
+    props = {} if scenario is None else metadata(scenario)
+    if state_input:
+        if scenario is None:
+            raise ValueError("an ONNX graph with the observation inside needs the scenario")
+        meta = observation_numpy.parse_metadata(props)
+        props[PREFIX + "input"] = ",".join(STATE_INPUTS)
+        props[PREFIX + "state_names"] = ",".join(observation_graph.STATE_NAMES)
+        props[PREFIX + "estimate_names"] = ",".join(observation_graph.ESTIMATE_NAMES)
+        fn = lambda state, estimate: nets.actor(params, observation_graph.observation(state, estimate, meta))  # noqa: E731
+        shapes = [("B", len(observation_graph.STATE_NAMES)), ("B", len(observation_graph.ESTIMATE_NAMES))]
+    else:
+        fn, shapes = (lambda obs: nets.actor(params, obs)), [("B", env.OBS_SIZE)]
+    names = list(STATE_INPUTS) if state_input else [INPUT]
+    model = convert(fn, shapes, model_name="parafoil_planner", input_names=names, output_names=[OUTPUT])
+    if props:  # set_model_props replaces the list: keep what the converter wrote
+        kept = {p.key: p.value for p in model.metadata_props}
+        onnx.helper.set_model_props(model, {**kept, **props})
     onnx.checker.check_model(model)
     with files.atomic_output(path) as tmp:
         onnx.save(model, str(tmp))
@@ -159,8 +174,19 @@ def sample_observations(params: env.EnvParams, n: int, seed: int = 0) -> np.ndar
     return observations_of(sample_states(params, n, seed), params)
 
 
-def verify(path: str | Path, actor_params, observations: np.ndarray, latency_calls: int = 2000) -> dict:
+def state_inputs(states: dict[str, np.ndarray], params: env.EnvParams) -> dict[str, np.ndarray]:
+    """The `state` and `estimate` inputs of a graph with the observation inside, for
+    `sample_states`' states (the scenario's wind, the nominal sink rate)."""
+    state = np.stack([states[k] for k in observation_graph.STATE_NAMES], axis=1).astype(np.float32)
+    n = state.shape[0]
+    wind = np.broadcast_to(np.asarray(params.wind, np.float32), (n, 2))
+    sink = np.full((n, 1), float(params.vehicle.sink_rate), np.float32)
+    return {"state": state, "estimate": np.concatenate([wind, sink], axis=1)}
+
+
+def verify(path: str | Path, actor_params, observations: np.ndarray, latency_calls: int = 2000, inputs=None) -> dict:
     """Compare the ONNX model at `path` with the JAX policy on `observations`; time one decision.
+    `inputs`: the graph's own inputs when they are not the observations (`state_inputs`).
 
     Returns max_abs_error (max |a_onnx - a_jax|), n, and the onnxruntime latency of one decision
     (batch 1, one intra-op thread): median and 99th percentile in microseconds over
@@ -171,17 +197,18 @@ def verify(path: str | Path, actor_params, observations: np.ndarray, latency_cal
     options.inter_op_num_threads = 1
     sess = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
     obs = np.asarray(observations, np.float32)
-    a_onnx = sess.run([OUTPUT], {INPUT: obs})[0]
+    feed = {INPUT: obs} if inputs is None else inputs
+    a_onnx = sess.run([OUTPUT], feed)[0]
     a_jax = np.asarray(jax.jit(nets.actor)(actor_params, jnp.asarray(obs)))
     err = float(np.max(np.abs(a_onnx.astype(np.float64) - a_jax.astype(np.float64))))
-    one = obs[:1]
+    row_of = lambda i: {k: v[i % len(obs)][None] for k, v in feed.items()}  # noqa: E731
     for _ in range(50):
-        sess.run([OUTPUT], {INPUT: one})
+        sess.run([OUTPUT], row_of(0))
     times = np.empty(latency_calls)
     for i in range(latency_calls):
-        row = obs[i % len(obs)][None]
+        row = row_of(i)
         t0 = time.perf_counter()
-        sess.run([OUTPUT], {INPUT: row})
+        sess.run([OUTPUT], row)
         times[i] = time.perf_counter() - t0
     return {
         "n": int(len(obs)),
@@ -197,13 +224,21 @@ MAX_CHECK_SAMPLES = 1_000_000  # observations compared by export_checked (34 flo
 
 
 def export_checked(
-    planner, out: str | Path, scenario: Scenario | str, samples: int = 10_000, tolerance: float = 1e-5, seed: int = 0
+    planner,
+    out: str | Path,
+    scenario: Scenario | str,
+    samples: int = 10_000,
+    tolerance: float = 1e-5,
+    seed: int = 0,
+    state_input: bool = False,
 ) -> dict:
     """Write `planner` as ONNX to `out`, with the metadata of `scenario` as the planner flies it,
     only once onnxruntime agrees with JAX within `tolerance` on `samples` observations of the
     scenario and the numpy observation built from the written metadata alone matches
     `env.observation` within OBS_TOLERANCE; the check's report (errors, latency). On a failed
-    check nothing is written (RuntimeError)."""
+    check nothing is written (RuntimeError). With `state_input` the graph takes the state and
+    the estimate (`to_onnx`), and its actions are compared with the JAX policy flying
+    `env.observation` of the same states: the observation inside the graph is checked too."""
     out = Path(out)
     if out.suffix != ".onnx":
         raise ValueError(f"--out must end in .onnx, got {out}")
@@ -217,10 +252,11 @@ def export_checked(
         scenario = planner.scenario_for(scenario)
     params = env.make_params(scenario)
     with files.atomic_output(out) as tmp:  # a unique temporary: two exports to one path never collide
-        to_onnx(planner.params, tmp, scenario)
+        to_onnx(planner.params, tmp, scenario, state_input=state_input)
         states = sample_states(params, samples, seed)
         obs = observations_of(states, params)
-        report = verify(tmp, planner.params, obs)
+        report = verify(tmp, planner.params, obs, inputs=state_inputs(states, params) if state_input else None)
+        report["input"] = ",".join(STATE_INPUTS) if state_input else INPUT
         if report["max_abs_error"] > tolerance:
             raise RuntimeError(
                 f"ONNX check failed: max |a_onnx - a_jax| = {report['max_abs_error']:.3g} over {report['n']} observations "
