@@ -418,7 +418,9 @@ def test_design_onnx_export():
     b = numbers(doc, "The graph takes `observation`, float32 (B, {}) with a dynamic batch")
     assert b == [env.OBS_SIZE]
     assert number(doc, "runs it in onnxruntime on {} observations of states") == export["--check-samples"]
-    assert number(doc, "max |a_onnx - a_jax| exceeds `--tolerance` ({})") == export["--tolerance"]
+    assert export["--tolerance"] is None  # resolved by --state-input
+    assert number(doc, "max |a_onnx - a_jax| exceeds `--tolerance` ({})") == onnx.TOLERANCE
+    assert number(doc, "same 10,000 states; the default `--tolerance` is then {}, since") == onnx.STATE_INPUT_TOLERANCE
     assert onnx.MAX_CHECK_SAMPLES >= export["--check-samples"]
     assert numbers(doc, "| `obs_scale`, `fine_scale`, `n_zone_obs` | L = {} m, F = {} m, {} zone slots |") == [
         env.OBS_SCALE,

@@ -67,7 +67,8 @@ def run_cli(args) -> int:
             f"--model {args.model}: its manifest names no scenario; give --scenario for the check's states"
         )
     out = Path(args.out)
-    tolerance = args.tolerance if args.tolerance is not None else (5e-5 if args.state_input else 1e-5)
+    default = export.STATE_INPUT_TOLERANCE if args.state_input else export.TOLERANCE
+    tolerance = default if args.tolerance is None else args.tolerance
     report = export.export_checked(
         planner, out, scenario, args.check_samples, tolerance, args.seed, state_input=args.state_input
     )

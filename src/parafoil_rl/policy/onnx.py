@@ -52,6 +52,9 @@ from parafoil_rl.sim import env
 from parafoil_rl.sim.scenario import Scenario, load_scenario, scenario_sha256
 
 INPUT, OUTPUT = "observation", "action"
+# the largest |a_onnx - a_jax| export accepts by default: with the observation as input, and with
+# it inside the graph (whose float32 observation differs from the simulator's by a few 1e-6)
+TOLERANCE, STATE_INPUT_TOLERANCE = 1e-5, 5e-5
 STATE_INPUTS = ("state", "estimate")  # the inputs of a graph with the observation inside (--state-input)
 PREFIX = observation_numpy.PREFIX
 # largest |numpy reference - env.observation| export_checked accepts. The float32 rounding of the
