@@ -49,6 +49,7 @@ def configure_cli(p) -> None:
         "in the graph differs from the simulator's by a few 1e-6 per feature)",
     )
     grammar.add_seed(p, "the sampled observations")
+    grammar.add_quiet(p)
 
 
 def run_cli(args) -> int:
@@ -69,9 +70,20 @@ def run_cli(args) -> int:
     out = Path(args.out)
     default = export.STATE_INPUT_TOLERANCE if args.state_input else export.TOLERANCE
     tolerance = default if args.tolerance is None else args.tolerance
-    report = export.export_checked(
-        planner, out, scenario, args.check_samples, tolerance, args.seed, state_input=args.state_input
-    )
+    stages = grammar.Stages(args.quiet, "export")
+    try:
+        report = export.export_checked(
+            planner,
+            out,
+            scenario,
+            args.check_samples,
+            tolerance,
+            args.seed,
+            state_input=args.state_input,
+            progress=stages,
+        )
+    finally:  # an error's one line starts on a clean line
+        stages.done()
     report.update(model=planner.source, scenario=scenario.name, out=str(out), seed=args.seed)
     print(
         f"wrote {out}: max |a_onnx - a_jax| = {report['max_abs_error']:.2e} over {report['n']} observations "

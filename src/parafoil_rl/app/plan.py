@@ -112,31 +112,33 @@ def run_cli(args) -> int:
     check_output_folder(args.out)  # before the flight: a read-only --out fails at once
     x, y = args.start
     stages = grammar.Stages(args.quiet, "plan")
-    planned = plan_flight(
-        args.scenario,
-        x,
-        y,
-        args.heading,
-        planner=getattr(args, "planner", None) or "policy",
-        model=args.model,
-        shield=args.shield,
-        disturbance=args.disturbance,
-        seed=args.seed,
-        replan_every=args.replan_every,
-        ocp_guess=args.ocp_guess,
-        any_scenario=args.any_scenario,
-        plant=args.plant,
-        progress=stages,
-    )
-    flight, scenario, title, timing = planned.flight, planned.scenario, planned.title, planned.timing
-    stages("drawing the figure")
-    paths = write_outputs(args.out, flight, planned.result, scenario, title)
-    if args.animate:
-        stages("drawing the animation")
-        paths.append(replay.animate([flight], scenario, args.animate))
-    if args.html:
-        paths.append(replay.write_html([flight], scenario, args.html, title=title))
-    stages.done()
+    try:
+        planned = plan_flight(
+            args.scenario,
+            x,
+            y,
+            args.heading,
+            planner=getattr(args, "planner", None) or "policy",
+            model=args.model,
+            shield=args.shield,
+            disturbance=args.disturbance,
+            seed=args.seed,
+            replan_every=args.replan_every,
+            ocp_guess=args.ocp_guess,
+            any_scenario=args.any_scenario,
+            plant=args.plant,
+            progress=stages,
+        )
+        flight, scenario, title, timing = planned.flight, planned.scenario, planned.title, planned.timing
+        stages("drawing the figure")
+        paths = write_outputs(args.out, flight, planned.result, scenario, title)
+        if args.animate:
+            stages("drawing the animation")
+            paths.append(replay.animate([flight], scenario, args.animate))
+        if args.html:
+            paths.append(replay.write_html([flight], scenario, args.html, title=title))
+    finally:  # an error's one line starts on a clean line
+        stages.done()
 
     lx, ly = flight.landing_point
     err = "-" if not math.isfinite(flight.landing_error) else f"{flight.landing_error:.2f} m"

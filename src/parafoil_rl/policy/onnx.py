@@ -234,6 +234,7 @@ def export_checked(
     tolerance: float = 1e-5,
     seed: int = 0,
     state_input: bool = False,
+    progress=None,
 ) -> dict:
     """Write `planner` as ONNX to `out`, with the metadata of `scenario` as the planner flies it,
     only once onnxruntime agrees with JAX within `tolerance` on `samples` observations of the
@@ -241,7 +242,9 @@ def export_checked(
     `env.observation` within OBS_TOLERANCE; the check's report (errors, latency). On a failed
     check nothing is written (RuntimeError). With `state_input` the graph takes the state and
     the estimate (`to_onnx`), and its actions are compared with the JAX policy flying
-    `env.observation` of the same states: the observation inside the graph is checked too."""
+    `env.observation` of the same states: the observation inside the graph is checked too.
+    `progress(stage)` is told each stage as it begins."""
+    say = progress or (lambda stage: None)
     out = Path(out)
     if out.suffix != ".onnx":
         raise ValueError(f"--out must end in .onnx, got {out}")
@@ -255,7 +258,9 @@ def export_checked(
         scenario = planner.scenario_for(scenario)
     params = env.make_params(scenario)
     with files.atomic_output(out) as tmp:  # a unique temporary: two exports to one path never collide
+        say("converting with jax2onnx")
         to_onnx(planner.params, tmp, scenario, state_input=state_input)
+        say(f"checking it in onnxruntime on {samples:,} states")
         states = sample_states(params, samples, seed)
         obs = observations_of(states, params)
         report = verify(tmp, planner.params, obs, inputs=state_inputs(states, params) if state_input else None)
