@@ -29,6 +29,10 @@ def _functional(unwrapped):
     params = getattr(unwrapped, "params", None)
     if params is None and hasattr(unwrapped, "func_env"):
         params = getattr(unwrapped.func_env, "params", None)
+    if getattr(unwrapped, "plant", "4dof") != "4dof":
+        raise TypeError(
+            "Shield: the shield predicts with the 4-DOF model; it does not fly the 6-DOF plant (docs/plant.md)"
+        )
     if not isinstance(params, _env.EnvParams) or not hasattr(type(unwrapped), "state"):
         raise TypeError(f"Shield needs a parafoil_rl env (with .params and .state), got {type(unwrapped).__name__}")
     return params
@@ -65,6 +69,10 @@ class VectorShield(gym.vector.VectorWrapper):
     def __init__(self, env: gym.vector.VectorEnv):
         super().__init__(env)
         inner = env.unwrapped
+        if getattr(inner, "plant", "4dof") != "4dof":
+            raise TypeError(
+                "VectorShield: the shield predicts with the 4-DOF model; it does not fly the 6-DOF plant (docs/plant.md)"
+            )
         if not hasattr(type(inner), "env_states") or not isinstance(getattr(inner, "params", None), _env.EnvParams):
             raise TypeError(f"VectorShield needs a parafoil_rl vector env, got {type(inner).__name__}")
         params = inner.params

@@ -293,3 +293,41 @@ def test_the_functional_step_refuses_a_wrong_shape_or_type_at_trace_time(bad):
     _, s = env.reset(jax.random.PRNGKey(0), p)
     with pytest.raises(ValueError, match="action must be"):
         env.step(None, s, bad, p)
+
+
+def test_the_6dof_plant_flies_through_the_gymnasium_faces_as_plant_env_does():
+    """gymnasium.make(..., plant="6dof"): the single env steps plant_env.step (the same flight,
+    observation and reward), the vector env flies it batched, both pickle, the shield refuses it."""
+    import pickle
+
+    from parafoil_rl.sim import plant_env
+    from parafoil_rl.wrappers import Shield, VectorShield
+
+    single = gym.make("parafoil_rl/Env1-v0", plant="6dof")
+    obs, _ = single.reset(options={"start": (250.0, 250.0, 0.8)})
+    pp = plant_env.make_params("env1")
+    state = plant_env.state_at(250.0, 250.0, 0.8, pp)
+    step = jax.jit(plant_env.step)
+    np.testing.assert_allclose(obs, plant_env.observation(state, pp), atol=1e-6)
+    actions = 0.5 * np.sin(np.arange(12) / 2.0).astype(np.float32)
+    for a in actions:
+        obs, reward, *_ = single.step(np.asarray([a]))
+        ref_obs, state, ref_reward, _, _ = step(None, state, jnp.float32(a), pp)
+        np.testing.assert_allclose(obs, ref_obs, atol=1e-4)  # float32 in two compiled programs
+        assert reward == pytest.approx(float(ref_reward), abs=1e-3)
+    face = single.unwrapped.state
+    assert float(face.time) == pytest.approx(12.0) and abs(float(face.x) - float(state.flight.x)) < 1e-3
+    back = pickle.loads(pickle.dumps(single.unwrapped))
+    assert back.plant == "6dof" and back.func_env.state_size == single.unwrapped.func_env.state_size
+    with pytest.raises(TypeError, match="6-DOF plant"):
+        Shield(single)
+    vec = gym.make_vec("parafoil_rl/Env1-v0", num_envs=3, vectorization_mode="vector_entry_point", plant="6dof")
+    vobs, _ = vec.reset(seed=0)
+    for _ in range(2):
+        vobs, rewards, *_ = vec.step(np.zeros((3, 1), np.float32))
+    assert vobs.shape == (3, functional_env.OBS_SIZE) and np.all(np.isfinite(rewards))
+    assert float(vec.unwrapped.env_states.time[0]) == pytest.approx(2.0)
+    with pytest.raises(TypeError, match="6-DOF plant"):
+        VectorShield(vec)
+    with pytest.raises(ValueError, match="plant must be one of"):
+        gym.make("parafoil_rl/Env1-v0", plant="9dof")

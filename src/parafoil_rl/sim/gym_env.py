@@ -38,7 +38,7 @@ from gymnasium.experimental.functional import FuncEnv
 from gymnasium.vector import AutoresetMode
 
 from parafoil_rl.sim import disturbance as disturbance_model
-from parafoil_rl.sim import env, estimator
+from parafoil_rl.sim import env, estimator, plant6dof, plant_env
 from parafoil_rl.sim.scenario import Scenario, load_scenario
 
 # x, y, z, heading, prev_action, turn_rate, time, done, outcome, landing_error
@@ -49,6 +49,7 @@ _N_STATE = len(_STATE_FIELDS)
 # airspeed_scale, sink_scale, yaw_rate_bias, estimated wind (2), estimated sink rate, estimated yaw-rate bias
 _N_DISTURBED = 4 + 11 + 2
 _DONE, _OUTCOME, _ERROR = (_STATE_FIELDS.index(f) for f in ("done", "outcome", "landing_error"))
+PLANTS = ("4dof", "6dof")  # the model flown: the 4-DOF kinematic model, the 6-DOF plant (docs/plant.md)
 
 
 def _pack(state: env.EnvState) -> jax.Array:
@@ -70,7 +71,24 @@ def _pack(state: env.EnvState) -> jax.Array:
     return jnp.concatenate([base, halves, scalars] + [jnp.asarray(v, jnp.float32) for v in rest])
 
 
+_N_PLANT = 13  # on the 6-DOF plant the packed state goes on with the plant's 12 states and the tracker's integral
+_PLANT_SIZES = (_N_STATE + _N_PLANT, _N_STATE + _N_DISTURBED + _N_PLANT)
+
+
+def _pack_plant(state: plant_env.PlantEnvState) -> jax.Array:
+    tail = jnp.stack([jnp.asarray(v, jnp.float32) for v in (*state.plant, state.integral)])
+    return jnp.concatenate([_pack(state.flight), tail])
+
+
+def _unpack_plant(vec: jax.Array) -> plant_env.PlantEnvState:
+    x = vec[-_N_PLANT:]
+    return plant_env.PlantEnvState(flight=_unpack(vec), plant=plant6dof.PlantState(*x[:12]), integral=x[12])
+
+
 def _unpack(vec: jax.Array) -> env.EnvState:
+    """The 4-DOF state (on the plant: its 4-DOF face) of a packed state."""
+    if vec.shape[-1] in _PLANT_SIZES:  # static: a plant env's packed state; the face comes first
+        vec = vec[:-_N_PLANT]
     fields = dict(zip(_STATE_FIELDS, vec[:_N_STATE]))
     fields["done"] = fields["done"] > 0.5
     fields["outcome"] = fields["outcome"].astype(jnp.int32)
@@ -102,51 +120,71 @@ class ParafoilFuncEnv(FuncEnv):
     draws its own unknown wind and vehicle error, and the observation holds the estimator's wind.
     """
 
-    def __init__(self, scenario: str | Path | Scenario = "env1", disturbance=None):
+    def __init__(self, scenario: str | Path | Scenario = "env1", disturbance=None, plant: str = "4dof"):
+        if plant not in PLANTS:
+            raise ValueError(f"plant must be one of {', '.join(PLANTS)}, got {plant!r}")
         self.scenario = _resolve(scenario)
         self.disturbance = disturbance_model.load_disturbance(disturbance)
-        self.params = env.make_params(self.scenario, self.disturbance)
-        self.state_size = _N_STATE + (0 if self.params.disturbance is None else _N_DISTURBED)
-        self.observation_space = env.observation_space(self.params)
-        self.action_space = env.action_space(self.params)
-        self.max_episode_steps = env.max_steps(self.params)
+        self.plant = plant
+        self.env_params = env.make_params(self.scenario, self.disturbance)  # the 4-DOF model (the planner's)
+        # the model flown: the 4-DOF params, or the plant's (docs/plant.md, "Scenarios on the plant")
+        self.params = self.env_params if plant == "4dof" else plant_env.make_params(self.env_params)
+        if plant == "6dof":  # the observation believes the plant's trimmed sink rate, as evaluate --plant 6dof
+            self.env_params = self.params.env
+        self.state_size = _N_STATE + (0 if self.env_params.disturbance is None else _N_DISTURBED)
+        self.state_size += _N_PLANT if plant == "6dof" else 0
+        self.observation_space = env.observation_space(self.env_params)
+        self.action_space = env.action_space(self.env_params)
+        self.max_episode_steps = env.max_steps(self.env_params) if plant == "4dof" else plant_env.max_steps(self.params)
         super().__init__()
 
     def get_default_params(self, **kwargs):
         return None
 
     def __getstate__(self):
-        return {"scenario": self.scenario, "disturbance": self.disturbance}
+        return {"scenario": self.scenario, "disturbance": self.disturbance, "plant": self.plant}
 
     def __setstate__(self, state):
-        self.__init__(state["scenario"], state.get("disturbance"))
+        self.__init__(state["scenario"], state.get("disturbance"), state.get("plant", "4dof"))
 
     # -- the functional API (rng unused except by `initial`: the model is deterministic) --------
 
     def initial(self, rng, params=None):
-        return _pack(env.state_at(*env.sample_start(rng, self.params), self.params, jax.random.fold_in(rng, 11)))
+        x, y, heading = env.sample_start(rng, self.env_params)
+        return self.start(x, y, heading, jax.random.fold_in(rng, 11))
 
     def start(self, x, y, heading, key=None):
         """The packed state at the start of a flight from (x, y) with `heading` (rad); under a
-        disturbance, `key` draws the flight's disturbance (PRNGKey(0) when not given)."""
-        if key is None and self.params.disturbance is not None:
+        disturbance, `key` draws the flight's disturbance (PRNGKey(0) when not given). On the
+        plant: a trimmed straight glide."""
+        if key is None and self.env_params.disturbance is not None:
             key = jax.random.PRNGKey(0)
+        if self.plant == "6dof":
+            return _pack_plant(plant_env.state_at(x, y, heading, self.params, key))
         return _pack(env.state_at(x, y, heading, self.params, key))
 
+    def _step(self, state, action):
+        """(next packed state, its 4-DOF face, reward): env.step, or plant_env.step on the plant."""
+        if self.plant == "6dof":
+            _, nxt, reward, _, _ = plant_env.step(None, _unpack_plant(state), action, self.params)
+            return _pack_plant(nxt), nxt.flight, reward
+        _, nxt, reward, _, _ = env.step(None, _unpack(state), action, self.params)
+        return _pack(nxt), nxt, reward
+
     def transition(self, state, action, rng=None, params=None):
-        return _pack(env.step(None, _unpack(state), action, self.params)[1])
+        return self._step(state, action)[0]
 
     def observation(self, state, rng=None, params=None):
-        return env.observation(_unpack(state), self.params)
+        return env.observation(_unpack(state), self.env_params)
 
     def reward(self, state, action, next_state=None, rng=None, params=None):
-        return env.step(None, _unpack(state), action, self.params)[2]
+        return self._step(state, action)[2]
 
     def transition_reward(self, state, action):
-        """(next state, reward) from one env.step: a caller of both `transition` and `reward`
+        """(next state, reward) from one step: a caller of both `transition` and `reward`
         would trace and compile the step twice."""
-        _, nxt, reward, _, _ = env.step(None, _unpack(state), action, self.params)
-        return _pack(nxt), reward
+        packed, _, reward = self._step(state, action)
+        return packed, reward
 
     def terminal(self, state, rng=None, params=None):
         return state[_DONE] > 0.5
@@ -203,16 +241,15 @@ class _Canvas:
 class _Compiled:
     """The jitted functions of one scenario, built on the FuncEnv's methods."""
 
-    def __init__(self, scenario: Scenario, disturbance: disturbance_model.Disturbance):
-        fe = ParafoilFuncEnv(scenario, disturbance)
+    def __init__(self, scenario: Scenario, disturbance: disturbance_model.Disturbance, plant: str = "4dof"):
+        fe = ParafoilFuncEnv(scenario, disturbance, plant)
         self.func_env, self.params = fe, fe.params
 
         @jax.jit
         def step(packed, action):
-            state = _unpack(packed)
-            _, nxt, reward, _, _ = env.step(None, state, action, fe.params)
+            nxt, face, reward = fe._step(packed, action)
             return jnp.concatenate(
-                [_pack(nxt), env.observation(nxt, fe.params), jnp.reshape(reward, (1,)).astype(jnp.float32)]
+                [nxt, env.observation(face, fe.env_params), jnp.reshape(reward, (1,)).astype(jnp.float32)]
             )
 
         @jax.jit
@@ -222,18 +259,18 @@ class _Compiled:
 
         @jax.jit
         def sample(key):
-            return jnp.stack(env.sample_start(key, fe.params))
+            return jnp.stack(env.sample_start(key, fe.env_params))
 
         @jax.jit
-        def preview(packed, action):
-            return env.preview_reward(_unpack(packed), action, fe.params)
+        def preview(packed, action):  # the planner's prediction: the 4-DOF model's, on the plant too
+            return env.preview_reward(_unpack(packed), action, fe.env_params)
 
         self.step, self.start, self.sample, self.preview = step, start, sample, preview
 
 
 @lru_cache(maxsize=32)
-def _compiled(scenario: Scenario, disturbance: disturbance_model.Disturbance) -> _Compiled:
-    return _Compiled(scenario, disturbance)
+def _compiled(scenario: Scenario, disturbance: disturbance_model.Disturbance, plant: str = "4dof") -> _Compiled:
+    return _Compiled(scenario, disturbance, plant)
 
 
 def _resolve(scenario: str | Path | Scenario) -> Scenario:
@@ -285,12 +322,19 @@ class ParafoilEnv(FunctionalJaxEnv):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10, "jax": False}
 
-    def __init__(self, scenario: str | Path | Scenario = "env1", render_mode: str | None = None, disturbance=None):
+    def __init__(
+        self,
+        scenario: str | Path | Scenario = "env1",
+        render_mode: str | None = None,
+        disturbance=None,
+        plant: str = "4dof",
+    ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.scenario = _resolve(scenario)
         self.disturbance = disturbance_model.load_disturbance(disturbance)
-        self._fn = _compiled(self.scenario, self.disturbance)
+        self.plant = plant
+        self._fn = _compiled(self.scenario, self.disturbance, plant)
         self.params = self._fn.params
         super().__init__(self._fn.func_env, metadata=dict(type(self).metadata), render_mode=render_mode)
         # observation_space / action_space come from the FuncEnv; FunctionalJaxEnv's `rng` is unused
@@ -308,7 +352,7 @@ class ParafoilEnv(FunctionalJaxEnv):
 
     def __setstate__(self, state):
         self.__dict__.update(state)
-        self._fn = _compiled(self.scenario, self.disturbance)
+        self._fn = _compiled(self.scenario, self.disturbance, state.get("plant", "4dof"))
         self.func_env, self.params = self._fn.func_env, self._fn.params
         self.rng = jax.random.PRNGKey(0)
         self._packed = None if self._state_np is None else jnp.asarray(self._state_np)
@@ -371,7 +415,7 @@ class ParafoilEnv(FunctionalJaxEnv):
             key = jax.random.PRNGKey(int(self.np_random.integers(0, 2**31 - 1)))
             x, y, heading = (float(v) for v in np.asarray(self._fn.sample(key)))
         dkey = jax.random.PRNGKey(0)
-        if self.params.disturbance is not None:  # the flight's disturbance draw, from the seeded np_random
+        if self.func_env.env_params.disturbance is not None:  # the flight's disturbance draw, from the seeded np_random
             dkey = jax.random.PRNGKey(int(self.np_random.integers(0, 2**31 - 1)))
         out = np.asarray(self._fn.start(np.float32(x), np.float32(y), np.float32(heading), dkey))
         n = self.func_env.state_size
@@ -403,7 +447,7 @@ class ParafoilEnv(FunctionalJaxEnv):
 
     @property
     def state(self) -> env.EnvState:
-        """The current functional state (env.EnvState of jax scalars)."""
+        """The current functional state (env.EnvState of jax scalars; on the plant its 4-DOF face)."""
         if self._packed is None:
             raise RuntimeError("call reset() first")
         return _unpack(jnp.asarray(self._state_np))
@@ -445,6 +489,7 @@ class ParafoilVectorEnv(FunctionalJaxVectorEnv):
         render_mode: str | None = None,
         max_episode_steps: int | None = None,
         disturbance=None,
+        plant: str = "4dof",
     ):
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
@@ -452,13 +497,14 @@ class ParafoilVectorEnv(FunctionalJaxVectorEnv):
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.scenario = _resolve(scenario)
         self.disturbance = disturbance_model.load_disturbance(disturbance)
-        fe = ParafoilFuncEnv(self.scenario, self.disturbance)
+        self.plant = plant
+        fe = ParafoilFuncEnv(self.scenario, self.disturbance, plant)
         limit = fe.max_episode_steps if max_episode_steps is None else int(max_episode_steps)
         # FunctionalJaxVectorEnv vmaps the FuncEnv's methods in place: give it its own instance
         super().__init__(
             fe, int(num_envs), max_episode_steps=limit, metadata=dict(type(self).metadata), render_mode=render_mode
         )
-        self._scalar = ParafoilFuncEnv(self.scenario, self.disturbance)
+        self._scalar = ParafoilFuncEnv(self.scenario, self.disturbance, plant)
         self._build()
 
     def _build(self) -> None:
@@ -487,7 +533,7 @@ class ParafoilVectorEnv(FunctionalJaxVectorEnv):
 
         @jax.jit
         def reset_at(starts, rng):
-            if fe.params.disturbance is None:  # nothing to draw: the random stream stays as it is
+            if fe.env_params.disturbance is None:  # nothing to draw: the random stream stays as it is
                 keys = jnp.zeros((n, 2), jnp.uint32)
             else:  # the flights' disturbance draws
                 rng, sub = jax.random.split(rng)
@@ -505,9 +551,10 @@ class ParafoilVectorEnv(FunctionalJaxVectorEnv):
 
     def __setstate__(self, state):
         self.__dict__.update({k: (jnp.asarray(v) if isinstance(v, np.ndarray) else v) for k, v in state.items()})
-        self.func_env = ParafoilFuncEnv(self.scenario, self.disturbance)
+        plant = state.get("plant", "4dof")
+        self.func_env = ParafoilFuncEnv(self.scenario, self.disturbance, plant)
         self.func_env.transform(jax.vmap)
-        self._scalar = ParafoilFuncEnv(self.scenario, self.disturbance)
+        self._scalar = ParafoilFuncEnv(self.scenario, self.disturbance, plant)
         self.render_state = self.func_env.render_init() if self.render_mode == "rgb_array" else None
         self._build()
 
@@ -542,12 +589,14 @@ class ParafoilVectorEnv(FunctionalJaxVectorEnv):
 
     @property
     def params(self) -> env.EnvParams:
-        """The scenario's (and disturbance's) `EnvParams`, as every env of the batch flies them."""
+        """The scenario's (and disturbance's) `EnvParams`, as every env of the batch flies them
+        (a `plant_env.PlantEnvParams` on the 6-DOF plant)."""
         return self._scalar.params
 
     @property
     def env_states(self) -> env.EnvState:
-        """The current functional states, batched (an env.EnvState whose fields are (num_envs,))."""
+        """The current functional states, batched (an env.EnvState whose fields are (num_envs,);
+        on the plant their 4-DOF faces)."""
         if getattr(self, "state", None) is None:
             raise RuntimeError("call reset() first")
         return jax.vmap(_unpack)(self.state)
