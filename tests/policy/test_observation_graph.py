@@ -64,9 +64,8 @@ def test_an_export_with_the_observation_inside_flies_as_the_jax_policy(tmp_path)
     from parafoil_rl.policy.store import load_planner
 
     path = tmp_path / "full.onnx"
-    report = export.export_checked(load_planner("itd3-env2"), path, "env2", samples=300, seed=1, tolerance=5e-5,
-                                   state_input=True)  # fmt: skip
-    assert report["input"] == "state,estimate" and report["max_abs_error"] <= 5e-5
+    report = export.export_checked(load_planner("itd3-env2"), path, "env2", samples=300, seed=1, state_input=True)
+    assert report["input"] == "state,estimate" and report["max_abs_error"] <= export.STATE_INPUT_TOLERANCE
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     assert [i.name for i in sess.get_inputs()] == ["state", "estimate"]
     meta = export.read_metadata(path)

@@ -329,5 +329,11 @@ def test_the_6dof_plant_flies_through_the_gymnasium_faces_as_plant_env_does():
     assert float(vec.unwrapped.env_states.time[0]) == pytest.approx(2.0)
     with pytest.raises(TypeError, match="6-DOF plant"):
         VectorShield(vec)
+    from parafoil_rl.sim.sb3_vec_env import SB3VecEnv
+
+    sb3 = SB3VecEnv(2, "env1", plant="6dof")  # its own compiled step flies the plant too
+    sb3.reset()
+    sb3.step(np.zeros((2, 1), np.float32))
+    assert sb3.venv.state.shape[-1] == vec.unwrapped.func_env.state_size
     with pytest.raises(ValueError, match="plant must be one of"):
         gym.make("parafoil_rl/Env1-v0", plant="9dof")

@@ -68,8 +68,6 @@ def run_cli(args) -> int:
             f"--model {args.model}: its manifest names no scenario; give --scenario for the check's states"
         )
     out = Path(args.out)
-    default = export.STATE_INPUT_TOLERANCE if args.state_input else export.TOLERANCE
-    tolerance = default if args.tolerance is None else args.tolerance
     stages = grammar.Stages(args.quiet, "export")
     try:
         report = export.export_checked(
@@ -77,7 +75,7 @@ def run_cli(args) -> int:
             out,
             scenario,
             args.check_samples,
-            tolerance,
+            args.tolerance,
             args.seed,
             state_input=args.state_input,
             progress=stages,

@@ -42,6 +42,10 @@ MAX_MANIFEST_BYTES = 10_000_000  # a manifest is a few kB; a larger one is not o
 MAX_BYTES = 4 * 2**30  # demonstrations loaded at most (about 14 M transitions of 34 features)
 
 
+class NoDemonstrations(ValueError):
+    """Not one start of a scenario could be solved and flown."""
+
+
 class Demonstrations(NamedTuple):
     """(N,) transitions, in replay-buffer order (flight after flight)."""
 
@@ -105,7 +109,7 @@ def make(
         if progress is not None:
             progress(i + 1, flights)
     if not rows:
-        raise ValueError(f"no OCP demonstration could be flown on '{scenario.name}' ({failed} failed solves)")
+        raise NoDemonstrations(f"no OCP demonstration could be flown on '{scenario.name}' ({failed} failed solves)")
     demos = Demonstrations(
         obs=np.stack([r[0] for r in rows]).astype(np.float32),
         action=np.array([r[1] for r in rows], np.float32),
@@ -149,15 +153,19 @@ def make_over_ranges(
         s = s.replace(vehicle=base.vehicle, reward=base.reward)
         try:
             demos, summary = make(s, config, starts, seed=seed + i, margin=margin)
-        except ValueError:  # not one start solved: nothing to learn from this scenario
+        except NoDemonstrations:  # not one start solved: nothing to learn from this scenario
             totals["scenarios_without_any"] += 1
-            continue
-        parts.append(demos)
+            summary = {"flights": starts, "failed_solves": starts}
+        else:
+            parts.append(demos)
         for k in ("flights", "failed_solves", "landed", "crashed", "transitions", "solver_cpu_s"):
-            totals[k] = totals.get(k, 0) + summary[k]
+            totals[k] = totals.get(k, 0) + summary.get(k, 0)
         totals["landing_error_sum_m"] = totals.get("landing_error_sum_m", 0.0) + (
-            (summary["mean_landing_error_m"] or 0.0) * summary["landed"]
+            (summary.get("mean_landing_error_m") or 0.0) * summary.get("landed", 0)
         )
+        gap = summary.get("max_replay_gap_m")
+        if gap is not None:
+            totals["max_replay_gap_m"] = max(totals.get("max_replay_gap_m", 0.0), gap)
         if progress is not None:
             progress(i + 1, scenarios)
     if not parts:

@@ -231,7 +231,7 @@ def export_checked(
     out: str | Path,
     scenario: Scenario | str,
     samples: int = 10_000,
-    tolerance: float = 1e-5,
+    tolerance: float | None = None,
     seed: int = 0,
     state_input: bool = False,
     progress=None,
@@ -243,8 +243,11 @@ def export_checked(
     check nothing is written (RuntimeError). With `state_input` the graph takes the state and
     the estimate (`to_onnx`), and its actions are compared with the JAX policy flying
     `env.observation` of the same states: the observation inside the graph is checked too.
-    `progress(stage)` is told each stage as it begins."""
+    `tolerance` None: TOLERANCE, or STATE_INPUT_TOLERANCE with `state_input`. `progress(stage)`
+    is told each stage as it begins."""
     say = progress or (lambda stage: None)
+    if tolerance is None:
+        tolerance = STATE_INPUT_TOLERANCE if state_input else TOLERANCE
     out = Path(out)
     if out.suffix != ".onnx":
         raise ValueError(f"--out must end in .onnx, got {out}")

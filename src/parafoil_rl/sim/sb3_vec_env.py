@@ -52,7 +52,7 @@ def _with_base(cls: type, base: type) -> type:
 
 
 @lru_cache(maxsize=32)
-def _compile_step(scenario: Scenario, disturbance, n: int, limit: int):
+def _compile_step(scenario: Scenario, disturbance, n: int, limit: int, plant: str = "4dof"):
     """The same-step-autoreset step of `n` flights, as one jitted function (cached: compiling
     it takes seconds, and SB3 users build training and evaluation envs alike).
 
@@ -60,7 +60,7 @@ def _compile_step(scenario: Scenario, disturbance, n: int, limit: int):
     (observation, final observation, reward, terminated, truncated, outcome, landing error) so
     that a step costs one device-to-host copy.
     """
-    fe = ParafoilFuncEnv(scenario, disturbance)
+    fe = ParafoilFuncEnv(scenario, disturbance, plant)  # the 4-DOF model or the 6-DOF plant, as the vector env
     v_initial, v_obs, v_info = jax.vmap(fe.initial), jax.vmap(fe.observation), jax.vmap(fe.transition_info)
 
     @jax.jit
@@ -124,7 +124,8 @@ class SB3VecEnv:
         self.reset_infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         self._reset_seeds()
         self._reset_options()
-        self._step = _compile_step(venv.scenario, venv.disturbance, venv.num_envs, int(venv.time_limit))
+        plant = getattr(venv, "plant", "4dof")
+        self._step = _compile_step(venv.scenario, venv.disturbance, venv.num_envs, int(venv.time_limit), plant)
         self._pending = None
 
     def __reduce__(self):  # the SB3 subclass is made at run time: pickle as the plain class
