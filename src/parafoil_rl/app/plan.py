@@ -129,7 +129,7 @@ def run_cli(args) -> int:
             plant=args.plant,
             progress=stages,
         )
-        flight, scenario, title, timing = planned.flight, planned.scenario, planned.title, planned.timing
+        flight, scenario, title = planned.flight, planned.scenario, planned.title
         stages("drawing the figure")
         paths = write_outputs(args.out, flight, planned.result, scenario, title)
         if args.animate:
@@ -140,6 +140,14 @@ def run_cli(args) -> int:
     finally:  # an error's one line starts on a clean line
         stages.done()
 
+    _print_summary(planned)
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def _print_summary(planned) -> None:
+    """What `plan` prints of a planned flight: outcome, landing, flight, shield and plan time."""
+    flight, scenario, title, timing = planned.flight, planned.scenario, planned.title, planned.timing
     lx, ly = flight.landing_point
     err = "-" if not math.isfinite(flight.landing_error) else f"{flight.landing_error:.2f} m"
     print(title)
@@ -165,5 +173,3 @@ def run_cli(args) -> int:
     cpu = timing.get("cpu_time_s")
     cpu = f", {cpu * 1e3:.2f} ms CPU" if isinstance(cpu, float) else ""
     print(f"  plan time      {pt * 1e3:.2f} ms wall{cpu} ({timing['timed'].split(';')[0]}{extra})")
-    print("wrote " + ", ".join(str(p) for p in paths))
-    return 0
