@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from parafoil_rl.evaluation import rollout
+from parafoil_rl.evaluation import plant_rollout, rollout
 from parafoil_rl.sim import env, plant_env
 
 T2_CHOICES = tuple(range(0, 21, 2))
@@ -62,12 +62,7 @@ def _model(params):
     a state) of the model that `params` fly: env.EnvParams the 4-DOF model, plant_env.PlantEnvParams
     the 6-DOF plant (the escapes flown under its yaw-rate tracker)."""
     if isinstance(params, plant_env.PlantEnvParams):
-
-        def states(starts, keys):
-            if keys is None:
-                return jax.vmap(lambda s: plant_env.state_at(s[0], s[1], s[2], params))(starts)
-            return jax.vmap(lambda s, k: plant_env.state_at(s[0], s[1], s[2], params, k))(starts, keys)
-
+        states = lambda starts, keys: plant_rollout.starts_to_states(starts, params, keys)  # noqa: E731
         return params.env, states, jax.vmap(plant_env.step, in_axes=(None, 0, 0, None)), lambda s: s.flight
     states = lambda starts, keys: rollout.starts_to_states(starts, params, keys)  # noqa: E731
     return params, states, jax.vmap(env.step, in_axes=(None, 0, 0, None)), lambda s: s
