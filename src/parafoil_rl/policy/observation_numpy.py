@@ -99,16 +99,58 @@ def check_metadata(meta: Mapping) -> None:
         raise ValueError("the metadata's observation_names are not those of this observation version")
 
 
-def glide_speed(dx, dy, dist, wind_x, wind_y, airspeed: float, wind_aware: bool):
+def glide_speed(dx, dy, dist, wind_x, wind_y, airspeed: float, wind_aware: bool, xp=np):
     """The speed that turns the remaining flight time into glide distance: the airspeed, or
     (wind-aware) the ground speed when heading straight for the target, sqrt(v^2 - w_perp^2) + w_par
-    floored at 0."""
+    floored at 0. `xp`: the array module (numpy; jax.numpy for policy/observation_graph.py)."""
     if not wind_aware:
-        return np.full(np.shape(dist), airspeed)
-    floor = np.maximum(dist, MIN_UNIT_DISTANCE)
+        return xp.zeros_like(dist) + airspeed
+    floor = xp.maximum(dist, MIN_UNIT_DISTANCE)
     w_par = wind_x * (dx / floor) + wind_y * (dy / floor)
-    w_perp2 = np.maximum(wind_x**2 + wind_y**2 - w_par**2, 0.0)
-    return np.maximum(np.sqrt(np.maximum(airspeed**2 - w_perp2, 0.0)) + w_par, 0.0)
+    w_perp2 = xp.maximum(wind_x**2 + wind_y**2 - w_par**2, 0.0)
+    return xp.maximum(xp.sqrt(xp.maximum(airspeed**2 - w_perp2, 0.0)) + w_par, 0.0)
+
+
+def target_and_motion(x, y, z, heading, prev_action, turn_rate, wind_x, wind_y, sink, meta: Mapping, xp=np) -> list:
+    """The observation's first 18 components (target, glide, heading, control, wind), from the
+    state and the metadata; `xp` the array module, as in `glide_speed`. Also returns (cos, sin)
+    of the heading for the zone features."""
+    scale, fine, airspeed = float(meta["obs_scale"]), float(meta["fine_scale"]), float(meta["airspeed"])
+    c, s = xp.cos(heading), xp.sin(heading)
+    dx, dy = float(meta["target"][0]) - x, float(meta["target"][1]) - y
+    dist = xp.sqrt(dx**2 + dy**2)
+    speed = glide_speed(dx, dy, dist, wind_x, wind_y, airspeed, bool(meta["wind_aware"]), xp)
+    mismatch = z / sink * speed - dist
+    fwd, left = dx * c + dy * s, -dx * s + dy * c
+    bearing = xp.maximum(dist, MIN_BEARING_DISTANCE)
+    head = [
+        dx / scale,
+        dy / scale,
+        fwd / scale,
+        left / scale,
+        dist / scale,
+        xp.tanh(fwd / fine),
+        xp.tanh(left / fine),
+        fwd / bearing,
+        left / bearing,
+        (mismatch + dist) / scale,
+        mismatch / scale,
+        xp.tanh(mismatch / fine),
+        c,
+        s,
+        prev_action,
+        turn_rate / float(meta["max_turn_rate"]),
+        wind_x / airspeed,
+        wind_y / airspeed,
+    ]
+    return head, (c, s)
+
+
+def edges(x, y, meta: Mapping) -> list:
+    """The last 4 components: the distances to the west, east, south and north edges / scale."""
+    scale = float(meta["obs_scale"])
+    x0, x1, y0, y1 = (float(v) for v in meta["area"])
+    return [(x - x0) / scale, (x1 - x) / scale, (y - y0) / scale, (y1 - y) / scale]
 
 
 def nearest_zones(x, y, c, s, zones, n_zone_obs: int, scale: float) -> list:
@@ -138,37 +180,9 @@ def observation(x, y, z, heading, prev_action, turn_rate, meta: Mapping, wind=No
     x, y, z, heading, prev_action, turn_rate = np.broadcast_arrays(
         *(np.asarray(v, np.float64) for v in (x, y, z, heading, prev_action, turn_rate))
     )
-    scale, fine, airspeed = float(meta["obs_scale"]), float(meta["fine_scale"]), float(meta["airspeed"])
     wind = np.broadcast_to(np.asarray(meta["wind"] if wind is None else wind, np.float64), x.shape + (2,))
     sink = np.asarray(meta["sink_rate"] if sink_rate is None else sink_rate, np.float64)
-    c, s = np.cos(heading), np.sin(heading)
-    dx, dy = meta["target"][0] - x, meta["target"][1] - y
-    dist = np.sqrt(dx**2 + dy**2)
-    speed = glide_speed(dx, dy, dist, wind[..., 0], wind[..., 1], airspeed, bool(meta["wind_aware"]))
-    mismatch = z / sink * speed - dist
-    fwd, left = dx * c + dy * s, -dx * s + dy * c
-    bearing = np.maximum(dist, MIN_BEARING_DISTANCE)
-    head = [
-        dx / scale,
-        dy / scale,
-        fwd / scale,
-        left / scale,
-        dist / scale,
-        np.tanh(fwd / fine),
-        np.tanh(left / fine),
-        fwd / bearing,
-        left / bearing,
-        (mismatch + dist) / scale,
-        mismatch / scale,
-        np.tanh(mismatch / fine),
-        c,
-        s,
-        prev_action,
-        turn_rate / float(meta["max_turn_rate"]),
-        wind[..., 0] / airspeed,
-        wind[..., 1] / airspeed,
-    ]
-    zones = nearest_zones(x, y, c, s, meta["zones"], int(meta["n_zone_obs"]), scale)
-    x0, x1, y0, y1 = meta["area"]
-    edges = [(x - x0) / scale, (x1 - x) / scale, (y - y0) / scale, (y1 - y) / scale]
-    return np.stack([np.broadcast_to(f, x.shape) for f in head + zones + edges], axis=-1).astype(np.float32)
+    head, (c, s) = target_and_motion(x, y, z, heading, prev_action, turn_rate, wind[..., 0], wind[..., 1], sink, meta)
+    zones = nearest_zones(x, y, c, s, meta["zones"], int(meta["n_zone_obs"]), float(meta["obs_scale"]))
+    edges_ = edges(x, y, meta)
+    return np.stack([np.broadcast_to(f, x.shape) for f in head + zones + edges_], axis=-1).astype(np.float32)
