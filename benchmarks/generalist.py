@@ -212,6 +212,15 @@ def draw_worst(run: dict, rows: list[dict]) -> list[Path]:
     return paths
 
 
+def trained_by(config: dict, seed: int) -> str:
+    """The `train` command line of a generalist's config (its scenario ranges, network and length)."""
+    hidden = "" if list(config.get("hidden", [64, 64])) == [64, 64] else f' --set "hidden={list(config["hidden"])}"'
+    return (
+        f"parafoil-rl train --algo itd3 --scenario env1 --set scenario_ranges={config['scenario_ranges']}{hidden} "
+        f"--episodes {config['episodes']} --seeds {seed}"
+    )
+
+
 def ship(model: str, seed: int, result: dict, dest_root: Path) -> Path:
     """Copy the picked seed to DEST/itd3-general with reproduce's manifest fields."""
     from parafoil_rl.experiments.reproduce import check_case
@@ -226,8 +235,7 @@ def ship(model: str, seed: int, result: dict, dest_root: Path) -> Path:
             "shipped_name": "itd3-general",
             "command": result["command"],
             "commit": git_commit(),
-            "trained_by": f"parafoil-rl train --algo itd3 --set scenario_ranges={manifest['config']['scenario_ranges']} "
-            f"--episodes {manifest['config']['episodes']} --seed {seed}",
+            "trained_by": trained_by(manifest["config"], seed),
             "reward_kind": (manifest.get("scenario") or {}).get("reward", {}).get("kind", "precision"),
             "selected_on": f"validation scenarios seed {result['validation']['seed']}, "
             f"{result['validation']['scenarios']} x {result['validation']['starts']} starts",

@@ -3,6 +3,9 @@ later call, a corrupt file traced again, a lambda never keyed by its name."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import jax
 import numpy as np
 import pytest
@@ -63,3 +66,48 @@ def test_a_lambda_policy_is_never_stored(cache):
 def test_a_wrong_declared_structure_is_an_error_not_a_mix_up(cache):
     with pytest.raises(TypeError, match="not the declared"):
         programs.call("t", lambda a: (a, a), (np.zeros(2, np.float32),), jax.tree_util.tree_structure(0))
+
+
+def test_a_stored_decision_is_loaded_and_decides_as_the_traced_one(cache, monkeypatch):
+    from parafoil_rl.evaluation import shield
+
+    params = env.make_params("env1")
+    states = rollout.starts_to_states(STARTS, params)
+    one = jax.tree_util.tree_map(lambda a: a[1], states)
+    programs.enable(None)
+    traced = shield._stored_decision(guidance_policy, None, params, one, True)(None, params, one)
+    programs.enable(cache)
+    first = shield._stored_decision(guidance_policy, None, params, one, True)(None, params, one)
+    assert len(list(cache.glob("*.stablehlo"))) == 1
+    monkeypatch.setattr(programs, "_LOADED", {})
+    monkeypatch.setattr(programs.jax.export, "export", lambda *a, **k: pytest.fail("traced again"))
+    again = shield._stored_decision(guidance_policy, None, params, one, True)(None, params, one)
+    for a, b, c in zip(traced, first, again):
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(b, c)
+
+
+def test_loading_a_planner_and_its_params_compiles_no_program():
+    # each eager jnp call is a program lowered and looked up once per process, a cost paid at every
+    # command's start; a fresh process, as a program compiled earlier in this one would not show
+    code = """
+import logging, jax, numpy as np
+from parafoil_rl.sim import env
+from parafoil_rl.evaluation import rollout
+from parafoil_rl.policy.store import load_planner
+seen = []
+class Seen(logging.Handler):
+    def emit(self, record):
+        if record.getMessage().startswith("Compiling"):
+            seen.append(record.getMessage().split(" ")[1])
+logging.getLogger("jax").addHandler(Seen())
+with jax.log_compiles(True):
+    planner = load_planner("itd3-env2")
+    params = env.make_params("env2")
+    rollout.states_for(np.zeros((2, 3), np.float32) + 150.0, params)
+assert isinstance(planner.params[0]["w"], jax.Array) and isinstance(params.zones, jax.Array)
+print(seen)
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == "['jit(starts_to_states)']", out.stdout

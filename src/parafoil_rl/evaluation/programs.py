@@ -52,27 +52,46 @@ def call(name: str, fn, args: tuple, out_tree):
 
     `out_tree` is the tree structure of the result (the caller knows it without tracing); a
     traced program whose result has another structure is an error, never a silent mix-up."""
+    return compiled(name, fn, args, out_tree)(*args)
+
+
+def compiled(name: str, fn, args: tuple, out_tree):
+    """A function of arguments shaped as `args` that computes `jax.jit(fn)`, its traced program
+    loaded from disk when it is there (`call` without calling it: for a program called many
+    times, as a timed decision). Off (no folder): `fn` itself."""
     if _FOLDER is None:  # `fn` dispatches to a jitted function: call it, whose compile is cached by its own
-        return fn(*args)  # arguments (a fresh jax.jit(fn) here would trace and compile it again on every call)
+        return fn  # arguments (a fresh jax.jit(fn) here would trace and compile it again on every call)
     leaves, treedef = jax.tree_util.tree_flatten(args)
     key = _key(name, leaves, treedef)
-
-    def flat(*lv):  # pytrees of our NamedTuples do not serialize; their leaves do
-        out, tree = jax.tree_util.tree_flatten(fn(*jax.tree_util.tree_unflatten(treedef, lv)))
-        if tree != out_tree:
-            raise TypeError(f"program {name}: its result is {tree}, not the declared {out_tree}")
-        return out
-
     program = _LOADED.get(key)
     if program is None:
+
+        def flat(*lv):  # pytrees of our NamedTuples do not serialize; their leaves do
+            out, tree = jax.tree_util.tree_flatten(fn(*jax.tree_util.tree_unflatten(treedef, lv)))
+            if tree != out_tree:
+                raise TypeError(f"program {name}: its result is {tree}, not the declared {out_tree}")
+            return out
+
         exported = _load(_FOLDER / f"{key}.stablehlo")
         if exported is None:
             exported = jax.export.export(jax.jit(flat))(*leaves)
             _save(_FOLDER / f"{key}.stablehlo", exported)
-        # jitted once per process: `exported.call` alone lowers and looks the executable up again
-        # on every call (0.7 s of a warm `plan`'s two flights)
-        program = _LOADED[key] = jax.jit(exported.call)
-    return jax.tree_util.tree_unflatten(out_tree, program(*leaves))
+
+        # jitted once per process, over the pytrees themselves (flattened by jit's own fast path):
+        # `exported.call` alone lowers and looks the executable up again on every call (0.7 s of a
+        # warm `plan`'s two flights)
+        def run(*a):
+            return jax.tree_util.tree_unflatten(out_tree, exported.call(*jax.tree_util.tree_leaves(a)))
+
+        program = _LOADED[key] = jax.jit(run)
+    return program
+
+
+def function_name(fn) -> str | None:
+    """`module.qualname` of a module-level function, what a program's name may hold; None for a
+    lambda or a closure, whose name does not say what it computes (trace those every time)."""
+    qualname = getattr(fn, "__qualname__", "<unnamed>")
+    return None if "<" in qualname else f"{fn.__module__}.{qualname}"
 
 
 def _load(path: Path):

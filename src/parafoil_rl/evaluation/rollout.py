@@ -50,6 +50,19 @@ def starts_to_states(starts, params: env.EnvParams, disturbance_keys=None) -> en
     return jax.vmap(lambda s, k: env.state_at(s[0], s[1], s[2], params, k))(starts, disturbance_keys)
 
 
+_states_jit = jax.jit(starts_to_states)
+
+
+def states_for(starts, params: env.EnvParams, disturbance_keys=None) -> env.EnvState:
+    """`starts_to_states`, from one compiled program in calm air. Called eagerly, each jnp
+    operation of the vmapped `state_at` is a program of its own, lowered and looked up once per
+    process (about 1 s of a `plan`). A disturbance's draw stays eager: compiled whole, its vehicle
+    scales come out 1 ulp apart, and every disturbed flight would change."""
+    if params.disturbance is None:
+        return _states_jit(np.asarray(starts, np.float32), params, None)
+    return starts_to_states(starts, params, disturbance_keys)
+
+
 def random_starts(key, n: int, params: env.EnvParams):
     """(n, 3) starts (x, y, heading in rad) from the start distribution of docs/model.md."""
     keys = jax.random.split(key, n)
@@ -114,7 +127,7 @@ PEAK_FACTOR = 6
 
 def memory_bytes(params: env.EnvParams, n: int) -> int:
     """Peak bytes that `fly` and its scoring need for `n` full flights (trajectories x PEAK_FACTOR)."""
-    one = starts_to_states(np.zeros((1, 3), np.float32), params, env.disturbance_keys(jax.random.PRNGKey(0), 1))
+    one = states_for(np.zeros((1, 3), np.float32), params, env.disturbance_keys(jax.random.PRNGKey(0), 1))
     state = sum(np.asarray(leaf).nbytes for leaf in jax.tree_util.tree_leaves(one))
     return int(PEAK_FACTOR * (env.max_steps(params) + 1) * n * (state + 4 * 4))
 
@@ -137,12 +150,12 @@ def fly(
     `disturbance_keys` (N, 2) give each flight its draw: the same keys, the same wind for
     every planner."""
     cfg = config_for(params) if shield else None
-    states = starts_to_states(starts, params, disturbance_keys)
+    states = states_for(starts, params, disturbance_keys)
     n_steps = env.max_steps(params)
-    qualname = getattr(policy, "__qualname__", "<unnamed>")
-    if "<" in qualname:  # a lambda or a closure: its name does not say what it computes, so trace it
+    policy_name = programs.function_name(policy)
+    if policy_name is None:
         return rollout(policy, policy_params, params, states, n_steps, cfg)
-    name = f"rollout|{policy.__module__}.{qualname}|{n_steps}|{cfg}"
+    name = f"rollout|{policy_name}|{n_steps}|{cfg}"
     fields = dict.fromkeys(Rollout._fields[1:], 0)
     out_tree = jax.tree_util.tree_structure(Rollout(states=states, **fields))  # the scan keeps the states' structure
     run = lambda pp, p, s: rollout(policy, pp, p, s, n_steps, cfg)

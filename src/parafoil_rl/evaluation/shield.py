@@ -46,7 +46,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from parafoil_rl.evaluation import belief
+from parafoil_rl.evaluation import belief, programs
 from parafoil_rl.sim import env
 
 CANDIDATES = np.linspace(-1.0, 1.0, 9).astype(np.float32)  # includes -1, 0 and 1 (the escapes' first actions)
@@ -574,17 +574,37 @@ def make_decision(policy, params: env.EnvParams, shield: bool = True):
 def decision_times_us(policy, policy_params, params: env.EnvParams, states: env.EnvState, shield: bool) -> np.ndarray:
     """CPU microseconds (process time, all threads) of one compiled decision for each of the
     (N,) `states`, one vehicle at a time (batch of one), after one warm-up call."""
-    decide = make_decision(policy, params, shield)
     one = [jax.tree_util.tree_map(lambda a, i=i: jnp.asarray(a[i]), states) for i in range(np.shape(states.x)[0])]
     if not one:
         return np.zeros(0)
-    jax.block_until_ready(decide(policy_params, one[0]))
+    decide = _stored_decision(policy, policy_params, params, one[0], shield)
+    jax.block_until_ready(decide(policy_params, params, one[0]))
     out = np.empty(len(one))
     for i, s in enumerate(one):
         t0 = time.process_time_ns()
-        jax.block_until_ready(decide(policy_params, s))
+        jax.block_until_ready(decide(policy_params, params, s))
         out[i] = (time.process_time_ns() - t0) / 1e3
     return out
+
+
+def _stored_decision(policy, policy_params, params: env.EnvParams, state: env.EnvState, shield: bool):
+    """`make_decision`'s computation with `params` an argument, its traced program kept on disk
+    (evaluation/programs.py) when the policy is a module-level function: a second `evaluate
+    --shield` does not trace the shield again (5 s of one in env2)."""
+    cfg = config_for(params) if shield else None
+
+    @jax.jit
+    def decide(policy_params, params, state):
+        action = jnp.reshape(policy(policy_params, env.observation(state, params)), ()).astype(jnp.float32)
+        if cfg is None:
+            return action, jnp.bool_(False)
+        return shield_action(state, action, params, cfg)
+
+    name = programs.function_name(policy)
+    if name is None:
+        return decide
+    out_tree = jax.tree_util.tree_structure((0, 0))
+    return programs.compiled(f"decision|{name}|{cfg}", decide, (policy_params, params, state), out_tree)
 
 
 def sample_decisions(r, n: int, seed: int = 0) -> env.EnvState:

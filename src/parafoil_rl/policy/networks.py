@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 Params = list  # [{"w": (in, out), "b": (out,)}, ...]
 
@@ -44,6 +45,16 @@ def mlp(params: Params, x):
 
 def init_actor(key, obs_size: int, hidden: tuple[int, ...]) -> Params:
     return init_mlp(key, (obs_size, *hidden, 1))
+
+
+def actor_template(obs_size: int, hidden: tuple[int, ...]) -> Params:
+    """Zeros in the structure, shapes and dtype of `init_actor`'s weights, made on the host
+    (what a checkpoint is loaded into: no random draw, no compiled program)."""
+    sizes = (obs_size, *hidden, 1)
+    return [
+        {"w": np.zeros((fan_in, fan_out), np.float32), "b": np.zeros((fan_out,), np.float32)}
+        for fan_in, fan_out in zip(sizes[:-1], sizes[1:])
+    ]
 
 
 def actor(params: Params, obs):

@@ -16,7 +16,6 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from parafoil_rl.policy import checkpoint as ckpt
 from parafoil_rl.policy import networks as nets
@@ -164,10 +163,8 @@ def load_planner(name_or_path: str | Path, scenario: Scenario | None = None) -> 
     manifest = ckpt.read_manifest(stem)
     check_manifest(manifest, str(name_or_path))
     hidden = tuple(manifest["hidden"])
-    template = nets.init_actor(jax.random.PRNGKey(0), env.OBS_SIZE, hidden)
-    template = jax.tree_util.tree_map(np.asarray, template)
-    params, manifest = ckpt.load(stem, template)
-    params = jax.tree_util.tree_map(jnp.asarray, params)
+    params, manifest = ckpt.load(stem, nets.actor_template(env.OBS_SIZE, hidden))
+    params = jax.device_put(params)  # one transfer (jnp.asarray per leaf compiles a program each)
     if scenario is not None:
         check_scenario(manifest, scenario, str(name_or_path))
     return TrainedPlanner(apply=actor_apply, params=params, manifest=manifest, source=str(stem))

@@ -139,38 +139,40 @@ def make_params(scenario: Scenario | str, disturbance=None, levels=(1.0, 1.0)) -
         return with_disturbance(make_params(scenario), disturbance, levels)
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
-    v = scenario.vehicle
+    v, f = scenario.vehicle, np.float32  # built on the host and sent in one transfer: no program per leaf
     vehicle = VehicleParams(
-        airspeed=jnp.float32(v.airspeed),
-        sink_rate=jnp.float32(v.sink_rate),
-        max_turn_rate=jnp.float32(v.airspeed / v.min_turn_radius),
-        yaw_rate_bias=jnp.float32(v.yaw_rate_bias),
-        actuator_lag=jnp.float32(v.actuator_lag),
-        dt=jnp.float32(v.dt),
+        airspeed=f(v.airspeed),
+        sink_rate=f(v.sink_rate),
+        max_turn_rate=f(v.airspeed / v.min_turn_radius),
+        yaw_rate_bias=f(v.yaw_rate_bias),
+        actuator_lag=f(v.actuator_lag),
+        dt=f(v.dt),
     )
     zones = np.full((max(N_ZONE_OBS, len(scenario.zones)), 3), [0.0, 0.0, -1.0], dtype=np.float32)
     for i, z in enumerate(scenario.zones):
         zones[i] = (z.x, z.y, z.radius)
-    return EnvParams(
-        vehicle=vehicle,
-        area=jnp.asarray(scenario.area, jnp.float32),
-        target=jnp.asarray(scenario.target, jnp.float32),
-        zones=jnp.asarray(zones),
-        wind=jnp.asarray(scenario.wind, jnp.float32),
-        altitude=jnp.float32(scenario.altitude),
-        K=jnp.float32(scenario.reward.K),
-        M=jnp.float32(scenario.reward.M),
-        wind_aware=jnp.asarray(scenario.reward.wind_aware),
-        reward=RewardParams(
-            precision=jnp.asarray(scenario.reward.kind == "precision"),
-            precision_scale=jnp.float32(scenario.reward.precision_scale),
-            precision_weight=jnp.float32(scenario.reward.precision_weight),
-            clearance_weight=jnp.float32(scenario.reward.clearance_weight),
-            clearance_margin=jnp.float32(scenario.reward.clearance_margin),
-            shaping_gamma=jnp.float32(scenario.reward.shaping_gamma),
-        ),
-        start_altitude_low=jnp.float32(scenario.altitude),
-        start_reachable=jnp.asarray(False),
+    return jax.device_put(
+        EnvParams(
+            vehicle=vehicle,
+            area=np.asarray(scenario.area, np.float32),
+            target=np.asarray(scenario.target, np.float32),
+            zones=zones,
+            wind=np.asarray(scenario.wind, np.float32),
+            altitude=f(scenario.altitude),
+            K=f(scenario.reward.K),
+            M=f(scenario.reward.M),
+            wind_aware=np.asarray(scenario.reward.wind_aware),
+            reward=RewardParams(
+                precision=np.asarray(scenario.reward.kind == "precision"),
+                precision_scale=f(scenario.reward.precision_scale),
+                precision_weight=f(scenario.reward.precision_weight),
+                clearance_weight=f(scenario.reward.clearance_weight),
+                clearance_margin=f(scenario.reward.clearance_margin),
+                shaping_gamma=f(scenario.reward.shaping_gamma),
+            ),
+            start_altitude_low=f(scenario.altitude),
+            start_reachable=np.asarray(False),
+        )
     )
 
 
