@@ -495,9 +495,10 @@ def shield_action(state: env.EnvState, action, params: env.EnvParams, cfg: Shiel
 
 def _chunked(mask, fn, args, outs, k: int):
     """Run `fn` on the lanes of `mask` (N,), `k` at a time (gathered with a fixed size in a
-    `while_loop`, so the cost follows the lanes that need it): `fn(*gathered args)` returns a
-    tuple of (k,) arrays, scattered into `outs` (a tuple of (N,) arrays). `args`: batched
-    pytrees, or None for a value shared by every lane."""
+    `while_loop`, so the cost follows the lanes that need it): `fn(real, *gathered args)` returns
+    a tuple of (k,) arrays, scattered into `outs` (a tuple of (N,) arrays); `real` (k,) is False
+    on the lanes that only pad the last group. `args`: batched pytrees, or None for a value
+    shared by every lane."""
     n = mask.shape[0]
 
     def body(carry):
@@ -505,7 +506,7 @@ def _chunked(mask, fn, args, outs, k: int):
         idx = jnp.nonzero(need, size=k, fill_value=n)[0]
         take = jnp.minimum(idx, n - 1)
         sub = [None if a is None else jax.tree_util.tree_map(lambda x: x[take], a) for a in args]
-        res = fn(*sub)
+        res = fn(idx < n, *sub)
         outs = tuple(o.at[idx].set(r, mode="drop") for o, r in zip(outs, res))
         return need.at[idx].set(False, mode="drop"), outs
 
@@ -535,7 +536,7 @@ def shield_batch(states: env.EnvState, actions, params: env.EnvParams, cfg: Shie
     p_of = lambda p: params if ax is None else p  # noqa: E731
 
     def planned(turn_max):
-        def run(nx, p, t):
+        def run(_, nx, p, t):
             one = lambda s, q, u: jnp.any(escapes(s, q, cfg, u, turn_max)[0])  # noqa: E731
             return (jax.vmap(one, in_axes=(0, ax, ax))(nx, p_of(p), t),)
 
@@ -546,10 +547,16 @@ def shield_batch(states: env.EnvState, actions, params: env.EnvParams, cfg: Shie
     (short_ok,) = _chunked(need, planned(SHORT_TURN), args, (jnp.zeros((n,), bool),), k)
     (plan_ok,) = _chunked(need & ~short_ok, planned(None), args, (short_ok,), k)
 
-    def resolve(st, a, p, t):
-        return jax.vmap(lambda s, b, q, u: _resolve(s, b, q, cfg, u, start=1), in_axes=(0, 0, ax, ax))(
-            st, a, p_of(p), t
-        )
+    def resolve(real, st, a, p, t):
+        # one vehicle after another, not vmapped: the candidates' loop and its cheap-or-full branch
+        # stay real control flow (vmapped, every lane computed the whole family at every candidate),
+        # the lanes that only pad are skipped, and the compiled program holds one copy of it
+        def one(x):
+            r, s, b, q, u = x
+            q = params if ax is None else q
+            return jax.lax.cond(r, lambda: _resolve(s, b, q, cfg, u, start=1), lambda: (b, jnp.bool_(False)))
+
+        return jax.lax.map(one, (real, st, a, p, t))
 
     args = (states, actions, shared(params), shared(tube))
     return _chunked(need & ~plan_ok, resolve, args, (actions, jnp.zeros((n,), bool)), k)
