@@ -48,7 +48,7 @@ def test_shipped_planner_matches_manifest_and_lands_its_case(name):
         assert key in manifest, key
     assert manifest["episode"] == manifest["config"]["episodes"]  # the final policy of its run
     if generalist_ranges(manifest):  # ALGO-general: trained on a scenario distribution, checked on its base scenario
-        assert name.endswith("-general")
+        assert name.endswith("-general") or "-general-v" in name  # an earlier generalist is kept as -general-vN
         scenario_name = manifest["scenario"]["name"]
     else:
         scenario_name = name.split("-")[-1]
