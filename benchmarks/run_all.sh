@@ -18,5 +18,5 @@ $PIN $PY benchmarks/shield_latency.py | tee results/bench/shield_latency.txt
 $PIN $PY benchmarks/shield_wind.py | tee results/bench/shield_wind.txt
 $PIN $PY benchmarks/onnx_latency.py --write
 $PIN $PY benchmarks/train_speed.py --json results/bench/train_speed.json
-$PIN $PY benchmarks/command_latency.py --write
+$PY benchmarks/command_latency.py --baseline "${BASELINE:-HEAD~1}" --write   # unpinned: the commands as a user runs them
 uptime

@@ -802,10 +802,15 @@ def test_command_latency_as_its_file_says():
         "evaluate --tests 100": "| `evaluate --tests 100` |",
         "export": "| `export --model itd3-env1` |",
         "scenarios show": "| `scenarios show env1` |",
+        "evaluate env2 --tests 1000 --shield": "| `evaluate --model itd3-env2 --scenario env2 --tests 1000 --shield` |",
     }
+    base = bench["baseline"]
+    says(doc, f"benchmarks/command_latency.py --baseline {base} --write")
+    cells = " {} s ({}) | {} s ({}), {} s ({}) |"
     for name, row in rows.items():
-        shown = numbers(doc, row + " {} s | {} s, {} s |")
-        assert shown == [round(s, 1) for s in bench["commands_wall_s"][name]], name
+        shown = numbers(doc, row + cells + cells)
+        runs = [*bench["commands"][name]["this"], *bench["commands"][name][base]]
+        assert shown == [round(v, 1) for r in runs for v in (r["wall_s"], r["cpu_s"])], name
 
 
 def test_mpc_replanning_table_as_its_file_says():
@@ -870,3 +875,27 @@ def test_run_lengths_as_the_run_summaries_say():
         with gzip.open(log, "rt") as f:
             episodes.append(next(int(r["episode"]) for r in csv.DictReader(f) if int(r["step"]) >= warmup))
     assert numbers("docs/design.md", "budget; {}-{} episodes in the committed runs") == [min(episodes), max(episodes)]
+
+
+def test_the_shipped_generalist_as_its_benchmark_measured_it():
+    doc, bench = "docs/generalist.md", _json("results/generalist-h128/generalist.json")
+    for row in (ROOT / "results/generalist-h128/table.md").read_text().splitlines()[2:12]:
+        says(doc, row)  # the benchmark's own table, row by row
+    val = bench["validation"]["per_seed"]
+    score = {s: round(100 * (v["lr10"]["mean"] - 2 * v["avoidable_crash_rate"]["mean"]), 1) for s, v in val.items()}
+    assert max(score, key=score.get) == str(bench["best_seed"]) == "0"
+    shown = numbers(doc, "seed 0 ({} - 2 x {} = {}; seeds 1 and 2: {} and {};")
+    lr0, crash0 = 100 * val["0"]["lr10"]["mean"], 100 * val["0"]["avoidable_crash_rate"]["mean"]
+    assert shown == [round(lr0, 1), round(crash0, 1), score["0"], score["1"], score["2"]]
+    per = [round(100 * bench["held_out"][s]["lr10_of_avoidable_starts"], 1) for s in ("0", "1", "2")]
+    assert numbers(doc, "LR10 of the avoidable held-out starts: {}% (seed 0), {}% (seed 1), {}% (seed 2).") == per
+    t = bench["decision_time"]
+    assert numbers(doc, "| one decision | median {} µs, p99 {} µs ({} decisions") == [
+        round(t["median_us"]),
+        round(t["p99_us"]),
+        t["decisions"],
+    ]
+    from parafoil_rl.policy.store import load_planner
+
+    shipped = load_planner("itd3-general").manifest
+    assert shipped["hidden"] == [128, 128] and shipped["seed"] == bench["best_seed"]
