@@ -113,15 +113,16 @@ def write_doc(rows, us, us_cpu, n_gym, model, cores, affinity, args):
     load = os.getloadavg()[0]
     section = f"""## Environment
 
-Measured by `taskset -c 0 .venv/bin/python benchmarks/env_speed.py --write` (scenario
+Measured {time.strftime("%Y-%m-%d")} by `taskset -c 0 .venv/bin/python benchmarks/env_speed.py --write` (scenario
 {args.scenario}, `lax.scan` over {args.steps} steps of `vmap(env.step)` with the next
 observation computed, fixed random actions, XLA pinned to one thread; best of 3 after
 compiling).
 
 Machine: {model}, {cores} cores ({affinity} usable by the process; the run is pinned to one),
-jax {jax.__version__}, Python {platform.python_version()}. The machine was shared with other
-jobs while measuring (load average {load:.1f} on {cores} cores), so the wall-clock rates are
-a lower bound; the per-CPU-second rates (`time.process_time`, one XLA thread) estimate what
+jax {jax.__version__}, Python {platform.python_version()}; load average {load:.1f} on {cores} cores
+when it started (`benchmarks/run_all.sh` runs it with nothing else on the machine; a load above
+1 there is the job before it winding down). Where another job shares the core, the wall rates
+are a lower bound; the per-CPU-second rates (`time.process_time`, one XLA thread) estimate what
 the single core delivers when it is not time-sliced.
 
 | parallel envs | env steps/s (wall) | env steps per CPU-second |

@@ -92,13 +92,13 @@ def write_doc(args, env_id, ours, host, stock, stock_steps, model, cores, affini
     load = os.getloadavg()[0]
     section = f"""## Gymnasium vector env
 
-Measured by `taskset -c 0 .venv/bin/python benchmarks/gym_vector_speed.py --write`:
+Measured {time.strftime("%Y-%m-%d")} by `taskset -c 0 .venv/bin/python benchmarks/gym_vector_speed.py --write`:
 `gym.make_vec("{env_id}", num_envs={args.envs}, vectorization_mode="vector_entry_point")`,
 `env.step(actions)` called {args.steps} times from Python with a fixed random action array on
 the device, autoresets included, best of 3 after compiling; XLA pinned to one thread.
 Machine: {model}, {cores} cores, run pinned to one; jax {jax.__version__}, gymnasium
 {gym.__version__}, Python {platform.python_version()}; load average {load:.1f} on {cores} cores
-while measuring (shared machine: wall rates are a lower bound).
+when it started (`benchmarks/run_all.sh` runs it with nothing else on the machine).
 
 | step loop | env steps/s (wall) | env steps per CPU-second |
 |---|---:|---:|

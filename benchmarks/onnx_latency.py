@@ -16,6 +16,7 @@ import os
 import platform
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import jax
@@ -65,7 +66,7 @@ def write_doc(rows, model, cores, args):
     load = os.getloadavg()[0]
     section = f"""## ONNX planner
 
-Measured by `taskset -c 0 .venv/bin/python benchmarks/onnx_latency.py --write`: each shipped
+Measured {time.strftime("%Y-%m-%d")} by `taskset -c 0 .venv/bin/python benchmarks/onnx_latency.py --write`: each shipped
 planner exported by `parafoil-rl export` (jax2onnx), compared with the JAX policy on
 {args.samples:,} observations of its scenario (states drawn over the area and altitudes, seed 0),
 and one decision timed in onnxruntime {rows[0]["onnxruntime"]} (batch 1, one thread, 2000 calls

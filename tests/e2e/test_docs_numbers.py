@@ -737,7 +737,7 @@ def test_benchmark_definitions():
     episodes, most, per = numbers(doc, "{} episodes are at most {}k steps ({} per flight)")
     assert per == env.max_steps(p) and most == round(episodes * per / 1000)
     assert number(doc, "One ITD3 run of our recipe ({} exploring-start episodes)") == c.episodes
-    assert number(doc, "(seed 2024, {} timed decisions, 3.3% of the") == TIMED_DECISIONS
+    assert number(doc, "(seed 2024, {} timed decisions), with the overridden share") == TIMED_DECISIONS
     assert number(doc, "The observation itself ({} values, docs/model.md)") == env.OBS_SIZE
     family = (1 + 2 * feasibility.circle_steps(p)) * (shield.STRAIGHT_MAX + 1) * 2
     assert number(doc, "the full {}-manoeuvre check included") == family
