@@ -203,6 +203,7 @@ def test_compare_shield_gives_each_model_both_settings_side_by_side(tmp_path, ca
 
 
 def test_an_sb3_zip_loads_with_the_first_algorithm_that_reads_it(tmp_path, monkeypatch, open_scenario):
+    import importlib.util
     import types
 
     from parafoil_rl.evaluation import policies
@@ -222,7 +223,7 @@ def test_an_sb3_zip_loads_with_the_first_algorithm_that_reads_it(tmp_path, monke
             return Model()
 
     path = tmp_path / "model.zip"
-    if "stable_baselines3" not in sys.modules:  # without SB3: its missing install is named
+    if importlib.util.find_spec("stable_baselines3") is None:  # without SB3: its missing install is named
         with pytest.raises(RuntimeError, match="pip install stable-baselines3"):
             policies.as_policy(str(path))
     fake = types.SimpleNamespace(TD3=Wrong, DDPG=Right, SAC=Wrong, PPO=Wrong, A2C=Wrong)
