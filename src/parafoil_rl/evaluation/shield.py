@@ -548,15 +548,19 @@ def shield_batch(states: env.EnvState, actions, params: env.EnvParams, cfg: Shie
     (plan_ok,) = _chunked(need & ~short_ok, planned(None), args, (short_ok,), k)
 
     def resolve(real, st, a, p, t):
-        # one vehicle after another, not vmapped: the candidates' loop and its cheap-or-full branch
-        # stay real control flow (vmapped, every lane computed the whole family at every candidate),
-        # the lanes that only pad are skipped, and the compiled program holds one copy of it
-        def one(x):
-            r, s, b, q, u = x
-            q = params if ax is None else q
-            return jax.lax.cond(r, lambda: _resolve(s, b, q, cfg, u, start=1), lambda: (b, jnp.bool_(False)))
+        if cfg.robust:  # straight-line code (no loop over candidates): vmapped, as it vectorizes
+            return jax.vmap(lambda s, b, q, u: _resolve(s, b, q, cfg, u, start=1), in_axes=(0, 0, ax, ax))(
+                st, a, p_of(p), t
+            )
 
-        return jax.lax.map(one, (real, st, a, p, t))
+        # nominal: one vehicle after another, not vmapped, so that the candidates' loop and its
+        # cheap-or-full branch stay real control flow (vmapped, every lane computed the whole
+        # family at every candidate); the lanes that only pad are skipped
+        def one(x):
+            r, s, b = x
+            return jax.lax.cond(r, lambda: _resolve(s, b, params, cfg, None, start=1), lambda: (b, jnp.bool_(False)))
+
+        return jax.lax.map(one, (real, st, a))
 
     args = (states, actions, shared(params), shared(tube))
     return _chunked(need & ~plan_ok, resolve, args, (actions, jnp.zeros((n,), bool)), k)
