@@ -574,12 +574,17 @@ def make_decision(policy, params: env.EnvParams, shield: bool = True):
 
     @jax.jit
     def decide(policy_params, state):
-        action = jnp.reshape(policy(policy_params, env.observation(state, params)), ()).astype(jnp.float32)
-        if cfg is None:
-            return action, jnp.bool_(False)
-        return shield_action(state, action, params, cfg)
+        return _decision(policy, policy_params, params, state, cfg)
 
     return decide
+
+
+def _decision(policy, policy_params, params: env.EnvParams, state: env.EnvState, cfg: ShieldConfig | None):
+    """One vehicle's observation, action and (with `cfg`) shielded action: (action, overridden)."""
+    action = jnp.reshape(policy(policy_params, env.observation(state, params)), ()).astype(jnp.float32)
+    if cfg is None:
+        return action, jnp.bool_(False)
+    return shield_action(state, action, params, cfg)
 
 
 def decision_times_us(policy, policy_params, params: env.EnvParams, states: env.EnvState, shield: bool) -> np.ndarray:
@@ -606,10 +611,7 @@ def _stored_decision(policy, policy_params, params: env.EnvParams, state: env.En
 
     @jax.jit
     def decide(policy_params, params, state):
-        action = jnp.reshape(policy(policy_params, env.observation(state, params)), ()).astype(jnp.float32)
-        if cfg is None:
-            return action, jnp.bool_(False)
-        return shield_action(state, action, params, cfg)
+        return _decision(policy, policy_params, params, state, cfg)
 
     name = programs.function_name(policy)
     if name is None:
