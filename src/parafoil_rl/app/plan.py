@@ -33,7 +33,9 @@ OCP, the solver's guess + IPOPT solve (plus its one-off symbolic build on the fi
 from __future__ import annotations
 
 import argparse
+import importlib
 import math
+import threading
 from pathlib import Path
 
 from parafoil_rl.app import grammar
@@ -112,6 +114,8 @@ def run_cli(args) -> int:
     check_output_folder(args.out)  # before the flight: a read-only --out fails at once
     x, y = args.start
     stages = grammar.Stages(args.quiet, "plan")
+    # matplotlib's import (0.6 s) on the other core, while this one loads and compiles the planner
+    threading.Thread(target=importlib.import_module, args=("parafoil_rl.experiments.plots",), daemon=True).start()
     try:
         planned = plan_flight(
             args.scenario,
