@@ -40,6 +40,25 @@ def test_case_and_comparison_figures(tmp_path, scen):
         plots.plot_case([], s, tmp_path / "none.png")
 
 
+@pytest.mark.parametrize("draw", ["case", "paths"])
+def test_saved_figures_are_the_pixels_of_a_tight_bbox(tmp_path, monkeypatch, draw):
+    """The one-draw saver crops exactly as bbox_inches="tight" (3-D panel; a legend outside the axes)."""
+    from matplotlib.figure import Figure
+    from PIL import Image
+
+    s = load_scenario("env2")
+    f1, f2 = _flight(150, 150, 0.1), _flight(300, 120, -0.2, outcome="no_fly_zone", label="a longer label")
+    plot = {"case": plots.plot_case, "paths": plots.plot_paths}[draw]
+    plot([f1, f2], s, tmp_path / "once.png", title="t", labels=["itd3-env2", "a longer label"])
+    figures = []
+    monkeypatch.setattr(Figure, "savefig", lambda fig, *a, **k: figures.append(fig))  # keep the figure, draw nothing
+    plot([f1, f2], s, tmp_path / "unused.png", title="t", labels=["itd3-env2", "a longer label"])
+    monkeypatch.undo()
+    figures[0].savefig(tmp_path / "tight.png", dpi=110, bbox_inches="tight")
+    once, tight = (np.asarray(Image.open(tmp_path / n)) for n in ("once.png", "tight.png"))
+    assert once.shape == tight.shape and np.array_equal(once, tight)
+
+
 def test_yaw_breaks_at_wrap():
     from matplotlib.figure import Figure
 

@@ -41,9 +41,15 @@ OUTCOME_TEXT = {
 
 
 def _save(fig: Figure, out: str | Path, dpi: int = 110) -> Path:
+    """`fig` as a PNG cropped to its artists plus 0.1 in, as bbox_inches="tight" crops it (the same
+    pixels, tested), but drawn once: "tight" draws the whole figure a first time to find the box."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
     out = Path(out)
+    fig.set_dpi(dpi)
+    box = fig.get_tightbbox(FigureCanvasAgg(fig).get_renderer()).padded(0.1)
     with files.atomic_output(out) as tmp:
-        fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
+        fig.savefig(tmp, dpi=dpi, bbox_inches=box)
     return out
 
 
