@@ -120,11 +120,18 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--write", action="store_true", help="also write results/bench/command_latency.json")
     ap.add_argument("--baseline", metavar="REF", help="also run every command from commit REF, side by side")
+    ap.add_argument(
+        "--baseline-packages",
+        metavar="DIR",
+        help="a folder of packages put on the baseline's PYTHONPATH after its src, e.g. "
+        "`pip install --target DIR ml_dtypes==0.7.0` for the packages REF was installed with",
+    )
     args = ap.parse_args()
     with contextlib.ExitStack() as stack:
         sources: dict[str, str | None] = {"this": None}
         if args.baseline:
-            sources[args.baseline] = stack.enter_context(checkout(args.baseline))
+            src = stack.enter_context(checkout(args.baseline))
+            sources[args.baseline] = src + (os.pathsep + args.baseline_packages if args.baseline_packages else "")
         load_before = os.getloadavg()
         times = command_times(sources)
     result = {
@@ -133,6 +140,9 @@ def main() -> int:
             name: {k: [{"wall_s": w, "cpu_s": c} for w, c in r] for k, r in t.items()} for name, t in times.items()
         },
         "baseline": args.baseline,
+        "baseline_packages": sorted(p.name for p in Path(args.baseline_packages).glob("*.dist-info"))
+        if args.baseline_packages
+        else None,
         "plan_phases_s": plan_phases(),
         "load_average_after": os.getloadavg(),
     }

@@ -53,24 +53,57 @@ def scenario_starts(params: env.EnvParams, n: int, seed: int, index: int) -> np.
     return np.asarray(_random_starts(jax.random.fold_in(jax.random.PRNGKey(seed), index), n, params))
 
 
-def held_out(model: str, n: int, starts: int, seed: int, prefix: str = "heldout") -> dict:
-    """Fly `model` on `n` sampled scenarios x `starts` starts; per-scenario arrays and summaries."""
+_shielded = jax.jit(rollout.rollout, static_argnums=(0, 4, 5))  # the shield config is static; params traced
+
+
+def _padded(params: env.EnvParams) -> env.EnvParams:
+    """`params` with MAX_ZONES zone rows (padding: radius -1), so that every scenario shares one compile."""
+    z = np.asarray(params.zones)
+    pad = np.tile(np.asarray([[0.0, 0.0, -1.0]], np.float32), (max(0, sampler.MAX_ZONES - len(z)), 1))
+    return params._replace(zones=jax.device_put(np.concatenate([z, pad]).astype(np.float32)))
+
+
+def held_out(
+    model: str,
+    n: int,
+    starts: int,
+    seed: int,
+    prefix: str = "heldout",
+    shielded: bool = False,
+    disturbance: str | None = None,
+) -> dict:
+    """Fly `model` on `n` sampled scenarios x `starts` starts; per-scenario arrays and summaries.
+
+    `shielded` flies every action through the shield (the robust one under a disturbance);
+    `disturbance` (a shipped name) flies each start in its own draw of it (keys from seed + 1,
+    scenario i), the same draws for every model. The starts and labels are the calm ones."""
     planner = load_planner(model)
     ranges = sampler.load_ranges()
     scenarios = sampler.sample_scenarios(n, seed, ranges, prefix=prefix)
-    n_steps = sampler.max_steps(ranges)
     per, flights = [], []
     for i, s in enumerate(scenarios):
         params = planner.params_for(s)
         st = scenario_starts(params, starts, seed, i)
-        # one rollout length for every scenario (the longest flight of the ranges), so one compile
-        states = rollout.starts_to_states(st, params)
-        r = rollout.to_numpy(rollout.rollout(planner.apply, planner.params, params, states, n_steps))
         key = (prefix, seed, i, starts)  # the same starts for every model: label them once
         if key not in _LABELS:
             _LABELS[key] = unavoidable(st, params)
+        keys = None
+        if disturbance is not None:
+            params = env.with_disturbance(params, disturbance)
+            keys = env.disturbance_keys(jax.random.fold_in(jax.random.PRNGKey(seed + 1), i), starts)
+        # one rollout length for every scenario (the longest flight of the ranges), so one compile
+        n_steps = sampler.max_steps(ranges, params if disturbance is not None else None)
+        states = rollout.starts_to_states(st, params, keys)
+        if shielded or disturbance is not None:
+            params = _padded(params)
+            cfg = shield.config_for(params) if shielded else None
+            r = rollout.to_numpy(_shielded(planner.apply, planner.params, params, states, n_steps, cfg))
+        else:
+            r = rollout.to_numpy(rollout.rollout(planner.apply, planner.params, params, states, n_steps))
         per.append({"outcome": r.outcome, "landing_error": r.landing_error, "unavoidable": _LABELS[key]})
-        flights.append({"starts": st, "landing_point": r.landing_point})
+        flights.append({"starts": st, "landing_point": r.landing_point, "overridden": int(r.overridden.sum())})
+        if shielded or disturbance is not None:
+            print(f"  scenario {i + 1}/{n}", file=sys.stderr, flush=True)
     return {"scenarios": scenarios, "per": per, "flights": flights}
 
 
@@ -80,6 +113,13 @@ def _lr10_of_avoidable(per: list[dict]) -> float:
         [(p["outcome"] == env.LANDED) & (np.nan_to_num(p["landing_error"], nan=1e9) < 10) for p in per]
     )
     return float(lr10[avoidable].mean())
+
+
+def pooled(per: list[dict]) -> dict:
+    """`metrics.summarize` of every flight of `per` together (CEP50/90 as one distribution of misses)."""
+    return metrics.summarize(
+        *(np.concatenate([p[k] for p in per]) for k in ("outcome", "landing_error", "unavoidable"))
+    )
 
 
 def summary(run: dict) -> dict:
@@ -92,6 +132,7 @@ def summary(run: dict) -> dict:
     return {
         "aggregate": {k: v for k, v in agg.items() if isinstance(v, dict)},
         "lr10_of_avoidable_starts": _lr10_of_avoidable(run["per"]),
+        "pooled": pooled(run["per"]),
         "per_scenario": rows,
     }
 
@@ -148,6 +189,121 @@ def ocp_on(run: dict, n_scenarios: int, n_starts: int, seed: int) -> dict:
         "ocp_build_s_per_flight": build / flights,
         "ocp_failed_solves": failed,
     }
+
+
+CONDITIONS = {  # name: (shielded, disturbance)
+    "calm_shielded": (True, None),
+    "moderate": (False, "moderate"),
+    "moderate_shielded": (True, "moderate"),
+    "strong": (False, "strong"),
+    "strong_shielded": (True, "strong"),
+}
+
+
+def conditions(model: str, names: list[str], n: int, starts: int, seed: int) -> dict:
+    """`model` on the held-out scenarios under each of `names` (CONDITIONS): summaries, the
+    per-scenario rows and the shield's override count, one JSON-ready dict per condition."""
+    out = {}
+    for name in names:
+        shielded, disturbance = CONDITIONS[name]
+        t0 = time.process_time()
+        run = held_out(model, n, starts, seed, shielded=shielded, disturbance=disturbance)
+        out[name] = {
+            **summary(run),
+            "overridden_steps": sum(f["overridden"] for f in run["flights"]),
+            "cpu_s": time.process_time() - t0,
+        }
+        a = out[name]["aggregate"]
+        print(
+            f"{name}: LR10 of avoidable {out[name]['lr10_of_avoidable_starts']:.1%}, avoidable crashes "
+            f"{a['avoidable_crash_rate']['mean']:.2%}, CEP50 {a['cep50_m']['mean']:.2f} m, "
+            f"CEP90 {a['cep90_m']['mean']:.2f} m",
+            flush=True,
+        )
+    return out
+
+
+def mpc_on(model: str, n_scenarios: int, n_starts: int, seed: int, starts: int, disturbance: str) -> dict:
+    """The MPC (replanning every 2 s, on the estimate) and `model` unshielded and shielded, on the
+    same flights: the first `n_starts` of each of the first `n_scenarios` held-out scenarios'
+    `starts` starts and disturbance draws (those of `conditions`)."""
+    from parafoil_rl.planners import mpc
+
+    planner = load_planner(model)
+    scenarios = sampler.sample_scenarios(n_scenarios, seed, sampler.load_ranges(), prefix="heldout")
+    per = {"mpc": [], "generalist": [], "generalist_shielded": []}
+    cpu, decisions, failed = 0.0, 0, 0
+    for i, s in enumerate(scenarios):
+        calm = planner.params_for(s)
+        st = scenario_starts(calm, starts, seed, i)[:n_starts]
+        labels = _LABELS.setdefault(
+            ("heldout", seed, i, starts), unavoidable(scenario_starts(calm, starts, seed, i), calm)
+        )
+        keys = env.disturbance_keys(jax.random.fold_in(jax.random.PRNGKey(seed + 1), i), starts)[:n_starts]
+        params = _padded(env.with_disturbance(calm, disturbance))
+        n_steps = sampler.max_steps(sampler.load_ranges(), params)
+        states = rollout.starts_to_states(st, params, keys)
+        for name, cfg in (("generalist", None), ("generalist_shielded", shield.config_for(params))):
+            r = rollout.to_numpy(_shielded(planner.apply, planner.params, params, states, n_steps, cfg))
+            per[name].append({"outcome": r.outcome, "landing_error": r.landing_error, "unavoidable": labels[:n_starts]})
+        flights = [
+            mpc.fly(env.with_disturbance(env.make_params(s), disturbance), st[j], keys[j]) for j in range(n_starts)
+        ]
+        cpu += sum(f.cpu_s for f in flights)
+        decisions += sum(f.decisions for f in flights)
+        failed += sum(f.failed_solves for f in flights)
+        per["mpc"].append(
+            {
+                "outcome": np.array([f.outcome for f in flights]),
+                "landing_error": np.array([f.landing_error for f in flights]),
+                "unavoidable": labels[:n_starts],
+            }
+        )
+        print(f"  MPC scenario {i + 1}/{n_scenarios}", file=sys.stderr, flush=True)
+    out = {
+        k: {"aggregate": {m: v for m, v in metrics.aggregate(rows).items() if isinstance(v, dict)}}
+        for k, rows in per.items()
+    }
+    for k, rows in per.items():
+        out[k]["lr10_of_avoidable_starts"] = _lr10_of_avoidable(rows)
+        out[k]["pooled"] = pooled(rows)
+    out["mpc"]["solver_cpu_s_per_decision"] = cpu / max(decisions, 1)
+    out["mpc"]["failed_solves"] = failed
+    return {"disturbance": disturbance, "scenarios": n_scenarios, "starts": n_starts, **out}
+
+
+def _condition_row(label: str, c: dict, flights: int) -> str:
+    a, q = c["aggregate"], c["pooled"]
+    crash = a["avoidable_crash_rate"]
+    m = lambda v: "-" if v != v else f"{v:.1f} m"  # noqa: E731 (NaN: nothing landed)
+    return (
+        f"| {label} | {flights} | {100 * c['lr10_of_avoidable_starts']:.1f}% | {100 * crash['mean']:.1f}% "
+        f"[{100 * crash['lo']:.1f}, {100 * crash['hi']:.1f}] | {m(q['mean_landing_error_m'])} | "
+        f"{m(q['cep50_m'])} | {m(q['cep90_m'])} |"
+    )
+
+
+def conditions_table(saved: dict) -> str:
+    """The markdown table of OUT/conditions.json (what docs/generalist.md quotes): one row per
+    condition, then the MPC comparison's rows; CEPs over all landed flights pooled."""
+    lines = [
+        "| condition | flights | LR10 of the avoidable starts | avoidable crashes [95% CI] | mean error | CEP50 | CEP90 |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name in CONDITIONS:
+        if name in saved:
+            c = saved[name]
+            lines.append(_condition_row(name.replace("_", ", "), c, c["scenarios"] * c["starts"]))
+    if "moderate_mpc" in saved:
+        c = saved["moderate_mpc"]
+        n = c["scenarios"] * c["starts"]
+        for key, label in (
+            ("mpc", "MPC"),
+            ("generalist", "generalist"),
+            ("generalist_shielded", "generalist, shielded"),
+        ):
+            lines.append(_condition_row(f"moderate, same flights: {label}", c[key], n))
+    return "\n".join(lines)
 
 
 def decision_times(model: str, run: dict, n_scenarios: int, per_scenario: int, seed: int) -> dict:
@@ -274,6 +430,22 @@ def main(argv=None) -> int:
         help="only time --timed decisions of --model (one policy) on the first 10 held-out scenarios, and add "
         "them to OUT/generalist.json as decision_time_quiet (run it pinned, on a quiet machine)",
     )
+    p.add_argument(
+        "--conditions",
+        nargs="+",
+        choices=sorted(CONDITIONS),
+        help="only fly --model (one policy) on the held-out scenarios under these conditions, and write "
+        "OUT/conditions.json (calm_shielded: through the shield; moderate, strong: in that shipped disturbance; "
+        "_shielded: through the robust shield)",
+    )
+    p.add_argument(
+        "--mpc",
+        nargs=2,
+        type=int,
+        metavar=("SCENARIOS", "STARTS"),
+        help="only fly the MPC and --model (one policy, unshielded and shielded) in the moderate disturbance on "
+        "the first STARTS starts of the first SCENARIOS held-out scenarios, and add them to OUT/conditions.json",
+    )
     args = p.parse_args(argv)
     global OUT
     OUT = Path(args.out)
@@ -286,6 +458,20 @@ def main(argv=None) -> int:
         saved["decision_time_quiet"] = {**timing, "model": args.model, "machine": machine_line()}
         path.write_text(json.dumps(json_clean(saved), indent=1))
         print(f"decision: median {timing['median_us']:.1f} µs, p99 {timing['p99_us']:.1f} µs ({timing['decisions']})")
+        return 0
+    if args.conditions or args.mpc:
+        t0 = time.time()
+        if args.mpc:
+            res = {"moderate_mpc": mpc_on(args.model, *args.mpc, args.seed, args.starts, "moderate")}
+        else:
+            res = conditions(args.model, args.conditions, args.scenarios, args.starts, args.seed)
+        path = OUT / "conditions.json"
+        saved = json.loads(path.read_text()) if path.exists() else {}
+        meta = {"model": args.model, "seed": args.seed, "scenarios": args.scenarios, "starts": args.starts}
+        saved.update({k: {**meta, **v, "wall_s": time.time() - t0, "machine": machine_line()} for k, v in res.items()})
+        path.write_text(json.dumps(json_clean(saved), indent=1))
+        (OUT / "conditions.md").write_text(conditions_table(saved) + "\n")
+        print(conditions_table(saved))
         return 0
     models = expand_models([args.model])
     seeds = [int(Path(m).name.split("_")[1]) if Path(m).name.startswith("seed_") else 0 for m in models]

@@ -76,8 +76,9 @@ def tube_exit_rate(scenario: str, disturbance: str, tests: int, seed: int) -> di
     return {"tube_exit_share": share, "tube_exit_per_step": per_step.tolist(), "tube_decisions": n}
 
 
-def cell(scenario: str, disturbance: str, tests: int, seed: int, random: bool) -> list[dict]:
-    entries = planners_for(scenario)
+def cell(scenario: str, disturbance: str, tests: int, seed: int, random: bool, only=None) -> list[dict]:
+    """Every planner (or those named in `only`), unshielded and shielded, on the same flights."""
+    entries = {k: v for k, v in planners_for(scenario).items() if only is None or k in only}
     rows = []
     for shield in (False, True):
         t0 = time.time()
@@ -126,6 +127,12 @@ def main() -> None:
     ap.add_argument("--scenarios", nargs="+", default=["env1", "env2"])
     ap.add_argument("--levels", nargs="+", default=list(LEVELS))
     ap.add_argument("--out", default="results/robust-shield")
+    ap.add_argument(
+        "--planners",
+        nargs="+",
+        metavar="NAME",
+        help="only these planners of the cell (e.g. itd3-general), without the random policy and the tube measure",
+    )
     args = ap.parse_args()
     if args.table:
         cells = [c for path in args.table for c in json.loads(Path(path).read_text())["cells"]]
@@ -134,12 +141,14 @@ def main() -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     record = {"tests": args.tests, "seed": args.seed, "load_before": os.getloadavg()[0], "cells": []}
+    record["date"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     for scenario in args.scenarios:
         for level in args.levels:
             c = {"scenario": scenario, "disturbance": Path(level).stem}
             c.update(floors(scenario, level, args.tests, args.seed))
-            c.update(tube_exit_rate(scenario, level, min(args.tests, 500), args.seed))
-            c["rows"] = cell(scenario, level, args.tests, args.seed, random=True)
+            if args.planners is None:
+                c.update(tube_exit_rate(scenario, level, min(args.tests, 500), args.seed))
+            c["rows"] = cell(scenario, level, args.tests, args.seed, random=args.planners is None, only=args.planners)
             record["cells"].append(c)
             write_json(out / "robust_shield.json", record)  # after every cell: a stopped run keeps what it did
             print(json.dumps({k: v for k, v in c.items() if k != "rows" and k != "tube_exit_per_step"}), flush=True)
