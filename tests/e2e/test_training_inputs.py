@@ -235,3 +235,28 @@ def test_resume_from_python_without_a_checkpoint_advises_restart(tmp_path, open_
     with pytest.raises(ValueError, match=r"train --restart") as info:
         trainer.train(config, load_scenario(open_toml), run, resume=True, progress=False)
     assert "--out" not in str(info.value)
+
+
+def test_a_sweep_trains_every_seed_under_the_requested_disturbance(tmp_path, monkeypatch):
+    """`train --seeds ... --disturbance D --disturbance-levels LO HI`: each seed's own `train`
+    resolves to a config with that disturbance and those levels (the sweep once dropped them)."""
+    from parafoil_rl.app import cli
+    from parafoil_rl.app import train as train_cmd
+
+    jobs = []
+    monkeypatch.setattr(sweeps, "run_jobs", lambda js, *a, **k: jobs.extend(js) or [])
+    request = settings.TrainRequest(
+        algo="itd3", scenario="env1", seeds=(0, 1), disturbance="moderate", disturbance_levels=(0.0, 2.0)
+    )
+    base, scenario = settings.new_run_settings(request)
+    assert (base.disturbance, base.disturbance_level_min, base.disturbance_level_max) == ("moderate", 0.0, 2.0)
+    assert sweeps.train_seeds(base, scenario, tmp_path, request, trainer.RunOptions(progress=False)) == 0
+    assert len(jobs) == 2
+    for job in jobs:
+        argv = job.cmd[job.cmd.index("train") :]
+        seed_config, _ = settings.new_run_settings(train_cmd._request(cli.build_parser(argv).parse_args(argv)))
+        assert (seed_config.disturbance, seed_config.disturbance_level_min, seed_config.disturbance_level_max) == (
+            "moderate",
+            0.0,
+            2.0,
+        )

@@ -42,10 +42,12 @@ def seed_job(
     checkpoint_every: int = 500,
     reward: str | None = None,
     eval_every: int | None = None,
+    flags: tuple[str, ...] = (),
 ) -> Job:
     """The job that trains one seed, or goes on with the run `run_dir` holds: from its checkpoint,
     or, when it was stopped before its first one, again from its stored settings (`--resume`).
-    `eval_every` (None: train's default) sets the episodes between its evaluations (0: none)."""
+    `eval_every` (None: train's default) sets the episodes between its evaluations (0: none);
+    `flags` are more `train` flags of a new run (`disturbance_flags`)."""
     base = [
         sys.executable,
         "-m",
@@ -76,7 +78,17 @@ def seed_job(
         cmd += ["--reward", reward]
     for item in overrides:
         cmd += ["--set", item]
-    return Job(str(run_dir), cmd, run_dir, episodes)
+    return Job(str(run_dir), cmd + list(flags), run_dir, episodes)
+
+
+def disturbance_flags(request: TrainRequest) -> tuple[str, ...]:
+    """`--disturbance` and `--disturbance-levels` of `request`, for each seed's own `train`."""
+    flags: list[str] = []
+    if request.disturbance is not None:
+        flags += ["--disturbance", request.disturbance]
+    if request.disturbance_levels is not None:
+        flags += ["--disturbance-levels", *(repr(float(v)) for v in request.disturbance_levels)]
+    return tuple(flags)
 
 
 def run_job(cmd: list[str], run_dir: str, xla_flags: str = ONE_THREAD_XLA_FLAGS) -> int:
@@ -232,6 +244,7 @@ def train_seeds(
             request.config,
             options.checkpoint_every,
             request.reward,
+            flags=disturbance_flags(request),
         )
         for seed in request.seeds
     ]
