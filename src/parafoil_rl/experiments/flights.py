@@ -263,6 +263,32 @@ class PlannedFlight:
     timing: dict[str, Any]
 
 
+def _checked_planner(planner: str, model: str | None, plant: str, shield: bool | None, replan_every):
+    """(planner, model) of plan_flight's arguments (`model` ocp / mpc is that planner), refused
+    in one line where they do not go together."""
+    if model in BASELINES:  # --model ocp / mpc: the solver planners
+        planner, model = model, None
+    if planner not in ("policy", *BASELINES):
+        raise ValueError(f"planner {planner!r}: expected policy, {' or '.join(BASELINES)}")
+    if plant_rollout.check_plant(plant) == "6dof" and planner != "policy":
+        raise ValueError(f"--plant 6dof: --model {planner} flies the 4-DOF model only (planners/mpc.py)")
+    if shield and planner != "policy":
+        raise ValueError(
+            f"--shield works with a trained policy only (--model {planner} flies a solver's plan); drop --shield"
+        )
+    if replan_every is not None and not 1 <= replan_every <= 1000:
+        raise ValueError(f"--replan-every must lie in 1..1000 seconds, got {replan_every}")
+    return planner, model
+
+
+def _start_heading(scenario: Scenario, x: float, y: float, heading_deg: float | None) -> float:
+    """The start's heading in [0, 360) degrees (None: toward the target), the start checked."""
+    check_start(scenario, x, y, 0.0 if heading_deg is None else heading_deg)
+    heading = heading_toward(x, y, scenario.target) if heading_deg is None else heading_deg
+    check_start(scenario, x, y, heading)
+    return heading % 360.0
+
+
 def plan_flight(
     scenario: Scenario | str,
     x: float,
@@ -289,25 +315,11 @@ def plan_flight(
     What `parafoil-rl plan` prints and writes. `model` "ocp" or "mpc" is the same as that `planner`.
     `progress(stage)` is told each stage as it begins (loading, flying, solving)."""
     say = progress or (lambda stage: None)
-    if model in BASELINES:  # --model ocp / mpc: the solver planners
-        planner, model = model, None
-    if planner not in ("policy", *BASELINES):
-        raise ValueError(f"planner {planner!r}: expected policy, {' or '.join(BASELINES)}")
-    if plant_rollout.check_plant(plant) == "6dof" and planner != "policy":
-        raise ValueError(f"--plant 6dof: --model {planner} flies the 4-DOF model only (planners/mpc.py)")
-    if shield and planner != "policy":
-        raise ValueError(
-            f"--shield works with a trained policy only (--model {planner} flies a solver's plan); drop --shield"
-        )
-    if replan_every is not None and not 1 <= replan_every <= 1000:
-        raise ValueError(f"--replan-every must lie in 1..1000 seconds, got {replan_every}")
+    planner, model = _checked_planner(planner, model, plant, shield, replan_every)
     disturbance = load_disturbance(disturbance)  # a bad file fails before any flight
     use_shield = planner == "policy" and plant_rollout.shield_for(plant, shield)  # disturbed: on the estimate
     scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    check_start(scenario, x, y, 0.0 if heading_deg is None else heading_deg)
-    heading = heading_toward(x, y, scenario.target) if heading_deg is None else heading_deg
-    check_start(scenario, x, y, heading)
-    heading = heading % 360.0
+    heading = _start_heading(scenario, x, y, heading_deg)
     start = (x, y, math.radians(heading))
     policy = None
     if model is None:
