@@ -1,38 +1,26 @@
 """parafoil-rl: real-time parafoil trajectory planning with deep reinforcement learning.
 
-The layers, in the order data flows (each a subpackage):
+The layers, lowest first; each imports only those above it in this list
+(tests/test_architecture.py holds it):
 
+    files.py      output files: one atomic writer, one JSON encoder, one output-path check
     sim/          the simulated world
-        dynamics.py   4-DOF vehicle dynamics: exact arc integration, segment crash checks
-        scenario.py   scenarios as validated TOML data (scenarios/env1.toml, env2.toml)
-        reward.py     the paper's reward
-        env.py        the functional environment (gymnax style): reset, step, preview_reward
-        contract.py   what the learner and rollout need from an env (FunctionalEnv)
-        gym_env.py    the Gymnasium face of the same environment (ids parafoil_rl/Env1-v0, ...)
-        sb3_vec_env.py  Stable-Baselines3's VecEnv over the vector env (SB3VecEnv)
-    learn/        learning
-        networks.py   actor and critic MLPs as plain pytrees
-        agents.py     one learner; DDPG, TD3 and ITD3 as configurations (configs/*.toml)
-        replay.py     the replay buffer, inside jit
-        loop.py       the compiled training loop (make_train)
-        trainer.py    one training seed: logs, checkpoints, resume
-        checkpoint.py checkpoints without pickle (npz + JSON manifest)
-    evaluation/   scoring
-        rollout.py    batch rollout of a policy under jit/vmap
-        feasibility.py  which starts cannot avoid a crash
-        shield.py     the runtime safety shield (no avoidable crash, for any planner)
-        metrics.py    LR10/20/50, crash rates, bootstrap CIs
-        evaluate.py   the evaluate command
-    planners/     planners
-        trained.py    trained policies (TrainedPlanner; the shipped ones live in zoo/)
-        ocp.py        optimal control (CasADi + IPOPT)
-        guidance.py   a geometric guidance law
-        adversarial.py  a random and a zone-seeking policy (the shield's adversaries)
-    app/          the command line and what it shows
-        cli.py, train.py, plan.py, simulate.py, demo.py, reproduce.py   the commands
-        paper_cases.py, plots.py, report.py   the paper's cases, figures, reports
+        dynamics.py, env.py   the 4-DOF model and the functional environment (gymnax style)
+        scenario.py, sampler.py   scenarios as TOML data; a distribution of them for the generalist
+        reward.py, randomization.py, disturbance.py, estimator.py   rewards, training draws, wind
+        plant6dof.py, plant_env.py, inner_loop.py   the 6-DOF plant and its yaw-rate tracker
+        gym_env.py, sb3_vec_env.py, contract.py   the Gymnasium and SB3 faces; what learners need
+    policy/       networks.py (MLPs as pytrees), checkpoint.py (no pickle), store.py (load a
+                  planner), onnx.py and the observation outside JAX (observation_numpy.py)
+    planners/     guidance.py, ocp.py (CasADi + IPOPT), mpc.py, adversarial.py
+    evaluation/   rollout.py, shield.py, belief.py, feasibility.py, metrics.py, evaluate.py
+    learn/        agents.py (DDPG, TD3, ITD3 as configurations), buffer.py, loop.py (the jitted
+                  training loop), training_run.py, settings.py, demonstrations.py
+    experiments/  the library behind the commands: flights.py (plan), demo.py, reproduce.py,
+                  plots.py, report.py, flight_view.py
+    app/          the command line: it parses arguments and calls the layers above
 
-    wrappers.py   Gymnasium wrappers (Shield)
+    wrappers.py   Gymnasium wrappers (Shield): with this module, the public face on top
 
 `parafoil_rl.env` is the functional environment (`parafoil_rl.sim.env`). `parafoil_rl.evaluate`
 and `parafoil_rl.compare` score any policy (`parafoil_rl.evaluation.evaluate`, docs/python-api.md);
