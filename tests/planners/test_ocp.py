@@ -172,3 +172,21 @@ def test_a_start_that_cannot_converge_fails_clearly(tmp_path):
     assert [t["try"] for t in res.tries] == list(ocp.ROBUST_TRIES) and not any(t["ok"] for t in res.tries)
     with pytest.raises(ocp.OCPError, match=f"IPOPT did not converge: {ocp.FAILED_STATUS} after 6 tries"):
         ocp.plan_cli_result(sc, start, max_iter=30)
+
+
+def test_the_solver_cache_keeps_the_most_recently_used_up_to_its_bound(tmp_path, monkeypatch):
+    """An MPC study over many scenarios builds a solver per horizon and scenario: the cache drops
+    the least recently used beyond MAX_SOLVERS instead of growing without end."""
+    monkeypatch.setattr(ocp, "_SOLVERS", type(ocp._SOLVERS)())
+    monkeypatch.setattr(ocp, "MAX_SOLVERS", 2)
+    sc = _scenario(tmp_path, "cache")
+    start = (380.0, 600.0, -1.0)
+    lengths = []
+    for altitude in (100.0, 60.0, 100.0, 40.0):  # three horizons; the first is used again before the third
+        ocp.plan(sc, start, altitude=altitude)
+        lengths.append(len(ocp._SOLVERS))
+    assert lengths == [1, 2, 2, 2]
+    horizons = [key[1] for key in ocp._SOLVERS]
+    prob = ocp.problem_for(sc)[0]
+    first, second, third = (prob.n_steps(a) for a in (100.0, 60.0, 40.0))
+    assert horizons == [first, third] and second not in horizons

@@ -68,6 +68,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -320,7 +321,11 @@ def _guess_score(prob: Problem, nodes: np.ndarray) -> float:
 # ---------------------------------------------------------------------------------------------
 # The NLP, built once per (problem, T, options)
 
-_SOLVERS: dict[Any, dict[str, Any]] = {}
+# Least recently used first. Bounded: an MPC flight builds a solver for each horizon it replans
+# with, and a study over many scenarios kept every one (a benchmark process held 23 GB after 100
+# MPC flights over 20 scenarios).
+_SOLVERS: OrderedDict[Any, dict[str, Any]] = OrderedDict()
+MAX_SOLVERS = 160
 N_FIXED_P = 7  # NLP parameters before the step durations: x0, y0, phi0, prev_action, rate0, wind_x, wind_y
 
 
@@ -370,6 +375,7 @@ def _build(
 
     key = (prob, n, n_sub, extra_margin, effort_weight, objective, max_iter, tol, warm_start)
     if key in _SOLVERS:
+        _SOLVERS.move_to_end(key)
         return _SOLVERS[key]
     t0 = time.perf_counter()
     lag = prob.actuator_lag > 0
@@ -446,6 +452,8 @@ def _build(
         "block": (nx + n_sub * (len(prob.zones) + 2)),
     }  # constraints per step
     _SOLVERS[key] = entry
+    while len(_SOLVERS) > MAX_SOLVERS:
+        _SOLVERS.popitem(last=False)
     return entry
 
 
