@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -71,16 +72,19 @@ def held_out(
     prefix: str = "heldout",
     shielded: bool = False,
     disturbance: str | None = None,
+    padded: bool = False,
 ) -> dict:
     """Fly `model` on `n` sampled scenarios x `starts` starts; per-scenario arrays and summaries.
 
     `shielded` flies every action through the shield (the robust one under a disturbance);
     `disturbance` (a shipped name) flies each start in its own draw of it (keys from seed + 1,
-    scenario i), the same draws for every model. The starts and labels are the calm ones."""
+    scenario i), the same draws for every model. The starts and labels are the calm ones. Either,
+    or `padded`, flies one compiled program over six zone slots (`_padded`)."""
     planner = load_planner(model)
     ranges = sampler.load_ranges()
     scenarios = sampler.sample_scenarios(n, seed, ranges, prefix=prefix)
     per, flights = [], []
+    padded = padded or shielded or disturbance is not None
     for i, s in enumerate(scenarios):
         params = planner.params_for(s)
         st = scenario_starts(params, starts, seed, i)
@@ -94,7 +98,7 @@ def held_out(
         # one rollout length for every scenario (the longest flight of the ranges), so one compile
         n_steps = sampler.max_steps(ranges, params if disturbance is not None else None)
         states = rollout.starts_to_states(st, params, keys)
-        if shielded or disturbance is not None:
+        if padded:
             params = _padded(params)
             cfg = shield.config_for(params) if shielded else None
             r = rollout.to_numpy(_shielded(planner.apply, planner.params, params, states, n_steps, cfg))
@@ -102,7 +106,7 @@ def held_out(
             r = rollout.to_numpy(rollout.rollout(planner.apply, planner.params, params, states, n_steps))
         per.append({"outcome": r.outcome, "landing_error": r.landing_error, "unavoidable": _LABELS[key]})
         flights.append({"starts": st, "landing_point": r.landing_point, "overridden": int(r.overridden.sum())})
-        if shielded or disturbance is not None:
+        if padded:
             print(f"  scenario {i + 1}/{n}", file=sys.stderr, flush=True)
     return {"scenarios": scenarios, "per": per, "flights": flights}
 
@@ -192,6 +196,7 @@ def ocp_on(run: dict, n_scenarios: int, n_starts: int, seed: int) -> dict:
 
 
 CONDITIONS = {  # name: (shielded, disturbance)
+    "calm": (False, None),
     "calm_shielded": (True, None),
     "moderate": (False, "moderate"),
     "moderate_shielded": (True, "moderate"),
@@ -207,7 +212,7 @@ def conditions(model: str, names: list[str], n: int, starts: int, seed: int) -> 
     for name in names:
         shielded, disturbance = CONDITIONS[name]
         t0 = time.process_time()
-        run = held_out(model, n, starts, seed, shielded=shielded, disturbance=disturbance)
+        run = held_out(model, n, starts, seed, shielded=shielded, disturbance=disturbance, padded=True)
         out[name] = {
             **summary(run),
             "overridden_steps": sum(f["overridden"] for f in run["flights"]),
@@ -306,17 +311,32 @@ def conditions_table(saved: dict) -> str:
     return "\n".join(lines)
 
 
-def decision_times(model: str, run: dict, n_scenarios: int, per_scenario: int, seed: int) -> dict:
-    """CPU µs of single decisions (observation + policy, compiled, batch of one), drawn from the
-    generalist's flights in the first held-out scenarios."""
+def decision_times(
+    model: str, run: dict, n_scenarios: int, per_scenario: int, seed: int, condition: str = "calm"
+) -> dict:
+    """CPU µs of single decisions (observation + policy, and the shield where `condition` has it;
+    compiled, batch of one), drawn from the generalist's flights in the first held-out scenarios
+    under `condition` (CONDITIONS; its disturbance draws as `held_out`'s)."""
+    shielded, disturbance = CONDITIONS[condition]
     planner = load_planner(model)
     times = []
     for i, s in enumerate(run["scenarios"][:n_scenarios]):
         params = planner.params_for(s)
         st = scenario_starts(params, 20, seed, i)
-        r = rollout.to_numpy(rollout.fly(planner.apply, planner.params, params, st))
+        keys = None
+        if disturbance is not None:
+            params = env.with_disturbance(params, disturbance)
+            keys = env.disturbance_keys(jax.random.fold_in(jax.random.PRNGKey(seed + 1), i), 20)
+        if condition == "calm":  # as the calm timing was first measured
+            r = rollout.to_numpy(rollout.fly(planner.apply, planner.params, params, st))
+        else:  # one compiled flight for every scenario
+            params = _padded(params)
+            cfg = shield.config_for(params) if shielded else None
+            states = rollout.starts_to_states(st, params, keys)
+            n_steps = sampler.max_steps(sampler.load_ranges(), params)
+            r = rollout.to_numpy(_shielded(planner.apply, planner.params, params, states, n_steps, cfg))
         states = shield.sample_decisions(r, per_scenario, seed=i)
-        times.append(shield.decision_times_us(planner.apply, planner.params, params, states, False))
+        times.append(shield.decision_times_us(planner.apply, planner.params, params, states, shielded))
     t = np.concatenate(times)
     return {"decisions": int(t.size), "median_us": float(np.median(t)), "p99_us": float(np.percentile(t, 99))}
 
@@ -428,14 +448,15 @@ def main(argv=None) -> int:
         "--timing-only",
         action="store_true",
         help="only time --timed decisions of --model (one policy) on the first 10 held-out scenarios, and add "
-        "them to OUT/generalist.json as decision_time_quiet (run it pinned, on a quiet machine)",
+        "them to OUT/generalist.json as decision_time_quiet (run it pinned, on a quiet machine); with "
+        "--conditions, the decisions (shield included) under each, into OUT/conditions.json",
     )
     p.add_argument(
         "--conditions",
         nargs="+",
         choices=sorted(CONDITIONS),
         help="only fly --model (one policy) on the held-out scenarios under these conditions, and write "
-        "OUT/conditions.json (calm_shielded: through the shield; moderate, strong: in that shipped disturbance; "
+        "OUT/conditions.json (calm: as the held-out table, one compile; calm_shielded: through the shield; moderate, strong: in that shipped disturbance; "
         "_shielded: through the robust shield)",
     )
     p.add_argument(
@@ -452,12 +473,19 @@ def main(argv=None) -> int:
     OUT.mkdir(parents=True, exist_ok=True)
     if args.timing_only:
         run = held_out(args.model, 10, 20, args.seed)
-        timing = decision_times(args.model, run, 10, max(1, args.timed // 10), args.seed)
-        path = OUT / "generalist.json"
-        saved = json.loads(path.read_text()) if path.exists() else {}
-        saved["decision_time_quiet"] = {**timing, "model": args.model, "machine": machine_line()}
-        path.write_text(json.dumps(json_clean(saved), indent=1))
-        print(f"decision: median {timing['median_us']:.1f} µs, p99 {timing['p99_us']:.1f} µs ({timing['decisions']})")
+        for name in args.conditions or ["calm"]:
+            timing = decision_times(args.model, run, 10, max(1, args.timed // 10), args.seed, name)
+            timing.update(model=args.model, machine=machine_line(), load_before=os.getloadavg()[0])
+            file = OUT / ("generalist.json" if args.conditions is None else "conditions.json")
+            saved = json.loads(file.read_text()) if file.exists() else {}
+            if args.conditions is None:
+                saved["decision_time_quiet"] = timing
+            else:
+                saved.setdefault(name, {})["decision_time"] = timing
+            file.write_text(json.dumps(json_clean(saved), indent=1))
+            print(
+                f"{name} decision: median {timing['median_us']:.1f} µs, p99 {timing['p99_us']:.1f} µs ({timing['decisions']})"
+            )
         return 0
     if args.conditions or args.mpc:
         t0 = time.time()

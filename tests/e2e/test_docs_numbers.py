@@ -899,3 +899,27 @@ def test_the_shipped_generalist_as_its_benchmark_measured_it():
 
     shipped = load_planner("itd3-general").manifest
     assert shipped["hidden"] == [128, 128] and shipped["seed"] == bench["best_seed"]
+
+
+def test_the_generalist_shielded_and_in_wind_as_its_benchmark_measured_it():
+    import sys
+
+    doc, saved = "docs/generalist.md", _json("results/generalist-h128/conditions.json")
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        from generalist import conditions_table
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    table = conditions_table(saved)
+    assert table == (ROOT / "results/generalist-h128/conditions.md").read_text().strip()
+    for row in table.splitlines()[2:]:
+        says(doc, row)  # every row as the benchmark's own table writes it, from its results file
+    calm = saved["calm_shielded"]
+    avoidable = round(calm["scenarios"] * calm["starts"] * (1 - calm["pooled"]["unavoidable_share"]))
+    assert calm["pooled"]["avoidable_crash_rate"] == 0.0
+    assert number(doc, "(0 of the {} avoidable starts;") == avoidable
+    assert number(doc, "It overrode {} decisions.") == calm["overridden_steps"]
+    mpc = saved["moderate_mpc"]
+    assert number(doc, "IPOPT solves took {} ms of CPU per decision") == round(
+        1e3 * mpc["mpc"]["solver_cpu_s_per_decision"], 1
+    )
