@@ -49,6 +49,18 @@ _random_starts = jax.jit(rollout.random_starts, static_argnums=1)
 _LABELS: dict[tuple, np.ndarray] = {}  # unavoidable-start labels of a sampled set's starts
 
 
+def compact(obj):
+    """`obj` without the bootstrap's per-scenario copies (`per_model`: the rows hold them) and with
+    floats to 6 significant digits: the results files stay small (results/ has a size budget)."""
+    if isinstance(obj, dict):
+        return {k: compact(v) for k, v in obj.items() if k != "per_model"}
+    if isinstance(obj, (list, tuple)):
+        return [compact(v) for v in obj]
+    if isinstance(obj, float):
+        return float(f"{obj:.6g}")
+    return obj
+
+
 def scenario_starts(params: env.EnvParams, n: int, seed: int, index: int) -> np.ndarray:
     """The (n, 3) starts of scenario `index` of a sampled set: independent across scenarios."""
     return np.asarray(_random_starts(jax.random.fold_in(jax.random.PRNGKey(seed), index), n, params))
@@ -482,7 +494,7 @@ def main(argv=None) -> int:
                 saved["decision_time_quiet"] = timing
             else:
                 saved.setdefault(name, {})["decision_time"] = timing
-            file.write_text(json.dumps(json_clean(saved), indent=1))
+            file.write_text(json.dumps(compact(json_clean(saved)), indent=1))
             print(
                 f"{name} decision: median {timing['median_us']:.1f} µs, p99 {timing['p99_us']:.1f} µs ({timing['decisions']})"
             )
@@ -497,7 +509,7 @@ def main(argv=None) -> int:
         saved = json.loads(path.read_text()) if path.exists() else {}
         meta = {"model": args.model, "seed": args.seed, "scenarios": args.scenarios, "starts": args.starts}
         saved.update({k: {**meta, **v, "wall_s": time.time() - t0, "machine": machine_line()} for k, v in res.items()})
-        path.write_text(json.dumps(json_clean(saved), indent=1))
+        path.write_text(json.dumps(compact(json_clean(saved)), indent=1))
         (OUT / "conditions.md").write_text(conditions_table(saved) + "\n")
         print(conditions_table(saved))
         return 0
@@ -544,7 +556,7 @@ def main(argv=None) -> int:
     if args.timed > 0:
         result["decision_time"] = decision_times(best_model, runs[best_seed], 10, max(1, args.timed // 10), args.seed)
     result["wall_s"] = time.time() - t0
-    (OUT / "generalist.json").write_text(json.dumps(json_clean(result), indent=1))
+    (OUT / "generalist.json").write_text(json.dumps(compact(json_clean(result)), indent=1))
     rows = [(f"held-out, seed {s}", result["held_out"][str(s)]["aggregate"]) for s in seeds]
     rows.append((f"held-out, {len(seeds)} seeds pooled", result["over_seeds"]))
     for sc, z in zero_shot.items():

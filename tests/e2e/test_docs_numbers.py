@@ -923,3 +923,11 @@ def test_the_generalist_shielded_and_in_wind_as_its_benchmark_measured_it():
     assert number(doc, "IPOPT solves took {} ms of CPU per decision") == round(
         1e3 * mpc["mpc"]["solver_cpu_s_per_decision"], 1
     )
+
+
+def test_the_shielded_generalist_decision_as_measured():
+    doc, saved = "docs/generalist.md", _json("results/generalist-h128/conditions.json")
+    t, mpc = saved["moderate_shielded"]["decision_time"], saved["moderate_mpc"]["mpc"]["solver_cpu_s_per_decision"]
+    shown = numbers(doc, "took a median of {} µs and a p99 of {} µs of CPU: {}x")
+    assert shown == [round(t["median_us"], 1), round(t["p99_us"], 1), round(1e6 * mpc / t["median_us"])]
+    assert t["decisions"] == number(doc, "compiled, batch of one, {} decisions from its flights")
