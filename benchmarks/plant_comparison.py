@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import os
 import re
 import time
 from pathlib import Path
@@ -118,7 +119,8 @@ def main() -> None:
     head = (
         f"{args.tests} starts per scenario (seed {args.seed}), disturbance {args.disturbance or 'calm'}, "
         f"{datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M} UTC, {machine_line()}; "
-        "2-core VM, another job on the other core, this one pinned with taskset -c 1.\n"
+        f"pinned to core(s) {','.join(map(str, sorted(os.sched_getaffinity(0))))} of {os.cpu_count()}, "
+        f"load average {os.getloadavg()[0]:.1f} at the start (another job on the other core when it is above 1).\n"
     )
     text = head + "\n" + table(args.tests, args.seed, args.disturbance)
     print(text)

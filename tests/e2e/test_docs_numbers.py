@@ -931,3 +931,20 @@ def test_the_shielded_generalist_decision_as_measured():
     shown = numbers(doc, "took a median of {} µs and a p99 of {} µs of CPU: {}x")
     assert shown == [round(t["median_us"], 1), round(t["p99_us"], 1), round(1e6 * mpc / t["median_us"])]
     assert t["decisions"] == number(doc, "compiled, batch of one, {} decisions from its flights")
+
+
+def test_the_current_generalist_under_the_robust_shield_as_measured():
+    import subprocess
+    import sys
+
+    path = "results/robust-shield/general-h128/robust_shield.json"
+    table = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks/robust_shield.py"), "--table", str(ROOT / path)],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    rows = table.strip().splitlines()[2:]
+    assert len(rows) == 12 and all("| itd3-general |" in r for r in rows)
+    for row in rows:
+        says("docs/shield.md", row)
