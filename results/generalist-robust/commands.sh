@@ -7,7 +7,7 @@ taskset -c 1 parafoil-rl train --algo itd3 --scenario env1 --set scenario_ranges
     --disturbance moderate --disturbance-levels 0 2 --episodes 20000 --seeds 0 --out runs/itd3-general-robust --quiet
 mkdir -p results/policies/itd3-general-robust/seed_0
 cp runs/itd3-general-robust/seed_0/policy.json runs/itd3-general-robust/seed_0/policy.npz results/policies/itd3-general-robust/seed_0/
-taskset -c 1 python benchmarks/generalist.py --model results/policies/itd3-general-robust --ocp-scenarios 0 \
+taskset -c 1 .venv/bin/python benchmarks/generalist.py --model results/policies/itd3-general-robust --ocp-scenarios 0 \
     --out results/generalist-robust
-taskset -c 1 python benchmarks/generalist.py --model results/policies/itd3-general-robust/seed_0 \
-    --conditions calm calm_shielded moderate moderate_shielded --out results/generalist-robust
+taskset -c 1 .venv/bin/python benchmarks/generalist.py --model results/policies/itd3-general-robust/seed_0 \
+    --conditions moderate moderate_shielded --out results/generalist-robust

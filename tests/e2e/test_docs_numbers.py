@@ -948,3 +948,23 @@ def test_the_current_generalist_under_the_robust_shield_as_measured():
     assert len(rows) == 12 and all("| itd3-general |" in r for r in rows)
     for row in rows:
         says("docs/shield.md", row)
+
+
+def test_the_disturbance_trained_generalist_as_measured():
+    doc, c = "docs/generalist.md", _json("results/generalist-robust/conditions.json")
+    for key, label in (("moderate", "unshielded"), ("moderate_shielded", "robust shield")):
+        row, crash = c[key], c[key]["aggregate"]["avoidable_crash_rate"]
+        shown = numbers(doc, f"| trained under the disturbances, {label} | {{}}% | {{}}% [{{}}, {{}}] | {{}} m | {{}} m | {{}} m |")
+        q = row["pooled"]
+        assert shown == [
+            round(100 * row["lr10_of_avoidable_starts"], 1),
+            *(round(100 * crash[k], 1) for k in ("mean", "lo", "hi")),
+            *(round(q[k], 1) for k in ("mean_landing_error_m", "cep50_m", "cep90_m")),
+        ], key
+    g = _json("results/generalist-robust/generalist.json")
+    v = g["validation"]["per_seed"]["0"]
+    shown = numbers(doc, "on validation ({} - 2 x {} = {} against 71.9)")
+    lr, cr = round(100 * v["lr10"]["mean"], 1), round(100 * v["avoidable_crash_rate"]["mean"], 1)
+    assert shown == [lr, cr, round(100 * (v["lr10"]["mean"] - 2 * v["avoidable_crash_rate"]["mean"]), 1)]
+    steps = _json("results/logs/itd3-general-robust/seed_0/train_summary.json")
+    assert number(doc, "{} s of wall\ntime pinned to core 1") == round(steps["wall_s"])
