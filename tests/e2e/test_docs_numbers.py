@@ -954,7 +954,9 @@ def test_the_disturbance_trained_generalist_as_measured():
     doc, c = "docs/generalist.md", _json("results/generalist-robust/conditions.json")
     for key, label in (("moderate", "unshielded"), ("moderate_shielded", "robust shield")):
         row, crash = c[key], c[key]["aggregate"]["avoidable_crash_rate"]
-        shown = numbers(doc, f"| trained under the disturbances, {label} | {{}}% | {{}}% [{{}}, {{}}] | {{}} m | {{}} m | {{}} m |")
+        shown = numbers(
+            doc, f"| trained under the disturbances, {label} | {{}}% | {{}}% [{{}}, {{}}] | {{}} m | {{}} m | {{}} m |"
+        )
         q = row["pooled"]
         assert shown == [
             round(100 * row["lr10_of_avoidable_starts"], 1),
