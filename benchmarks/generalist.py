@@ -76,6 +76,24 @@ def _padded(params: env.EnvParams) -> env.EnvParams:
     return params._replace(zones=jax.device_put(np.concatenate([z, pad]).astype(np.float32)))
 
 
+def _in_wind(calm: env.EnvParams, disturbance: str | None, seed: int, index: int, n: int):
+    """(params, keys) of scenario `index`'s first `n` flights under `disturbance` (None: calm, no
+    keys): the same draws for every planner and every condition of a benchmark run."""
+    if disturbance is None:
+        return calm, None
+    keys = env.disturbance_keys(jax.random.fold_in(jax.random.PRNGKey(seed + 1), index), n)
+    return env.with_disturbance(calm, disturbance), keys
+
+
+def _fly_one_program(planner, params: env.EnvParams, starts, keys, shielded: bool, n_steps: int):
+    """`planner` from `starts` over six zone slots (`_padded`), through the shield with `shielded`:
+    one compiled program for every scenario of the ranges. A numpy Rollout."""
+    params = _padded(params)
+    states = rollout.starts_to_states(starts, params, keys)
+    cfg = shield.config_for(params) if shielded else None
+    return rollout.to_numpy(_shielded(planner.apply, planner.params, params, states, n_steps, cfg))
+
+
 def held_out(
     model: str,
     n: int,
@@ -103,18 +121,13 @@ def held_out(
         key = (prefix, seed, i, starts)  # the same starts for every model: label them once
         if key not in _LABELS:
             _LABELS[key] = unavoidable(st, params)
-        keys = None
-        if disturbance is not None:
-            params = env.with_disturbance(params, disturbance)
-            keys = env.disturbance_keys(jax.random.fold_in(jax.random.PRNGKey(seed + 1), i), starts)
+        params, keys = _in_wind(params, disturbance, seed, i, starts)
         # one rollout length for every scenario (the longest flight of the ranges), so one compile
         n_steps = sampler.max_steps(ranges, params if disturbance is not None else None)
-        states = rollout.starts_to_states(st, params, keys)
         if padded:
-            params = _padded(params)
-            cfg = shield.config_for(params) if shielded else None
-            r = rollout.to_numpy(_shielded(planner.apply, planner.params, params, states, n_steps, cfg))
+            r = _fly_one_program(planner, params, st, keys, shielded, n_steps)
         else:
+            states = rollout.starts_to_states(st, params)
             r = rollout.to_numpy(rollout.rollout(planner.apply, planner.params, params, states, n_steps))
         per.append({"outcome": r.outcome, "landing_error": r.landing_error, "unavoidable": _LABELS[key]})
         flights.append({"starts": st, "landing_point": r.landing_point, "overridden": int(r.overridden.sum())})
@@ -230,13 +243,7 @@ def conditions(model: str, names: list[str], n: int, starts: int, seed: int) -> 
             "overridden_steps": sum(f["overridden"] for f in run["flights"]),
             "cpu_s": time.process_time() - t0,
         }
-        a = out[name]["aggregate"]
-        print(
-            f"{name}: LR10 of avoidable {out[name]['lr10_of_avoidable_starts']:.1%}, avoidable crashes "
-            f"{a['avoidable_crash_rate']['mean']:.2%}, CEP50 {a['cep50_m']['mean']:.2f} m, "
-            f"CEP90 {a['cep90_m']['mean']:.2f} m",
-            flush=True,
-        )
+        print(_condition_row(name, out[name], n * starts), flush=True)  # as conditions.md will show it
     return out
 
 
@@ -247,25 +254,25 @@ def mpc_on(model: str, n_scenarios: int, n_starts: int, seed: int, starts: int, 
     from parafoil_rl.planners import mpc
 
     planner = load_planner(model)
-    scenarios = sampler.sample_scenarios(n_scenarios, seed, sampler.load_ranges(), prefix="heldout")
+    ranges = sampler.load_ranges()
+    scenarios = sampler.sample_scenarios(n_scenarios, seed, ranges, prefix="heldout")
     per = {"mpc": [], "generalist": [], "generalist_shielded": []}
     cpu, decisions, failed = 0.0, 0, 0
     for i, s in enumerate(scenarios):
         calm = planner.params_for(s)
-        st = scenario_starts(calm, starts, seed, i)[:n_starts]
-        labels = _LABELS.setdefault(
-            ("heldout", seed, i, starts), unavoidable(scenario_starts(calm, starts, seed, i), calm)
-        )
-        keys = env.disturbance_keys(jax.random.fold_in(jax.random.PRNGKey(seed + 1), i), starts)[:n_starts]
-        params = _padded(env.with_disturbance(calm, disturbance))
-        n_steps = sampler.max_steps(sampler.load_ranges(), params)
-        states = rollout.starts_to_states(st, params, keys)
-        for name, cfg in (("generalist", None), ("generalist_shielded", shield.config_for(params))):
-            r = rollout.to_numpy(_shielded(planner.apply, planner.params, params, states, n_steps, cfg))
-            per[name].append({"outcome": r.outcome, "landing_error": r.landing_error, "unavoidable": labels[:n_starts]})
-        flights = [
-            mpc.fly(env.with_disturbance(env.make_params(s), disturbance), st[j], keys[j]) for j in range(n_starts)
-        ]
+        every = scenario_starts(calm, starts, seed, i)
+        key = ("heldout", seed, i, starts)
+        if key not in _LABELS:
+            _LABELS[key] = unavoidable(every, calm)
+        labels, st = _LABELS[key][:n_starts], every[:n_starts]
+        params, keys = _in_wind(calm, disturbance, seed, i, starts)
+        keys = keys[:n_starts]
+        n_steps = sampler.max_steps(ranges, params)
+        for name, shielded in (("generalist", False), ("generalist_shielded", True)):
+            r = _fly_one_program(planner, params, st, keys, shielded, n_steps)
+            per[name].append({"outcome": r.outcome, "landing_error": r.landing_error, "unavoidable": labels})
+        solver_params = env.with_disturbance(env.make_params(s), disturbance)
+        flights = [mpc.fly(solver_params, st[j], keys[j]) for j in range(n_starts)]
         cpu += sum(f.cpu_s for f in flights)
         decisions += sum(f.decisions for f in flights)
         failed += sum(f.failed_solves for f in flights)
@@ -273,7 +280,7 @@ def mpc_on(model: str, n_scenarios: int, n_starts: int, seed: int, starts: int, 
             {
                 "outcome": np.array([f.outcome for f in flights]),
                 "landing_error": np.array([f.landing_error for f in flights]),
-                "unavoidable": labels[:n_starts],
+                "unavoidable": labels,
             }
         )
         print(f"  MPC scenario {i + 1}/{n_scenarios}", file=sys.stderr, flush=True)
@@ -335,18 +342,12 @@ def decision_times(
     for i, s in enumerate(run["scenarios"][:n_scenarios]):
         params = planner.params_for(s)
         st = scenario_starts(params, 20, seed, i)
-        keys = None
-        if disturbance is not None:
-            params = env.with_disturbance(params, disturbance)
-            keys = env.disturbance_keys(jax.random.fold_in(jax.random.PRNGKey(seed + 1), i), 20)
+        params, keys = _in_wind(params, disturbance, seed, i, 20)
         if condition == "calm":  # as the calm timing was first measured
             r = rollout.to_numpy(rollout.fly(planner.apply, planner.params, params, st))
         else:  # one compiled flight for every scenario
-            params = _padded(params)
-            cfg = shield.config_for(params) if shielded else None
-            states = rollout.starts_to_states(st, params, keys)
-            n_steps = sampler.max_steps(sampler.load_ranges(), params)
-            r = rollout.to_numpy(_shielded(planner.apply, planner.params, params, states, n_steps, cfg))
+            r = _fly_one_program(planner, params, st, keys, shielded, sampler.max_steps(sampler.load_ranges(), params))
+            params = _padded(params)  # the decisions see the zones the flight saw
         states = shield.sample_decisions(r, per_scenario, seed=i)
         times.append(shield.decision_times_us(planner.apply, planner.params, params, states, shielded))
     t = np.concatenate(times)
