@@ -87,6 +87,23 @@ def test_a_stored_decision_is_loaded_and_decides_as_the_traced_one(cache, monkey
         np.testing.assert_array_equal(b, c)
 
 
+def test_an_unstored_decision_is_compiled_once_per_policy_and_settings():
+    from parafoil_rl.evaluation import shield
+
+    params = env.make_params("env1")
+    one = jax.tree_util.tree_map(lambda a: a[0], rollout.starts_to_states(STARTS, params))
+    programs.enable(None)  # the program store off: what a stored decision falls back to
+
+    def policy(p, obs):
+        return guidance_policy(p, obs)
+
+    first = shield._stored_decision(policy, None, params, one, True)
+    first(None, params, one)
+    again = shield._stored_decision(policy, None, params, one, True)
+    assert again is first and first._cache_size() == 1  # the same jitted function, compiled once
+    assert shield._stored_decision(policy, None, params, one, False) is not first  # other settings
+
+
 def test_loading_a_planner_and_its_params_compiles_no_program():
     # each eager jnp call is a program lowered and looked up once per process, a cost paid at every
     # command's start; a fresh process, as a program compiled earlier in this one would not show

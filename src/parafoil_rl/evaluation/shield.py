@@ -38,6 +38,7 @@ chunks.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from typing import NamedTuple
@@ -608,16 +609,24 @@ def _stored_decision(policy, policy_params, params: env.EnvParams, state: env.En
     (evaluation/programs.py) when the policy is a module-level function: a second `evaluate
     --shield` does not trace the shield again (5 s of one in env2)."""
     cfg = config_for(params) if shield else None
-
-    @jax.jit
-    def decide(policy_params, params, state):
-        return _decision(policy, policy_params, params, state, cfg)
-
+    decide = _decide_jit(policy, cfg)
     name = programs.function_name(policy)
     if name is None:
         return decide
     out_tree = jax.tree_util.tree_structure((0, 0))
     return programs.compiled(f"decision|{name}|{cfg}", decide, (policy_params, params, state), out_tree)
+
+
+@functools.lru_cache(maxsize=32)
+def _decide_jit(policy, cfg: ShieldConfig | None):
+    """One jitted decision per (policy, settings): a later call with the same pair reuses its
+    compiled program instead of tracing and compiling a new function."""
+
+    @jax.jit
+    def decide(policy_params, params, state):
+        return _decision(policy, policy_params, params, state, cfg)
+
+    return decide
 
 
 def sample_decisions(r, n: int, seed: int = 0) -> env.EnvState:
