@@ -70,6 +70,16 @@ def test_a_bad_plant_value_is_one_clear_error_with_exit_2(command, capsys):
     assert "--plant" in err and "'4dof'" in err and "'6dof'" in err
 
 
+@pytest.mark.slow  # about 20 s: one MPC flight, an IPOPT solve every 2 s
+def test_evaluate_flies_the_mpc_on_the_plant(tmp_path, capsys):
+    argv = ["evaluate", "--model", "mpc", "--tests", "1", "--seed", "5", "--plant", "6dof", "--no-shield"]
+    rc, _, err = _run([*argv, "--out", str(tmp_path / "o")], capsys)
+    assert rc == 0, err
+    record = json.loads((tmp_path / "o" / "evaluation.json").read_text())
+    assert record["plant"] == "6dof" and record["rows"][0]["plant"] == "6dof" and record["solves"] > 10
+    assert record["crash_rate"] == 0.0 and record["mean_landing_error_m"] < 5.0  # measured: 0.12 m
+
+
 def test_check_plant_names_the_option_and_the_choices():
     with pytest.raises(ValueError, match=r"--plant must be one of 4dof, 6dof, got '7dof'"):
         plant_rollout.check_plant("7dof")
@@ -83,9 +93,6 @@ def test_check_plant_names_the_option_and_the_choices():
         ["evaluate", "--model", "itd3-env1", "--tests", "3", "--plant", "6dof", "--compare-shield"],
         ["plan", "--start", "150", "150", "--plant", "6dof", "--shield"],
         ["demo", "--tests", "3", "--plant", "6dof", "--shield"],
-        ["evaluate", "--model", "mpc", "--tests", "3", "--plant", "6dof", "--no-shield"],
-        ["plan", "--start", "150", "150", "--model", "ocp", "--plant", "6dof"],
-        ["demo", "--tests", "3", "--plant", "6dof", "--no-shield", "--ocp"],
     ],
 )
 def test_what_the_plant_does_not_support_is_refused_before_any_flight(argv, tmp_path, capsys):

@@ -46,3 +46,25 @@ def test_mpc_plans_with_the_estimate_not_the_truth(low):
     np.testing.assert_array_equal(np.asarray(belief.wind), np.asarray(again.wind))
     np.testing.assert_array_equal(np.asarray(belief.wind), np.asarray(s.estimate.wind))
     assert belief.disturbance is None
+
+
+def test_mpc_on_the_plant_flies_the_plant_from_its_own_state(low):
+    """On the 6-DOF plant the MPC's actions go through the plant: replaying them with
+    plant_env.step retraces its flight, which the 4-DOF model's replay does not."""
+    from parafoil_rl.sim import plant_env
+
+    p = env.make_params(low)
+    f = mpc.fly(p, (330.0, 330.0, 0.5), replan_every=5, plant="6dof")
+    assert f.outcome == env.LANDED and f.landing_error < 10.0  # 7.0 m: the plant is not what it plans with
+    rows = np.asarray(f.trajectory)
+    pp = plant_env.make_params(p)
+    step4, step6 = jax.jit(env.step), jax.jit(plant_env.step)
+    s6, s4 = plant_env.state_at(330.0, 330.0, 0.5, pp), env.state_at(330.0, 330.0, 0.5, p)
+    for a in rows[:-1, 5]:
+        s6 = step6(None, s6, np.float32(a), pp)[1]
+        s4 = step4(None, s4, np.float32(a), p)[1]
+    end = rows[-1, 1:3]
+    np.testing.assert_allclose([float(s6.flight.x), float(s6.flight.y)], end, atol=1e-3)
+    assert np.hypot(float(s4.x) - end[0], float(s4.y) - end[1]) > 0.1  # the plant is not the 4-DOF model
+    with pytest.raises(ValueError, match="plant must be"):
+        mpc.fly(p, (330.0, 330.0, 0.5), plant="7dof")

@@ -21,7 +21,7 @@ present. The folder is replaced only when the report is complete.
 (docs/plant.md) instead of the 4-DOF model; report.json records `plant` (top level and per
 scenario). The shield is not supported there (it predicts with the 4-DOF model): --plant 6dof
 --shield is refused, and without --shield / --no-shield the shield is turned off with a warning;
---ocp is refused too.
+--ocp flies each case's one plan open loop on the plant.
 
 Compiled JAX programs are kept in ~/.cache/parafoil-rl/jax, so a rerun compiles less
 (PARAFOIL_NO_JAX_CACHE=1 turns that off). The report states the wall time, JIT compile included.
@@ -78,7 +78,7 @@ def configure_cli(p) -> None:
         choices=PLANTS,
         default="4dof",
         help="the model flown: 4dof, the kinematic model the planners train on (default), or 6dof, the 6-DOF "
-        "parafoil-payload plant (docs/plant.md; no shield, no --ocp)",
+        "parafoil-payload plant (docs/plant.md; no shield)",
     )
     p.add_argument(
         "--workers",

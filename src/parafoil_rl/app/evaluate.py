@@ -110,7 +110,7 @@ def configure_cli(p) -> None:
         choices=plant_rollout.PLANTS,
         default="4dof",
         help="the model flown: 4dof, the kinematic model the planners train on (default), or 6dof, the "
-        "6-DOF parafoil-payload plant (docs/plant.md; not ocp / mpc, no shield)",
+        "6-DOF parafoil-payload plant (docs/plant.md; no shield)",
     )
     p.add_argument(
         "--replan-every",

@@ -21,9 +21,10 @@ are written; on any error nothing is written. --animate FILE.gif (or .mp4 with f
 --html FILE.html also write a replay of the flight (experiments/flight_view.py).
 
 --plant 6dof flies the policy on the 6-DOF parafoil-payload plant (docs/plant.md) instead of the
-4-DOF model; trajectory.json records `plant`. Only a trained policy flies it, and without the
-shield (it predicts with the 4-DOF model): --plant 6dof --shield is refused, and without --shield
-/ --no-shield the shield is turned off with a warning.
+4-DOF model; trajectory.json records `plant`. It flies without the shield (it predicts with
+the 4-DOF model): --plant 6dof --shield is refused, and without --shield / --no-shield the shield
+is turned off with a warning. --model ocp flies its one plan open loop there, --model mpc
+replans from the plant's state.
 
 Time taken (plan_time_s): for a policy, the wall time of one full-trajectory rollout (every
 decision until landing) after a JIT warm-up call, the compile time reported separately; for the

@@ -104,9 +104,6 @@ def compare(
     use_shield = plant_rollout.shield_for(plant, shield)  # a bad --plant, or the shield on 6dof, fails first
     with mismatch_allowed(any_scenario):
         groups = [group_of(entry, scenario, name, replan_every) for name, entry in entries]
-    for _, members in groups:
-        for p in members:
-            trials_module.check_on_plant(p, plant)
     trials = draw_trials(scenario, tests, seed, disturbance)
     bar = trials_module.progress(groups, "evaluate", enabled=progress)
     rows = []

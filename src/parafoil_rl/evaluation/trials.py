@@ -113,21 +113,14 @@ def run_host_tests(policy: HostPolicy, params, starts, labels, use_shield=False,
     return out
 
 
-def check_on_plant(policy: Policy, plant: str) -> None:
-    """Refuse (ValueError) a policy that cannot fly `plant`: the solver baselines (ocp, mpc) step
-    the 4-DOF model themselves; JAX and host policies fly the 6-DOF plant too."""
-    if plant_rollout.check_plant(plant) == "6dof" and isinstance(policy, SolverPolicy):
-        raise ValueError(f"--plant 6dof: {policy.name} steps the 4-DOF model itself (planners/mpc.py); not supported")
-
-
 def fly(policy: Policy, trials: Trials, use_shield: bool, timed: int = 0, plant: str = "4dof") -> dict[str, Any]:
-    """`policy` flown on `trials` (a solver baseline never shielded) on `plant` ("4dof" or "6dof",
-    check_on_plant): `scored`'s arrays, with `timed`, `timing` (decision_time_us,
-    decision_time_p99_us, timed_decisions), and `details`."""
-    check_on_plant(policy, plant)
+    """`policy` flown on `trials` (a solver baseline never shielded) on `plant` ("4dof" or "6dof"):
+    `scored`'s arrays, with `timed`, `timing` (decision_time_us, decision_time_p99_us,
+    timed_decisions), and `details`."""
+    plant_rollout.check_plant(plant)
     params = trials.params_for(policy)
     if isinstance(policy, SolverPolicy):
-        return fly_solver(policy, trials, params)
+        return fly_solver(policy, trials, params, plant)
     if isinstance(policy, JaxPolicy):
         out = run_tests(policy, params, trials.starts, trials.labels, use_shield, timed, trials.seed, plant)
     else:
@@ -143,14 +136,15 @@ def fly(policy: Policy, trials: Trials, use_shield: bool, timed: int = 0, plant:
     return out
 
 
-def fly_solver(policy: SolverPolicy, trials: Trials, params: env.EnvParams) -> dict[str, Any]:
-    """`ocp` or `mpc` from every start, one flight at a time, under the trials' disturbance draws."""
+def fly_solver(policy: SolverPolicy, trials: Trials, params: env.EnvParams, plant: str = "4dof") -> dict[str, Any]:
+    """`ocp` or `mpc` from every start, one flight at a time, under the trials' disturbance draws,
+    on `plant` (mpc.fly)."""
     from parafoil_rl.planners import mpc
 
     every = None if policy.name == "ocp" else (policy.replan_every or mpc.REPLAN_EVERY)
     keys = draw_disturbance_keys(params, trials.tests, trials.seed)
     flights = [
-        mpc.fly(params, trials.starts[i], None if keys is None else keys[i], every)
+        mpc.fly(params, trials.starts[i], None if keys is None else keys[i], every, plant=plant)
         for i in progress(range(trials.tests), f"{policy.name} flights")
     ]
     outcome = np.array([f.outcome for f in flights])

@@ -264,10 +264,10 @@ def _baseline_case_flights(scenario, params, cases, log, ocp, shield, disturbanc
         ocp_flights = []
         for c in cases:
             try:
-                if params.disturbance is None:
+                if params.disturbance is None and plant == "4dof":
                     ocp_flights.append(plan_ocp(scenario, c.start)[0])
-                else:  # the one plan, flown open loop in the disturbance
-                    ocp_flights.append(plan_mpc(scenario, c.start, disturbance, seed, None)[0])
+                else:  # the one plan, flown open loop in the disturbance or on the plant
+                    ocp_flights.append(plan_mpc(scenario, c.start, disturbance, seed, None, plant)[0])
             except ValueError as exc:
                 log(f"{scenario.name}: OCP failed on {c.label}: {exc}")
                 ocp_flights.append(None)
@@ -615,12 +615,10 @@ def run_demo(
 ) -> Path:
     """The demo report in `out` (see the command's help); `workers` processes fly the scenarios
     side by side (default: one per scenario, up to the machine's cores; 1: all in this process).
-    `shield` None: on; `plant` "6dof" flies the 6-DOF plant (no shield: plant_rollout.shield_for;
-    no `ocp`)."""
+    `shield` None: on; `plant` "6dof" flies the 6-DOF plant (no shield: plant_rollout.shield_for)."""
     if tests < 1:
         raise ValueError(f"--tests must be >= 1, got {tests}")
-    if plant_rollout.check_plant(plant) == "6dof" and ocp:
-        raise ValueError("--plant 6dof: --ocp plans and flies the 4-DOF model only (planners/mpc.py)")
+    plant_rollout.check_plant(plant)
     shield = plant_rollout.shield_for(plant, shield)
     disturbance = load_disturbance(disturbance)
     log = Progress(quiet)

@@ -133,15 +133,16 @@ def plan_ocp(scenario: Scenario, start, guess: str = "geometric", planner=None) 
 
 
 def plan_mpc(
-    scenario: Scenario, start, disturbance=None, seed: int = 0, replan_every: int | None = None
+    scenario: Scenario, start, disturbance=None, seed: int = 0, replan_every: int | None = None, plant: str = "4dof"
 ) -> tuple[Flight, dict[str, Any]]:
-    """Fly the OCP replanned every `replan_every` s (None: one plan, open loop) under `disturbance`."""
+    """Fly the OCP replanned every `replan_every` s (None: one plan, open loop) under `disturbance`
+    on `plant` (mpc.fly)."""
     from parafoil_rl.planners import mpc
 
     params = env.make_params(scenario, disturbance)
     key = None if params.disturbance is None else env.disturbance_keys(jax.random.PRNGKey(seed), 1)[0]
     t0 = time.perf_counter()
-    f = mpc.fly(params, start, key, replan_every)
+    f = mpc.fly(params, start, key, replan_every, plant=plant)
     wall = time.perf_counter() - t0
     outcome = env.OUTCOMES[f.outcome]
     err = f.landing_error if outcome == "landed" else float("nan")
@@ -270,8 +271,7 @@ def _checked_planner(planner: str, model: str | None, plant: str, shield: bool |
         planner, model = model, None
     if planner not in ("policy", *BASELINES):
         raise ValueError(f"planner {planner!r}: expected policy, {' or '.join(BASELINES)}")
-    if plant_rollout.check_plant(plant) == "6dof" and planner != "policy":
-        raise ValueError(f"--plant 6dof: --model {planner} flies the 4-DOF model only (planners/mpc.py)")
+    plant_rollout.check_plant(plant)
     if shield and planner != "policy":
         raise ValueError(
             f"--shield works with a trained policy only (--model {planner} flies a solver's plan); drop --shield"
@@ -310,8 +310,8 @@ def plan_flight(
     with `planner` "policy" (the trained `model`, default the shipped itd3-SCENARIO), "ocp" or "mpc".
     `shield` (default: on for a policy) flies the policy through the safety shield (under a
     disturbance, the robust one: it plans on the estimate). `plant` "6dof" flies the 6-DOF plant
-    (docs/plant.md): a policy only, without the shield (plant_rollout.shield_for: `shield=True`
-    is refused, the default turned off with a warning).
+    (docs/plant.md) without the shield (plant_rollout.shield_for: `shield=True` is refused, the
+    default turned off with a warning); there the OCP's plan is flown open loop (mpc.fly).
     What `parafoil-rl plan` prints and writes. `model` "ocp" or "mpc" is the same as that `planner`.
     `progress(stage)` is told each stage as it begins (loading, flying, solving)."""
     say = progress or (lambda stage: None)
@@ -334,12 +334,12 @@ def plan_flight(
         say("flying (the first flight compiles the planner" + (" and the shield)" if use_shield else ")"))
         flight, timing = plan_policy(policy, scenario, start, use_shield, disturbance, seed, plant)
         label, source = short_model_name(model) + (" + shield" if use_shield else ""), policy.source
-    elif planner == "mpc" or not disturbance.is_calm:  # under a disturbance the OCP plan is flown in it
+    elif planner == "mpc" or not disturbance.is_calm or plant == "6dof":  # the OCP's plan flown in it
         from parafoil_rl.planners import mpc
 
         every = (replan_every or mpc.REPLAN_EVERY) if planner == "mpc" else None
-        say("solving and flying the OCP" + (f", replanned every {every} s" if every else " in the disturbance"))
-        flight, timing = plan_mpc(scenario, start, disturbance, seed, every)
+        say("solving and flying the OCP" + (f", replanned every {every} s" if every else ", open loop"))
+        flight, timing = plan_mpc(scenario, start, disturbance, seed, every, plant)
         label, source = planner, f"parafoil_rl.planners.mpc (replan every {every} s)" if every else "ocp, open loop"
     else:
         say("solving the OCP (CasADi/IPOPT)")

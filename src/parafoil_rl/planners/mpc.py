@@ -7,6 +7,10 @@ plan and its multipliers shifted by the steps flown (`ocp.shifted`). Between rep
 actions are flown one per step. Because the wind, the sink rate and the altitude are parameters
 of the NLP, a replan with a new estimate reuses the solver built for that horizon.
 
+`plant="6dof"` flies the same controller on the 6-DOF plant (sim/plant_env.py): it plans with
+the 4-DOF vehicle the plant's planners believe in (the plant's trimmed sink rate) from the
+plant's 4-DOF face, and its actions go through the plant's yaw-rate tracker.
+
 `replan_every=None` flies the OCP open loop: one plan from the start, under the scenario's wind
 and the nominal vehicle, then its actions to the ground (0 once they run out).
 
@@ -25,7 +29,7 @@ import jax
 import numpy as np
 
 from parafoil_rl.planners import ocp
-from parafoil_rl.sim import env
+from parafoil_rl.sim import env, plant_env
 
 REPLAN_EVERY = 2  # s; docs/robustness.md measures 2, 5 and 10 s
 MAX_ITER = 300  # IPOPT iterations per plan, the OCP's default (warm-started replans take a few)
@@ -45,6 +49,20 @@ class MPCFlight(NamedTuple):
 
 
 _step = jax.jit(env.step)
+_plant_step = jax.jit(plant_env.step)
+
+
+def _flown(params: env.EnvParams, start, disturbance_key, plant: str):
+    """What a flight on `plant` needs: the 4-DOF params the OCP plans with, the first state, the
+    step (state, action) -> state, the state's 4-DOF face, and the flight's step budget."""
+    if plant == "6dof":
+        pp = plant_env.make_params(params)
+        state = plant_env.state_at(start[0], start[1], start[2], pp, disturbance_key)
+        return pp.env, state, lambda s, a: _plant_step(None, s, a, pp)[1], lambda s: s.flight, plant_env.max_steps(pp)
+    if plant != "4dof":
+        raise ValueError(f"plant must be '4dof' or '6dof', got {plant!r}")
+    state = env.state_at(start[0], start[1], start[2], params, disturbance_key)
+    return params, state, lambda s, a: _step(None, s, a, params)[1], lambda s: s, env.max_steps(params)
 
 
 def _belief_params(params: env.EnvParams, state: env.EnvState) -> env.EnvParams:
@@ -76,15 +94,18 @@ def fly(
     replan_every: int | None = REPLAN_EVERY,
     max_iter: int = MAX_ITER,
     margin: float = MARGIN,
+    plant: str = "4dof",
 ) -> MPCFlight:
-    """One flight from `start` = (x, y, heading_rad): MPC every `replan_every` steps (None: open loop)."""
-    state = env.state_at(start[0], start[1], start[2], params, disturbance_key)
+    """One flight from `start` = (x, y, heading_rad): MPC every `replan_every` steps (None: open
+    loop), on `plant` ("4dof", or "6dof": the plant built from `params`)."""
+    params, flown_state, step, face, n_steps = _flown(params, start, disturbance_key, plant)
+    state = face(flown_state)
     plan: np.ndarray = np.zeros(0)  # the actions of the plan being flown, from its start
     result = None  # the OCP result behind `plan` (for the warm start); None for a fallback plan
     since = 0  # steps flown since `plan` was made
     last_solve, solves, failed, cpu, build, flown = 0, 0, 0, 0.0, 0.0, 0
     rows = []
-    for k in range(env.max_steps(params)):
+    for k in range(n_steps):
         if bool(state.done):
             break
         if k == 0 or (replan_every is not None and k - last_solve >= replan_every):
@@ -118,7 +139,8 @@ def fly(
                 # otherwise keep flying the rest of the previous plan
         action = float(plan[since]) if since < len(plan) else 0.0
         rows.append([float(v) for v in (state.time, state.x, state.y, state.z, state.heading)] + [action])
-        _, state, _, _, _ = _step(None, state, np.float32(action), params)
+        flown_state = step(flown_state, np.float32(action))
+        state = face(flown_state)
         since, flown = since + 1, flown + 1
     err = float(state.landing_error)
     rows.append([float(v) for v in (state.time, state.x, state.y, state.z, state.heading)] + [float("nan")])
