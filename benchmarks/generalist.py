@@ -47,6 +47,14 @@ from parafoil_rl.sim.scenario import load_scenario
 OUT = Path("results/generalist")
 _random_starts = jax.jit(rollout.random_starts, static_argnums=1)
 _LABELS: dict[tuple, np.ndarray] = {}  # unavoidable-start labels of a sampled set's starts
+CONDITIONS = {  # name: (shielded, disturbance)
+    "calm": (False, None),
+    "calm_shielded": (True, None),
+    "moderate": (False, "moderate"),
+    "moderate_shielded": (True, "moderate"),
+    "strong": (False, "strong"),
+    "strong_shielded": (True, "strong"),
+}
 
 
 def compact(obj):
@@ -166,20 +174,33 @@ def summary(run: dict) -> dict:
     }
 
 
-def pick(validation: list[dict]) -> int:
-    """Index of the seed to ship: validation LR10 minus twice the avoidable crash rate, then the
-    lower mean error (reproduce's rule)."""
-
-    def score(v):
+def validation_score(runs: list[dict]) -> tuple[float, float]:
+    """One model's validation score over its conditions' runs: the mean over the conditions of LR10
+    minus twice the avoidable crash rate, then the lower mean error (reproduce's rule, per condition)."""
+    lr, err = [], []
+    for v in runs:
         m = metrics.summarize(
             np.concatenate([p["outcome"] for p in v["per"]]),
             np.concatenate([p["landing_error"] for p in v["per"]]),
             np.concatenate([p["unavoidable"] for p in v["per"]]),
         )
-        return (m["lr10"] - 2.0 * m["avoidable_crash_rate"], -np.nan_to_num(m["mean_landing_error_m"], nan=1e9))
+        lr.append(m["lr10"] - 2.0 * m["avoidable_crash_rate"])
+        err.append(np.nan_to_num(m["mean_landing_error_m"], nan=1e9))
+    return float(np.mean(lr)), -float(np.mean(err))
 
-    scores = [score(v) for v in validation]
+
+def pick(validation: list[list[dict]]) -> int:
+    """Index of the seed to ship: the best `validation_score` over each seed's condition runs."""
+    scores = [validation_score(v) for v in validation]
     return max(range(len(validation)), key=lambda i: scores[i])
+
+
+def validate(model: str, names: list[str], n: int, starts: int) -> list[dict]:
+    """`model` on the validation scenarios (seed 7) under each of `names` (CONDITIONS), in order."""
+    return [
+        held_out(model, n, starts, 7, prefix="validation", shielded=CONDITIONS[c][0], disturbance=CONDITIONS[c][1])
+        for c in names
+    ]
 
 
 def ocp_on(run: dict, n_scenarios: int, n_starts: int, seed: int) -> dict:
@@ -220,16 +241,6 @@ def ocp_on(run: dict, n_scenarios: int, n_starts: int, seed: int) -> dict:
     }
 
 
-CONDITIONS = {  # name: (shielded, disturbance)
-    "calm": (False, None),
-    "calm_shielded": (True, None),
-    "moderate": (False, "moderate"),
-    "moderate_shielded": (True, "moderate"),
-    "strong": (False, "strong"),
-    "strong_shielded": (True, "strong"),
-}
-
-
 def conditions(model: str, names: list[str], n: int, starts: int, seed: int) -> dict:
     """`model` on the held-out scenarios under each of `names` (CONDITIONS): summaries, the
     per-scenario rows and the shield's override count, one JSON-ready dict per condition."""
@@ -247,12 +258,20 @@ def conditions(model: str, names: list[str], n: int, starts: int, seed: int) -> 
     return out
 
 
-def mpc_on(model: str, n_scenarios: int, n_starts: int, seed: int, starts: int, disturbance: str) -> dict:
+def mpc_on(
+    model: str, n_scenarios: int, n_starts: int, seed: int, starts: int, disturbance: str, reuse: dict | None = None
+) -> dict:
     """The MPC (replanning every 2 s, on the estimate) and `model` unshielded and shielded, on the
     same flights: the first `n_starts` of each of the first `n_scenarios` held-out scenarios'
-    `starts` starts and disturbance draws (those of `conditions`)."""
+    `starts` starts and disturbance draws (those of `conditions`). `reuse`, an earlier result of
+    this function on the same flights, gives the MPC's rows without flying it again (it does not
+    depend on `model`, and IPOPT is deterministic): only `model` is flown."""
     from parafoil_rl.planners import mpc
 
+    if reuse is not None:
+        same = {"disturbance": disturbance, "scenarios": n_scenarios, "starts": n_starts, "seed": seed}
+        if any(reuse.get(k) != v for k, v in same.items()) or reuse.get("start_pool", starts) != starts:
+            raise SystemExit(f"--mpc-from: its flights are not these ({same}, {starts} starts per scenario)")
     planner = load_planner(model)
     ranges = sampler.load_ranges()
     scenarios = sampler.sample_scenarios(n_scenarios, seed, ranges, prefix="heldout")
@@ -271,6 +290,8 @@ def mpc_on(model: str, n_scenarios: int, n_starts: int, seed: int, starts: int, 
         for name, shielded in (("generalist", False), ("generalist_shielded", True)):
             r = _fly_one_program(planner, params, st, keys, shielded, n_steps)
             per[name].append({"outcome": r.outcome, "landing_error": r.landing_error, "unavoidable": labels})
+        if reuse is not None:
+            continue
         solver_params = env.with_disturbance(env.make_params(s), disturbance)
         flights = [mpc.fly(solver_params, st[j], keys[j]) for j in range(n_starts)]
         cpu += sum(f.cpu_s for f in flights)
@@ -287,13 +308,19 @@ def mpc_on(model: str, n_scenarios: int, n_starts: int, seed: int, starts: int, 
     out = {
         k: {"aggregate": {m: v for m, v in metrics.aggregate(rows).items() if isinstance(v, dict)}}
         for k, rows in per.items()
+        if rows
     }
     for k, rows in per.items():
-        out[k]["lr10_of_avoidable_starts"] = _lr10_of_avoidable(rows)
-        out[k]["pooled"] = pooled(rows)
-    out["mpc"]["solver_cpu_s_per_decision"] = cpu / max(decisions, 1)
-    out["mpc"]["failed_solves"] = failed
-    return {"disturbance": disturbance, "scenarios": n_scenarios, "starts": n_starts, **out}
+        if rows:
+            out[k]["lr10_of_avoidable_starts"] = _lr10_of_avoidable(rows)
+            out[k]["pooled"] = pooled(rows)
+    if reuse is None:
+        out["mpc"]["solver_cpu_s_per_decision"] = cpu / max(decisions, 1)
+        out["mpc"]["failed_solves"] = failed
+    else:
+        out["mpc"] = {**reuse["mpc"], "reused_from": reuse.get("model", "")}
+    run = {"disturbance": disturbance, "scenarios": n_scenarios, "starts": n_starts, "start_pool": starts}
+    return {**run, **out}
 
 
 def _condition_row(label: str, c: dict, flights: int) -> str:
@@ -404,9 +431,13 @@ def draw_worst(run: dict, rows: list[dict]) -> list[Path]:
 def trained_by(config: dict, seed: int) -> str:
     """The `train` command line of a generalist's config (its scenario ranges, network and length)."""
     hidden = "" if list(config.get("hidden", [64, 64])) == [64, 64] else f' --set "hidden={list(config["hidden"])}"'
+    wind = ""
+    if config.get("disturbance"):
+        lo, hi = config["disturbance_level_min"], config["disturbance_level_max"]
+        wind = f" --disturbance {config['disturbance']} --disturbance-levels {lo:g} {hi:g}"
     return (
-        f"parafoil-rl train --algo itd3 --scenario env1 --set scenario_ranges={config['scenario_ranges']}{hidden} "
-        f"--episodes {config['episodes']} --seeds {seed}"
+        f"parafoil-rl train --algo itd3 --scenario env1 --set scenario_ranges={config['scenario_ranges']}{hidden}"
+        f"{wind} --episodes {config['episodes']} --seeds {seed}"
     )
 
 
@@ -427,7 +458,8 @@ def ship(model: str, seed: int, result: dict, dest_root: Path) -> Path:
             "trained_by": trained_by(manifest["config"], seed),
             "reward_kind": (manifest.get("scenario") or {}).get("reward", {}).get("kind", "precision"),
             "selected_on": f"validation scenarios seed {result['validation']['seed']}, "
-            f"{result['validation']['scenarios']} x {result['validation']['starts']} starts",
+            f"{result['validation']['scenarios']} x {result['validation']['starts']} starts, "
+            + " and ".join(result["validation"]["conditions"]),
             "metrics": {
                 **{k: agg[k]["mean"] for k in metrics.METRICS if k in agg},
                 "tests": result["scenarios"] * result["starts"],
@@ -452,6 +484,19 @@ def main(argv=None) -> int:
     p.add_argument("--tests", type=int, default=1000, help="starts for the env1 / env2 zero-shot comparison")
     p.add_argument("--val-scenarios", type=int, default=50)
     p.add_argument("--val-starts", type=int, default=20)
+    p.add_argument(
+        "--val-conditions",
+        nargs="+",
+        choices=sorted(CONDITIONS),
+        default=["calm"],
+        help="the conditions the seed to ship is picked under (the mean of their scores; default calm)",
+    )
+    p.add_argument(
+        "--baseline",
+        metavar="MODEL",
+        help="the planner shipped now: scored on the same validation flights, and --ship ships only a seed that "
+        "scores higher",
+    )
     p.add_argument("--ocp-scenarios", type=int, default=50)
     p.add_argument("--ocp-starts", type=int, default=4)
     p.add_argument("--timed", type=int, default=300, help="single decisions to time (10 scenarios)")
@@ -480,6 +525,12 @@ def main(argv=None) -> int:
         help="only fly the MPC and --model (one policy, unshielded and shielded) in the moderate disturbance on "
         "the first STARTS starts of the first SCENARIOS held-out scenarios, and add them to OUT/conditions.json",
     )
+    p.add_argument(
+        "--mpc-from",
+        metavar="FILE",
+        help="with --mpc: take the MPC's rows from FILE (an earlier conditions.json's moderate_mpc on the same "
+        "flights) instead of flying it again",
+    )
     args = p.parse_args(argv)
     global OUT
     OUT = Path(args.out)
@@ -503,7 +554,8 @@ def main(argv=None) -> int:
     if args.conditions or args.mpc:
         t0 = time.time()
         if args.mpc:
-            res = {"moderate_mpc": mpc_on(args.model, *args.mpc, args.seed, args.starts, "moderate")}
+            reuse = json.loads(Path(args.mpc_from).read_text())["moderate_mpc"] if args.mpc_from else None
+            res = {"moderate_mpc": mpc_on(args.model, *args.mpc, args.seed, args.starts, "moderate", reuse)}
         else:
             res = conditions(args.model, args.conditions, args.scenarios, args.starts, args.seed)
         path = OUT / "conditions.json"
@@ -518,7 +570,7 @@ def main(argv=None) -> int:
     seeds = [int(Path(m).name.split("_")[1]) if Path(m).name.startswith("seed_") else 0 for m in models]
     t0 = time.time()
     runs = {s: held_out(m, args.scenarios, args.starts, args.seed) for s, m in zip(seeds, models)}
-    val = [held_out(m, args.val_scenarios, args.val_starts, 7, prefix="validation") for m in models]
+    val = [validate(m, args.val_conditions, args.val_scenarios, args.val_starts) for m in models]
     best = pick(val)
     best_seed, best_model = seeds[best], models[best]
     result: dict = {
@@ -531,11 +583,23 @@ def main(argv=None) -> int:
             "seed": 7,
             "scenarios": args.val_scenarios,
             "starts": args.val_starts,
-            "per_seed": {str(s): summary(v)["aggregate"] for s, v in zip(seeds, val)},
+            "per_seed": {str(s): summary(v[0])["aggregate"] for s, v in zip(seeds, val)},
+            "conditions": args.val_conditions,
+            "per_seed_conditions": {
+                str(s): {c: summary(r)["aggregate"] for c, r in zip(args.val_conditions, v)} for s, v in zip(seeds, val)
+            },
+            "score": {str(s): validation_score(v)[0] for s, v in zip(seeds, val)},
         },
         "best_seed": best_seed,
         "command": "python benchmarks/generalist.py " + " ".join(sys.argv[1:] if argv is None else argv),
     }
+    if args.baseline:
+        base = validate(args.baseline, args.val_conditions, args.val_scenarios, args.val_starts)
+        result["validation"]["baseline"] = {
+            "model": args.baseline,
+            "per_condition": {c: summary(r)["aggregate"] for c, r in zip(args.val_conditions, base)},
+            "score": validation_score(base)[0],
+        }
     # over seeds: every seed's per-scenario results pooled, the bootstrap over (seed, scenario)
     pooled = [p for r in runs.values() for p in r["per"]]
     result["over_seeds"] = {k: v for k, v in metrics.aggregate(pooled).items() if isinstance(v, dict)}
@@ -577,7 +641,11 @@ def main(argv=None) -> int:
         lines.append(
             f"LR10 of the avoidable held-out starts, seed {s}: {result['held_out'][str(s)]['lr10_of_avoidable_starts']:.1%}"
         )
-    lines.append(f"Picked on validation (seed 7): seed {best_seed}")
+    v = result["validation"]
+    scores = ", ".join(f"seed {s} {100 * x:.1f}" for s, x in v["score"].items())
+    lines.append(f"Picked on validation (seed 7; {' + '.join(args.val_conditions)}): seed {best_seed} ({scores})")
+    if "baseline" in v:
+        lines.append(f"Baseline {args.baseline} on the same validation flights: {100 * v['baseline']['score']:.1f}")
     if "ocp" in result:
         o = result["ocp"]
         lines.append(
@@ -592,7 +660,9 @@ def main(argv=None) -> int:
         )
     (OUT / "table.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
-    if args.ship:
+    if args.ship and "baseline" in v and v["baseline"]["score"] >= v["score"][str(best_seed)]:
+        print(f"not shipped: the baseline {args.baseline} scores at least as high on validation", file=sys.stderr)
+    elif args.ship:
         print(f"shipped {ship(best_model, best_seed, result, Path(args.ship))}")
     return 0
 
