@@ -424,8 +424,19 @@ def draw_worst(run: dict, rows: list[dict]) -> list[Path]:
         ax.legend(fontsize=6, loc="upper right")
         path = OUT / "worst" / f"{s.name}.png"
         fig.savefig(path)
+        small_png(path)
         paths.append(path)
     return paths
+
+
+def small_png(path: Path, colours: int = 64) -> None:
+    """Rewrite the figure at `path` with a palette of `colours` (a third of the bytes; results/ has
+    a size budget). Pillow comes with matplotlib."""
+    from PIL import Image
+
+    with Image.open(path) as im:
+        small = im.convert("RGB").quantize(colours, method=Image.Quantize.MEDIANCUT)
+    small.save(path, optimize=True)
 
 
 def trained_by(config: dict, seed: int) -> str:

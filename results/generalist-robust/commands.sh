@@ -25,3 +25,11 @@ done
 # shipped before on the same validation flights; shipped only if it scores higher.
 taskset -c 0 .venv/bin/python benchmarks/generalist.py --model results/policies/itd3-general-robust --ocp-scenarios 0 \
     --val-conditions calm moderate --baseline results/policies/itd3-general-h128/seed_0 --ship /tmp/ship-robust --out results/generalist-robust
+# The picked seed (2) shielded and in moderate wind on the held-out scenarios, beside the MPC on the
+# same 100 flights (its rows reused from the earlier run on those flights: the MPC does not depend on
+# the generalist), and one robust-shield decision timed.
+M=results/policies/itd3-general-robust/seed_2
+O=results/generalist-robust/shipped
+taskset -c 0 .venv/bin/python benchmarks/generalist.py --model $M --out $O --conditions calm calm_shielded moderate moderate_shielded
+taskset -c 0 .venv/bin/python benchmarks/generalist.py --model $M --out $O --mpc 20 5 --mpc-from results/generalist-h128/conditions.json
+taskset -c 0 .venv/bin/python benchmarks/generalist.py --model $M --out $O --timing-only --conditions moderate_shielded
