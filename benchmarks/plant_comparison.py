@@ -158,6 +158,8 @@ def write(text: str, disturbance=None, mpc: bool = False) -> None:
     tag = "plant_comparison" + ("_mpc" if mpc else "") + ("" if disturbance is None else f"_{disturbance}")
     begin, end = f"<!-- {tag}:begin -->", f"<!-- {tag}:end -->"
     doc = DOC.read_text()
+    if begin not in doc or end not in doc:
+        raise SystemExit(f"{DOC}: no {begin} ... {end} block to write the table into")
     block = f"{begin}\n{text}\n{end}"
     DOC.write_text(re.sub(re.escape(begin) + ".*?" + re.escape(end), lambda _: block, doc, flags=re.S))
 
