@@ -878,6 +878,32 @@ def test_run_lengths_as_the_run_summaries_say():
 
 
 def test_the_shipped_generalist_as_its_benchmark_measured_it():
+    doc, bench = "docs/generalist.md", _json("results/generalist-robust/generalist.json")
+    for row in (ROOT / "results/generalist-robust/table.md").read_text().splitlines()[2:12]:
+        says(doc, row)  # the benchmark's own table, row by row
+    val = bench["validation"]
+    assert val["conditions"] == ["calm", "moderate"]
+    score = {s: round(100 * v, 1) for s, v in val["score"].items()}
+    assert max(score, key=score.get) == str(bench["best_seed"]) == "2"
+    shown = numbers(doc, "Seed 2 scored {} (seeds 0 and 1: {} and {}); `itd3-general-v2`")
+    assert shown == [score["2"], score["0"], score["1"]]
+    base = val["baseline"]
+    assert base["model"] == "results/policies/itd3-general-h128/seed_0"
+    assert number(doc, "the planner shipped until then, scored {} on the same flights") == round(100 * base["score"], 1)
+    assert base["score"] < val["score"]["2"]  # what let the benchmark ship it
+    per = [round(100 * bench["held_out"][s]["lr10_of_avoidable_starts"], 1) for s in ("0", "1", "2")]
+    line = "avoidable held-out starts for the seeds trained under the disturbances: {}% (seed 0), {}% (seed 1), {}% (seed 2)."
+    assert numbers(doc, line) == per
+    from parafoil_rl.policy.store import load_planner
+
+    shipped = load_planner("itd3-general").manifest
+    assert shipped["hidden"] == [128, 128] and shipped["seed"] == bench["best_seed"]
+    assert shipped["config"]["disturbance"] == "moderate" and shipped["config"]["disturbance_level_max"] == 2.0
+    v2 = load_planner("itd3-general-v2").manifest
+    assert v2["seed"] == 0 and v2["config"]["disturbance"] == ""
+
+
+def test_the_second_generalist_as_its_benchmark_measured_it():
     doc, bench = "docs/generalist.md", _json("results/generalist-h128/generalist.json")
     for row in (ROOT / "results/generalist-h128/table.md").read_text().splitlines()[2:12]:
         says(doc, row)  # the benchmark's own table, row by row
@@ -897,8 +923,8 @@ def test_the_shipped_generalist_as_its_benchmark_measured_it():
     ]
     from parafoil_rl.policy.store import load_planner
 
-    shipped = load_planner("itd3-general").manifest
-    assert shipped["hidden"] == [128, 128] and shipped["seed"] == bench["best_seed"]
+    kept = load_planner("itd3-general-v2").manifest
+    assert kept["hidden"] == [128, 128] and kept["seed"] == bench["best_seed"]
 
 
 def test_the_generalist_shielded_and_in_wind_as_its_benchmark_measured_it():
@@ -923,6 +949,45 @@ def test_the_generalist_shielded_and_in_wind_as_its_benchmark_measured_it():
     assert number(doc, "IPOPT solves took {} ms of CPU per decision") == round(
         1e3 * mpc["mpc"]["solver_cpu_s_per_decision"], 1
     )
+
+
+def test_the_shipped_generalist_shielded_and_in_wind_as_measured():
+    import sys
+
+    doc, saved = "docs/generalist.md", _json("results/generalist-robust/shipped/conditions.json")
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        from generalist import conditions_table
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    table = conditions_table(saved)
+    assert table == (ROOT / "results/generalist-robust/shipped/conditions.md").read_text().strip()
+    for row in table.splitlines()[2:]:
+        says(doc, row)
+    assert all(saved[k]["model"] == "results/policies/itd3-general-robust/seed_2" for k in saved)
+    calm = saved["calm_shielded"]
+    avoidable = round(calm["scenarios"] * calm["starts"] * (1 - calm["pooled"]["unavoidable_share"]))
+    assert calm["pooled"]["avoidable_crash_rate"] == 0.0
+    assert number(doc, "(0 of the {} avoidable starts it flew;") == avoidable
+    assert number(doc, "The shield overrode {} decisions here") == calm["overridden_steps"]
+    mpc = saved["moderate_mpc"]
+    old = _json("results/generalist-h128/conditions.json")["moderate_mpc"]["mpc"]
+    assert mpc["mpc"]["reused_from"] == "itd3-general" and mpc["mpc"]["pooled"] == old["pooled"]
+    ratios = [
+        round(mpc[k]["pooled"]["cep50_m"] / mpc["mpc"]["pooled"]["cep50_m"], 2)
+        for k in ("generalist", "generalist_shielded")
+    ]
+    assert numbers(doc, "against the MPC's 3.5 m ({}x and {}x; goal 1.25x)") == ratios
+    t, per = saved["moderate_shielded"]["decision_time"], mpc["mpc"]["solver_cpu_s_per_decision"]
+    shown = numbers(
+        doc, "| {} µs median, through the robust shield, against {} ms of MPC solves: {}x ({}x at the p99) |"
+    )
+    assert shown == [
+        round(t["median_us"], 1),
+        round(1e3 * per, 1),
+        round(1e6 * per / t["median_us"]),
+        round(1e6 * per / t["p99_us"]),
+    ]
 
 
 def test_the_shielded_generalist_decision_as_measured():
