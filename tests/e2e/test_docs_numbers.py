@@ -998,11 +998,12 @@ def test_the_shielded_generalist_decision_as_measured():
     assert t["decisions"] == number(doc, "compiled, batch of one, {} decisions from its flights")
 
 
-def test_the_current_generalist_under_the_robust_shield_as_measured():
+@pytest.mark.parametrize("folder", ["general-h128", "general-robust"])
+def test_the_later_generalists_under_the_robust_shield_as_measured(folder):
     import subprocess
     import sys
 
-    path = "results/robust-shield/general-h128/robust_shield.json"
+    path = f"results/robust-shield/{folder}/robust_shield.json"
     table = subprocess.run(
         [sys.executable, str(ROOT / "benchmarks/robust_shield.py"), "--table", str(ROOT / path)],
         capture_output=True,
