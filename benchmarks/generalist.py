@@ -11,9 +11,12 @@
   starts);
 - **zero-shot**: env1 and env2, 1000 starts (seed 123), against the specialists `itd3-env1`,
   `itd3-env2`;
-- **validation**: `--val-scenarios` other scenarios (seed 7) x `--val-starts` starts, on which
-  the seed to ship is picked (LR10 minus twice the avoidable crash rate, then the error, as
-  `reproduce` picks), never on the held-out scenarios.
+- **validation**: `--val-scenarios` other scenarios (seed 7) x `--val-starts` starts, flown under
+  each of `--val-conditions` (default calm; `moderate` flies each start in its own draw, keys from
+  seed 8), on which the seed to ship is picked (the mean over the conditions of LR10 minus twice
+  the avoidable crash rate, then the error, as `reproduce` picks), never on the held-out
+  scenarios. `--baseline MODEL` scores the planner shipped now on the same flights; `--ship`
+  then ships only a seed that scores higher.
 
 For the picked seed it also flies **the OCP** (one plan, open loop, as `evaluate --model ocp`)
 on the first `--ocp-starts` starts of the first `--ocp-scenarios` held-out scenarios, beside
