@@ -33,3 +33,4 @@ O=results/generalist-robust/shipped
 taskset -c 0 .venv/bin/python benchmarks/generalist.py --model $M --out $O --conditions calm calm_shielded moderate moderate_shielded
 taskset -c 0 .venv/bin/python benchmarks/generalist.py --model $M --out $O --mpc 20 5 --mpc-from results/generalist-h128/conditions.json
 taskset -c 0 .venv/bin/python benchmarks/generalist.py --model $M --out $O --timing-only --conditions moderate_shielded
+taskset -c 0 .venv/bin/python benchmarks/generalist.py --model $M --out $O --conditions strong strong_shielded
