@@ -927,22 +927,31 @@ def test_the_second_generalist_as_its_benchmark_measured_it():
     assert kept["hidden"] == [128, 128] and kept["seed"] == bench["best_seed"]
 
 
-def test_the_generalist_shielded_and_in_wind_as_its_benchmark_measured_it():
+def _conditions_in_doc(doc: str, folder: str) -> tuple[dict, int]:
+    """`folder`'s conditions.json, after checking that its conditions.md is the benchmark's own
+    table of it and that `doc` shows every row; and the avoidable starts of its shielded calm run,
+    which must have no avoidable crash."""
     import sys
 
-    doc, saved = "docs/generalist.md", _json("results/generalist-h128/conditions.json")
+    saved = _json(f"{folder}/conditions.json")
     sys.path.insert(0, str(ROOT / "benchmarks"))
     try:
         from generalist import conditions_table
     finally:
         sys.path.remove(str(ROOT / "benchmarks"))
     table = conditions_table(saved)
-    assert table == (ROOT / "results/generalist-h128/conditions.md").read_text().strip()
+    assert table == (ROOT / folder / "conditions.md").read_text().strip()
     for row in table.splitlines()[2:]:
         says(doc, row)  # every row as the benchmark's own table writes it, from its results file
     calm = saved["calm_shielded"]
-    avoidable = round(calm["scenarios"] * calm["starts"] * (1 - calm["pooled"]["unavoidable_share"]))
     assert calm["pooled"]["avoidable_crash_rate"] == 0.0
+    return saved, round(calm["scenarios"] * calm["starts"] * (1 - calm["pooled"]["unavoidable_share"]))
+
+
+def test_the_generalist_shielded_and_in_wind_as_its_benchmark_measured_it():
+    doc = "docs/generalist.md"
+    saved, avoidable = _conditions_in_doc(doc, "results/generalist-h128")
+    calm = saved["calm_shielded"]
     assert number(doc, "(0 of the {} avoidable starts;") == avoidable
     assert number(doc, "It overrode {} decisions.") == calm["overridden_steps"]
     mpc = saved["moderate_mpc"]
@@ -952,22 +961,10 @@ def test_the_generalist_shielded_and_in_wind_as_its_benchmark_measured_it():
 
 
 def test_the_shipped_generalist_shielded_and_in_wind_as_measured():
-    import sys
-
-    doc, saved = "docs/generalist.md", _json("results/generalist-robust/shipped/conditions.json")
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        from generalist import conditions_table
-    finally:
-        sys.path.remove(str(ROOT / "benchmarks"))
-    table = conditions_table(saved)
-    assert table == (ROOT / "results/generalist-robust/shipped/conditions.md").read_text().strip()
-    for row in table.splitlines()[2:]:
-        says(doc, row)
+    doc = "docs/generalist.md"
+    saved, avoidable = _conditions_in_doc(doc, "results/generalist-robust/shipped")
     assert all(saved[k]["model"] == "results/policies/itd3-general-robust/seed_2" for k in saved)
     calm = saved["calm_shielded"]
-    avoidable = round(calm["scenarios"] * calm["starts"] * (1 - calm["pooled"]["unavoidable_share"]))
-    assert calm["pooled"]["avoidable_crash_rate"] == 0.0
     assert number(doc, "(0 of the {} avoidable starts it flew;") == avoidable
     assert number(doc, "The shield overrode {} decisions here") == calm["overridden_steps"]
     mpc = saved["moderate_mpc"]
