@@ -618,8 +618,7 @@ def run_demo(
     `shield` None: on; `plant` "6dof" flies the 6-DOF plant (no shield: plant_rollout.shield_for)."""
     if tests < 1:
         raise ValueError(f"--tests must be >= 1, got {tests}")
-    plant_rollout.check_plant(plant)
-    shield = plant_rollout.shield_for(plant, shield)
+    shield = plant_rollout.shield_for(plant, shield)  # a bad --plant fails here first
     disturbance = load_disturbance(disturbance)
     log = Progress(quiet)
     scens = [load_scenario(s) for s in (scenarios or SCENARIOS)]
