@@ -32,6 +32,23 @@ def test_no_disturbance_decides_as_the_shield_before_the_robust_one(name):
     assert ref[f"{name}_overridden"].mean() > 0.02  # the reference exercises the overrides
 
 
+@pytest.mark.slow
+def test_one_vehicle_decides_as_the_reference_in_wind():
+    """The single decision (shield_action: what `plan` and a batch of one fly) on env2's wind
+    (the closed-form trochoid circles) gives the reference's decisions bit for bit, on its
+    overridden states and as many others."""
+    ref = np.load(REFERENCE)
+    p = env.make_params("env2")
+    over = ref["env2_overridden"]
+    pick = np.concatenate([np.flatnonzero(over), np.flatnonzero(~over)[: int(over.sum())]])
+    st = rollout.starts_to_states(ref["env2_starts"][pick], p)._replace(z=jnp.asarray(ref["env2_z"][pick]))
+    cfg = shield.config_for(p)
+    one = lambda x: shield.shield_action(x[0], x[1], p, cfg)  # noqa: E731
+    act, flag = jax.jit(lambda s, a: jax.lax.map(one, (s, a)))(st, jnp.asarray(ref["env2_actions"][pick]))
+    assert np.array_equal(np.asarray(act), ref["env2_shielded"][pick])
+    assert np.array_equal(np.asarray(flag), over[pick]) and over[pick].sum() > 10
+
+
 def _disturbed_states(n, seed, params=M1):
     starts = np.asarray(rollout.random_starts(jax.random.PRNGKey(seed), n, params))
     st = rollout.starts_to_states(starts, params, env.disturbance_keys(jax.random.PRNGKey(seed + 1), n))

@@ -130,7 +130,7 @@ def _step(state: env.EnvState, action, params: env.EnvParams, tube: belief.Tube 
     if tube is not None:
         v = params.vehicle
         params = belief.inflated(params, belief.margin_at(tube, state.time + v.dt - tube.t0))
-    return env.step(None, state, action, params)[1]
+    return env.next_state(state, action, params)
 
 
 def _fly(states: env.EnvState, actions, n_steps: int, params: env.EnvParams, tube=None) -> env.EnvState:
@@ -326,9 +326,10 @@ def trochoid_circles(
 ):
     """`stepped_circles` in closed form (wind, no lag): (survive, score) (2, L), via `trochoid_clear`."""
     flying, landed = _flying(states), _landed(states)
-    res = [trochoid_clear(states, d, params, n_steps, substeps, revolutions, tube) for d in (1.0, -1.0)]
-    clear = jnp.stack([c for c, _ in res])
-    crash_t = jnp.stack([t for _, t in res])
+    # both directions in one call (one copy of the test in the program, not two), elementwise as before
+    both = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (2, *jnp.shape(a))), states)
+    dirs = jnp.asarray([1.0, -1.0], jnp.float32).reshape((2,) + (1,) * jnp.ndim(states.x))
+    clear, crash_t = trochoid_clear(both, dirs, params, n_steps, substeps, revolutions, tube)
     survive = landed[None] | (flying[None] & clear)
     score = jnp.where(survive, jnp.inf, states.time[None] + jnp.where(flying[None], crash_t, 0.0))
     return survive, score
@@ -430,8 +431,13 @@ def _resolve_robust(state: env.EnvState, action, params: env.EnvParams, cfg: Shi
     return jnp.where(found, chosen, by_escape).astype(jnp.float32), jnp.bool_(True)
 
 
-def _resolve(state: env.EnvState, action, params: env.EnvParams, cfg: ShieldConfig, tube=None, start: int = 0):
-    """Steps 1-3 for a state whose planned successor failed the cheap stage: (action, overridden).
+def _resolve(
+    state: env.EnvState, action, params: env.EnvParams, cfg: ShieldConfig, tube=None, start: int = 0, cheap_from: int = 0
+):
+    """Steps 1-3 of one decision: (action, overridden). Items in turn: the planner's action, the
+    candidates nearest it first, the best escape; an item is taken when its successor passes the
+    cheap stage or has an escape in the whole family. `start` = 0: from the planner's action
+    (shield_action: one copy of the step, the cheap stage and the family in the program);
     `start` = 1: the planned action is known to have no escape (shield_batch's first phase)."""
     cands = jnp.asarray(CANDIDATES)
     order = jnp.argsort(jnp.abs(cands - action), stable=True)
@@ -450,7 +456,7 @@ def _resolve(state: env.EnvState, action, params: env.EnvParams, cfg: ShieldConf
         act = jnp.where(i == 0, action, cands[order[jnp.clip(i - 1, 0, n_c - 1)]])
         nxt = _step(state, act, params, tube)
         target = jax.tree_util.tree_map(lambda s, n: jnp.where(i == fallback, s, n), state, nxt)
-        quick = (i > 0) & (i < fallback) & cheap_ok(target, params, cfg, tube)
+        quick = (i >= cheap_from) & (i < fallback) & cheap_ok(target, params, cfg, tube)
 
         def full(t):
             survive, score, first = escapes(t, params, cfg, tube)
@@ -483,9 +489,11 @@ def shield_action(state: env.EnvState, action, params: env.EnvParams, cfg: Shiel
     (evaluation/belief.py), and an escape must clear the zones and edges by the tube."""
     action = jnp.reshape(jnp.asarray(action, jnp.float32), ())
     state, params, tube = _belief(state, params, cfg)
+    keep = lambda: (action, jnp.bool_(False))  # noqa: E731
+    if not cfg.robust:  # the planned action is the loop's item 0: one copy of the step and the family
+        return jax.lax.cond(state.done, keep, lambda: _resolve(state, action, params, cfg, None, start=0))
     nxt = _step(state, action, params, tube)
     ok = state.done | cheap_ok(nxt, params, cfg, tube)
-    keep = lambda: (action, jnp.bool_(False))  # noqa: E731
 
     def full():  # as shield_batch: the planned successor's whole family, then the candidates
         planned_ok = jnp.any(escapes(nxt, params, cfg, tube)[0])
@@ -519,12 +527,18 @@ def shield_batch(states: env.EnvState, actions, params: env.EnvParams, cfg: Shie
 
     The cheap stage runs on the whole batch; the vehicles it does not settle go through the
     full stage `cfg.chunk` at a time (`_chunked`), so the cost follows the number of vehicles
-    near a zone or an edge, not the batch size: first the whole family from the planned
-    successor, then, for the few whose planned action has no escape, the candidates (the same
-    decisions as `shield_action`). Under a disturbance every vehicle has its own belief (its
-    estimated wind), so the believed params and tubes are batched with the states."""
+    near a zone or an edge, not the batch size: first the family's short first turns from the
+    planned successor (most escapes), then for the rest the candidates' loop of `shield_action`,
+    whose first item is the planned action's whole family (the same decisions as
+    `shield_action`). Under a disturbance every vehicle has its own belief (its estimated wind),
+    so the believed params and tubes are batched with the states, and the whole family of the
+    planned successor is a stage of its own before the robust search. A batch of one is
+    `shield_action` itself (a third of the program)."""
     actions = jnp.reshape(jnp.asarray(actions, jnp.float32), (-1,))
     n = actions.shape[0]
+    if n == 1:  # one vehicle (plan, a drawn case): the single decision's program, a third the size
+        one = jax.tree_util.tree_map(lambda a: a[0], states)
+        return jax.tree_util.tree_map(lambda a: a[None], shield_action(one, actions[0], params, cfg))
     if cfg.robust:
         states, params, tube = jax.vmap(_belief, in_axes=(0, None, None))(states, params, cfg)
         ax = 0
@@ -546,7 +560,10 @@ def shield_batch(states: env.EnvState, actions, params: env.EnvParams, cfg: Shie
     # the planned successor's family: first its short first turns (most escapes), then all of it
     args = (nxt, shared(params), shared(tube))
     (short_ok,) = _chunked(need, planned(SHORT_TURN), args, (jnp.zeros((n,), bool),), k)
-    (plan_ok,) = _chunked(need & ~short_ok, planned(None), args, (short_ok,), k)
+    if cfg.robust:  # the rest of the family as a stage of its own: the robust search needs its result
+        (plan_ok,) = _chunked(need & ~short_ok, planned(None), args, (short_ok,), k)
+    else:  # nominal: the rest of the family is the candidates' loop's first item (one copy of it in the program)
+        plan_ok = short_ok
 
     def resolve(real, st, a, p, t):
         if cfg.robust:  # straight-line code (no loop over candidates): vmapped, as it vectorizes
@@ -559,7 +576,9 @@ def shield_batch(states: env.EnvState, actions, params: env.EnvParams, cfg: Shie
         # family at every candidate); the lanes that only pad are skipped
         def one(x):
             r, s, b = x
-            return jax.lax.cond(r, lambda: _resolve(s, b, params, cfg, None, start=1), lambda: (b, jnp.bool_(False)))
+            return jax.lax.cond(
+                r, lambda: _resolve(s, b, params, cfg, None, start=0, cheap_from=1), lambda: (b, jnp.bool_(False))
+            )
 
         return jax.lax.map(one, (real, st, a))
 

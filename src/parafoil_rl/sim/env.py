@@ -337,6 +337,19 @@ def step(key, state: EnvState, action, params: EnvParams):
     that is already done stays as it is, with reward 0, so fixed-length scans are safe.
     """
     del key
+    next_state, reward = _transition(state, action, params, with_reward=True)
+    return observation(next_state, params), next_state, reward, next_state.done, info(next_state)
+
+
+def next_state(state: EnvState, action, params: EnvParams) -> EnvState:
+    """`step`'s next state alone, without its reward and observation: what a planner that
+    predicts with the model (the shield, the feasibility labels) needs. The same operations as
+    `step`, so the same bits; a smaller program to compile where it is inlined many times."""
+    return _transition(state, action, params, with_reward=False)[0]
+
+
+def _transition(state: EnvState, action, params: EnvParams, with_reward: bool):
+    """(next state, reward or None) of one decision period; `with_reward` is static."""
     dp = params.disturbance
     if dp is None:  # the nominal model: the vehicle flies as modelled, in the scenario's wind
         vehicle, wind = params.vehicle, params.wind
@@ -358,28 +371,10 @@ def step(key, state: EnvState, action, params: EnvParams):
         state.x, state.y, state.heading, rate, h, wind, vehicle, params.zones, params.area, N_SUBSTEPS
     )
     crashed = hit_zone | left_area
-
-    d_now = jnp.abs(_mismatch(state.x, state.y, state.z, params))
-    d_next = jnp.abs(_mismatch(x1, y1, z1, params))
     error = distance_to_target(x1, y1, params.target)
-    r = shaping_reward(d_now, d_next, a, state.prev_action)
-    rp = params.reward
-    final = jnp.where(
-        rp.precision,
-        precision_terminal_reward(error, params.K, params.M, rp.precision_scale, rp.precision_weight),
-        terminal_reward(error, params.K, params.M),
-    )
-    # potential-based clearance shaping gamma Phi(s') - Phi(s), with Phi = 0 at a terminal state
-    phi_now = clearance_potential(clearances(state.x, state.y, params), rp.clearance_margin, rp.clearance_weight)
-    phi_next = clearance_potential(clearances(x1, y1, params), rp.clearance_margin, rp.clearance_weight)
-    phi_next = jnp.where(crashed | landed, 0.0, phi_next)
-    r = r + jnp.where(rp.precision, rp.shaping_gamma * phi_next - phi_now, 0.0)
-    reward = jnp.where(crashed, params.M, jnp.where(landed, r + final, r))
-
     outcome = jnp.where(hit_zone, NO_FLY_ZONE, jnp.where(left_area, OUT_OF_AREA, jnp.where(landed, LANDED, FLYING)))
     invalid = ~(jnp.isfinite(raw) & jnp.isfinite(x1) & jnp.isfinite(y1) & jnp.isfinite(z1) & jnp.isfinite(phi1))
     outcome = jnp.where(invalid, INVALID, outcome)
-    reward = jnp.where(invalid, params.M, reward)
     done = crashed | landed | invalid
     moved = EnvState(
         x=x1,
@@ -412,8 +407,30 @@ def step(key, state: EnvState, action, params: EnvParams):
             ),
         )
     next_state = jax.tree_util.tree_map(lambda old, new: jnp.where(state.done, old, new), state, moved)
-    reward = jnp.where(state.done, 0.0, reward)
-    return observation(next_state, params), next_state, reward, next_state.done, info(next_state)
+    if not with_reward:
+        return next_state, None
+    reward = _reward(state, a, x1, y1, z1, error, crashed, landed, invalid, params)
+    return next_state, jnp.where(state.done, 0.0, reward)
+
+
+def _reward(state: EnvState, a, x1, y1, z1, error, crashed, landed, invalid, params: EnvParams):
+    """The step's reward (before a done state's 0): shaping, clearance shaping, the terminal reward."""
+    d_now = jnp.abs(_mismatch(state.x, state.y, state.z, params))
+    d_next = jnp.abs(_mismatch(x1, y1, z1, params))
+    r = shaping_reward(d_now, d_next, a, state.prev_action)
+    rp = params.reward
+    final = jnp.where(
+        rp.precision,
+        precision_terminal_reward(error, params.K, params.M, rp.precision_scale, rp.precision_weight),
+        terminal_reward(error, params.K, params.M),
+    )
+    # potential-based clearance shaping gamma Phi(s') - Phi(s), with Phi = 0 at a terminal state
+    phi_now = clearance_potential(clearances(state.x, state.y, params), rp.clearance_margin, rp.clearance_weight)
+    phi_next = clearance_potential(clearances(x1, y1, params), rp.clearance_margin, rp.clearance_weight)
+    phi_next = jnp.where(crashed | landed, 0.0, phi_next)
+    r = r + jnp.where(rp.precision, rp.shaping_gamma * phi_next - phi_now, 0.0)
+    reward = jnp.where(crashed, params.M, jnp.where(landed, r + final, r))
+    return jnp.where(invalid, params.M, reward)
 
 
 def clearances(x, y, params: EnvParams):
