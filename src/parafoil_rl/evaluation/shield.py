@@ -432,13 +432,20 @@ def _resolve_robust(state: env.EnvState, action, params: env.EnvParams, cfg: Shi
 
 
 def _resolve(
-    state: env.EnvState, action, params: env.EnvParams, cfg: ShieldConfig, tube=None, start: int = 0, cheap_from: int = 0
+    state: env.EnvState,
+    action,
+    params: env.EnvParams,
+    cfg: ShieldConfig,
+    tube=None,
+    start: int = 0,
+    cheap_from: int = 0,
 ):
     """Steps 1-3 of one decision: (action, overridden). Items in turn: the planner's action, the
     candidates nearest it first, the best escape; an item is taken when its successor passes the
     cheap stage or has an escape in the whole family. `start` = 0: from the planner's action
     (shield_action: one copy of the step, the cheap stage and the family in the program);
-    `start` = 1: the planned action is known to have no escape (shield_batch's first phase)."""
+    `start` = 1: the planned action is known to have no escape (shield_batch's first phase).
+    `cheap_from` = 1: the planned successor is known to fail the cheap stage (not tried again)."""
     cands = jnp.asarray(CANDIDATES)
     order = jnp.argsort(jnp.abs(cands - action), stable=True)
     n_c = cands.shape[0]
