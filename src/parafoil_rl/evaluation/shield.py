@@ -54,6 +54,7 @@ CANDIDATES = np.linspace(-1.0, 1.0, 9).astype(np.float32)  # includes -1, 0 and 
 STRAIGHT_MAX = 20  # steps of the straight leg, as feasibility.T2_CHOICES (here every length, not every other)
 CHEAP_STRAIGHT = 8  # the cheap stage: circle after 0 .. 8 straight steps
 CHUNK = 16  # vehicles per call of the full stage in shield_batch
+CHEAP_CHUNK = 64  # vehicles per call of the cheap stage's straight legs in shield_batch
 SHORT_TURN = 4  # shield_batch tries the family's first turns of at most this many steps first
 # The wind circles in closed form (`trochoid_circles`): samples per decision step of the
 # polyline that bounds the distance to a zone, the float32 allowance (m) added to every
@@ -357,19 +358,43 @@ def cheap_ok(state: env.EnvState, params: env.EnvParams, cfg: ShieldConfig, tube
     CHEAP_STRAIGHT steps). False proves nothing (the full family may still escape); a crashed
     state is never ok."""
     if cfg.analytic or cfg.trochoid:
-
-        def after_straight(s):
-            line = _fly(_broadcast(s, 1), jnp.zeros((1,), jnp.float32), CHEAP_STRAIGHT, params, tube)
-            pts = jax.tree_util.tree_map(lambda s0, t: jnp.concatenate([s0[None], t[:, 0]]), s, line)
-            return jnp.any(_circles(pts, params, cfg, tube)[0])
-
         # a circle at once needs no step of env.step: two closed-form tests (a real branch for one vehicle)
-        at_once = jnp.any(_circles(_broadcast(state, 1), params, cfg, tube)[0])
-        return jax.lax.cond(at_once, lambda s: jnp.bool_(True), after_straight, state)
+        at_once = _at_once(state, params, cfg, tube)
+        return jax.lax.cond(at_once, lambda s: jnp.bool_(True), lambda s: _after_straight(s, params, cfg, tube), state)
     line = _fly(_broadcast(state, 1), jnp.zeros((1,), jnp.float32), CHEAP_STRAIGHT, params, tube)
     pts = jax.tree_util.tree_map(lambda s0, t: jnp.stack([s0, t[-1, 0]]), state, line)
     survive, _ = _circles(pts, params, cfg, tube)
     return jnp.any(survive)
+
+
+def _at_once(state: env.EnvState, params: env.EnvParams, cfg: ShieldConfig, tube=None):
+    """The cheap stage's first test (closed-form circles): a full circle at once escapes."""
+    return jnp.any(_circles(_broadcast(state, 1), params, cfg, tube)[0])
+
+
+def _after_straight(state: env.EnvState, params: env.EnvParams, cfg: ShieldConfig, tube=None):
+    """The cheap stage's second test (closed-form circles): a circle after 0 .. CHEAP_STRAIGHT straight steps."""
+    line = _fly(_broadcast(state, 1), jnp.zeros((1,), jnp.float32), CHEAP_STRAIGHT, params, tube)
+    pts = jax.tree_util.tree_map(lambda s0, t: jnp.concatenate([s0[None], t[:, 0]]), state, line)
+    return jnp.any(_circles(pts, params, cfg, tube)[0])
+
+
+def _cheap_batch(states: env.EnvState, mask, params, cfg: ShieldConfig, tube, ax, k: int):
+    """`cheap_ok` of each of `states` (N,) where `mask` (elsewhere: unspecified). Vmapped, its
+    branch would fly the straight legs for every vehicle; here only the vehicles that the circle
+    at once does not settle fly them, `k` at a time (`_chunked`). `ax`: 0 when `params` and
+    `tube` are batched with the states, None when shared."""
+    if not (cfg.analytic or cfg.trochoid):
+        return jax.vmap(cheap_ok, in_axes=(0, ax, None, ax))(states, params, cfg, tube)
+    at_once = jax.vmap(_at_once, in_axes=(0, ax, None, ax))(states, params, cfg, tube)
+
+    def run(_, s, p, t):
+        p = params if ax is None else p
+        return (jax.vmap(_after_straight, in_axes=(0, ax, None, ax))(s, p, cfg, t),)
+
+    batched = lambda tree: None if ax is None else tree  # noqa: E731
+    (ok,) = _chunked(mask & ~at_once, run, (states, batched(params), batched(tube)), (at_once,), k)
+    return ok
 
 
 def escapes(state: env.EnvState, params: env.EnvParams, cfg: ShieldConfig, tube=None, turn_max: int | None = None):
@@ -552,8 +577,8 @@ def shield_batch(states: env.EnvState, actions, params: env.EnvParams, cfg: Shie
     else:
         tube, ax = None, None
     nxt = jax.vmap(_step, in_axes=(0, 0, ax, ax))(states, actions, params, tube)
-    need = ~(states.done | jax.vmap(cheap_ok, in_axes=(0, ax, None, ax))(nxt, params, cfg, tube))
     k = min(cfg.chunk, n)
+    need = ~(states.done | _cheap_batch(nxt, ~states.done, params, cfg, tube, ax, min(CHEAP_CHUNK, n)))
     shared = lambda tree: None if ax is None else tree  # noqa: E731
     p_of = lambda p: params if ax is None else p  # noqa: E731
 
