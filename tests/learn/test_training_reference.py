@@ -1,12 +1,15 @@
 """Training is pinned to numbers: short runs must reproduce `tests/data/train_reference.npz`
-exactly (same seed, same numbers), through every reset-time transform the loop meets.
+(same seed, same numbers), through every reset-time transform the loop meets.
 
-The reference was written by the training loop before its reset-time transforms (exploring
-starts, disturbance levels, scenario ranges) moved to the env side (`sim/randomization.py`),
-so a change to the order of random draws, or to what a reset or an update computes, fails
-here. Regenerate it only for a deliberate change of the numbers:
-
-    python tests/learn/test_training_reference.py
+Counters, flags, outcomes and RNG keys must match exactly; each floating-point array to 0.2%
+of its largest magnitude, NaN where NaN. XLA compiles for the host's CPU, so another CPU (AVX2
+against AVX-512) trains the same runs with numbers that differ in the last bits and drift a
+little: after 1200 steps, at most 4.3e-4 of an array's largest magnitude (a first-layer weight,
+measured with `XLA_FLAGS=--xla_cpu_max_isa=AVX2`), 1e-5 for the returns. A change to the order
+of random draws moves them by the array's whole scale, and a 1% change of `tau` by 0.9% of it
+(measured). Bit-for-bit sameness on one machine is tested where it holds: a resumed run against
+an unbroken one (tests/learn/test_agents.py), local against Ray sweeps
+(tests/experiments/test_sweep.py).
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from parafoil_rl.sim import env  # noqa: E402
 
 REFERENCE = Path(__file__).resolve().parents[1] / "data" / "train_reference.npz"
 STEPS, CHUNK = 1200, 400
+SCALE_TOL = 2e-3  # of an array's largest magnitude: another CPU's drift, not another computation
 LOGGED = ("done", "ret", "length", "outcome", "landing_error", "start", "critic_loss", "actor_loss", "q_mean")
 RUNS = {
     # name: (algo, scenario (None: Pendulum), config overrides)
@@ -73,7 +77,20 @@ def test_training_reproduces_the_reference_numbers(name):
     assert sorted(got) == sorted(expected)
     assert int(got[f"{name}/episodes"]) > 3  # several resets (and scenario draws) were taken
     for k, v in expected.items():
-        np.testing.assert_array_equal(got[k], v, err_msg=k)
+        _assert_reproduced(got[k], v, k)
+
+
+def _assert_reproduced(got: np.ndarray, expected: np.ndarray, name: str) -> None:
+    """Exact for integers, booleans and keys; floats within `SCALE_TOL` of the array's scale."""
+    assert got.dtype == expected.dtype and got.shape == expected.shape, (name, got.dtype, got.shape)
+    if not np.issubdtype(expected.dtype, np.floating):
+        np.testing.assert_array_equal(got, expected, err_msg=name)
+        return
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(expected), err_msg=f"{name}: NaN positions")
+    finite = ~np.isnan(expected)
+    if finite.any():
+        scale = float(np.max(np.abs(expected[finite])))
+        np.testing.assert_allclose(got[finite], expected[finite], rtol=0, atol=SCALE_TOL * scale, err_msg=name)
 
 
 if __name__ == "__main__":
