@@ -210,7 +210,7 @@ def tube_exits(
         nominal = q._replace(zones=q.zones.at[:, 2].set(-1.0), area=jnp.asarray([-1e9, 1e9, -1e9, 1e9]))  # no crash
 
         def body(st, a):
-            nxt = env.step(None, st, a, nominal)[1]
+            nxt = env.next_state(st, a, nominal)
             return nxt, jnp.stack([nxt.x, nxt.y])
 
         _, xy = jax.lax.scan(body, s, actions)

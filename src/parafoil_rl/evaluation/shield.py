@@ -462,20 +462,19 @@ def _resolve(
     params: env.EnvParams,
     cfg: ShieldConfig,
     tube=None,
-    start: int = 0,
     cheap_from: int = 0,
 ):
-    """Steps 1-3 of one decision: (action, overridden). Items in turn: the planner's action, the
-    candidates nearest it first, the best escape; an item is taken when its successor passes the
-    cheap stage or has an escape in the whole family. `start` = 0: from the planner's action
-    (shield_action: one copy of the step, the cheap stage and the family in the program);
-    `start` = 1: the planned action is known to have no escape (shield_batch's first phase).
-    `cheap_from` = 1: the planned successor is known to fail the cheap stage (not tried again)."""
+    """Steps 1-3 of one decision: (action, overridden). Nominal: items in turn, the planner's
+    action, the candidates nearest it first, the best escape; an item is taken when its successor
+    passes the cheap stage or has an escape in the whole family (one copy of the step, the cheap
+    stage and the family in the program). `cheap_from` = 1: the planned successor is known to
+    fail the cheap stage (not tried again). Robust: the planned action is known to have no
+    escape, and `_resolve_robust` chooses."""
     cands = jnp.asarray(CANDIDATES)
     order = jnp.argsort(jnp.abs(cands - action), stable=True)
     n_c = cands.shape[0]
     fallback = n_c + 1  # item 0: the planner's action; 1 .. n_c: the candidates; n_c + 1: the best escape
-    if cfg.robust and start == 1:
+    if cfg.robust:
         return _resolve_robust(state, action, params, cfg, tube, order)
     found, chosen = jnp.bool_(False), action
 
@@ -499,7 +498,7 @@ def _resolve(
         chosen = jnp.where(hit, act, jnp.where(i == fallback, best_first, chosen))
         return i + 1, hit | (i == fallback), chosen
 
-    i, _, chosen = jax.lax.while_loop(cond, body, (jnp.int32(start), found, chosen))
+    i, _, chosen = jax.lax.while_loop(cond, body, (jnp.int32(0), found, chosen))
     return chosen.astype(jnp.float32), found | (i > 1)
 
 
@@ -523,13 +522,13 @@ def shield_action(state: env.EnvState, action, params: env.EnvParams, cfg: Shiel
     state, params, tube = _belief(state, params, cfg)
     keep = lambda: (action, jnp.bool_(False))  # noqa: E731
     if not cfg.robust:  # the planned action is the loop's item 0: one copy of the step and the family
-        return jax.lax.cond(state.done, keep, lambda: _resolve(state, action, params, cfg, None, start=0))
+        return jax.lax.cond(state.done, keep, lambda: _resolve(state, action, params, cfg, None))
     nxt = _step(state, action, params, tube)
     ok = state.done | cheap_ok(nxt, params, cfg, tube)
 
     def full():  # as shield_batch: the planned successor's whole family, then the candidates
         planned_ok = jnp.any(escapes(nxt, params, cfg, tube)[0])
-        return jax.lax.cond(planned_ok, keep, lambda: _resolve(state, action, params, cfg, tube, start=1))
+        return jax.lax.cond(planned_ok, keep, lambda: _resolve(state, action, params, cfg, tube))
 
     return jax.lax.cond(ok, keep, full)
 
@@ -599,9 +598,7 @@ def shield_batch(states: env.EnvState, actions, params: env.EnvParams, cfg: Shie
 
     def resolve(real, st, a, p, t):
         if cfg.robust:  # straight-line code (no loop over candidates): vmapped, as it vectorizes
-            return jax.vmap(lambda s, b, q, u: _resolve(s, b, q, cfg, u, start=1), in_axes=(0, 0, ax, ax))(
-                st, a, p_of(p), t
-            )
+            return jax.vmap(lambda s, b, q, u: _resolve(s, b, q, cfg, u), in_axes=(0, 0, ax, ax))(st, a, p_of(p), t)
 
         # nominal: one vehicle after another, not vmapped, so that the candidates' loop and its
         # cheap-or-full branch stay real control flow (vmapped, every lane computed the whole
@@ -609,7 +606,7 @@ def shield_batch(states: env.EnvState, actions, params: env.EnvParams, cfg: Shie
         def one(x):
             r, s, b = x
             return jax.lax.cond(
-                r, lambda: _resolve(s, b, params, cfg, None, start=0, cheap_from=1), lambda: (b, jnp.bool_(False))
+                r, lambda: _resolve(s, b, params, cfg, None, cheap_from=1), lambda: (b, jnp.bool_(False))
             )
 
         return jax.lax.map(one, (real, st, a))

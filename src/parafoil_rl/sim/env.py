@@ -343,7 +343,7 @@ def step(key, state: EnvState, action, params: EnvParams):
 
 def next_state(state: EnvState, action, params: EnvParams) -> EnvState:
     """`step`'s next state alone, without its reward and observation: what a planner that
-    predicts with the model (the shield, the feasibility labels) needs. The same operations as
+    predicts with the model (the shield, belief.tube_exits) needs. The same operations as
     `step`, so the same bits; a smaller program to compile where it is inlined many times."""
     return _transition(state, action, params, with_reward=False)[0]
 
