@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import re
 
 import jax
 import jax.numpy as jnp
@@ -121,11 +123,36 @@ def test_scenarios_cli_samples_shows_and_warns_outside_the_ranges(tmp_path, caps
     )
 
 
+def test_zone_count_weights_set_how_often_each_count_is_drawn(tmp_path):
+    """zones_weights (one per count from zones_min up) draws the counts in those proportions; a
+    count of weight 0 never, and a scenario with it is outside the ranges."""
+    path = tmp_path / "dense.toml"
+    path.write_text("zones_min = 2\nzones_max = 6\nzones_weights = [0, 1, 2, 3, 4]\n")
+    r = sampler.load_ranges(path)
+    assert r.zones_weights == (0.0, 1.0, 2.0, 3.0, 4.0)
+    counts = (np.asarray(_draw(5000, 3, r).zones)[:, :, 2] > 0).sum(1)
+    assert counts.min() >= 3  # weight 0 for 2 zones (an empty slot after 64 vain redraws: p < 1e-40)
+    expected = 5000 * np.array([1, 2, 3, 4]) / 10
+    observed = np.array([np.sum(counts == c) for c in (3, 4, 5, 6)])
+    assert np.sum((observed - expected) ** 2 / expected) < 16.3  # chi-square, 3 dof, p ~ 1e-3
+    two = dataclasses.replace(load_scenario("env1"), zones=load_scenario("env1").zones[:2])
+    assert any("weight 0" in p for p in r.problems(two))
+
+
 def test_bad_ranges_files_are_refused(tmp_path):
-    for text, field in (("side_min = 900.0\n", "side_min"), ("zones_max = 9\n", "zones_max"), ("sides = 1\n", "sides")):
+    for text, field in (
+        ("side_min = 900.0\n", "side_min"),
+        ("zones_max = 9\n", "zones_max"),
+        ("sides = 1\n", "sides"),
+        ("zones_weights = [1, 2]\n", "zones_weights"),  # 7 counts (0..6) need 7 weights
+        ("zones_min = 5\nzones_weights = [1, -1]\n", "zones_weights"),
+        ("zones_min = 5\nzones_weights = [0, 0]\n", "zones_weights"),
+        ("zones_min = 5\nzones_weights = [1, 'a']\n", "zones_weights[1]"),
+        ("zones_weights = 3\n", "zones_weights"),
+    ):
         path = tmp_path / "r.toml"
         path.write_text(text)
-        with pytest.raises(ScenarioError, match=f"field '{field}'"):
+        with pytest.raises(ScenarioError, match=re.escape(f"field '{field}'")):
             sampler.load_ranges(path)
 
 

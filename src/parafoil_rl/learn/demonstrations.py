@@ -133,7 +133,11 @@ def make(
 
 
 def _ranges_record(ranges) -> dict:
-    return {k: v for k, v in dataclasses.asdict(ranges).items() if k != "source"}
+    """The ranges as a manifest records them (JSON lists; no `zones_weights` when uniform, as
+    manifests written before the field have it)."""
+    record = {k: v for k, v in dataclasses.asdict(ranges).items() if k != "source"}
+    weights = record.pop("zones_weights")
+    return {**record, "zones_weights": list(weights)} if weights else record
 
 
 def make_over_ranges(

@@ -3,7 +3,8 @@
 The ranges live in a TOML file (`sim/scenario_ranges.toml`, shipped; a user's own file works
 anywhere): a rectangular area with sides in [side_min, side_max] and its south-west corner at
 the origin; the target uniform at least `target_margin` inside the edges; a number of circular
-no-fly zones drawn uniformly in [zones_min, zones_max], radii uniform in [radius_min, radius_max],
+no-fly zones drawn uniformly in [zones_min, zones_max] (or with the relative `zones_weights`, one
+per count from zones_min up), radii uniform in [radius_min, radius_max],
 centres uniform over the area with each zone's edge at least `target_clearance` from the target
 (zones may overlap each other and overhang the edges); the start altitude uniform in
 [altitude_min, altitude_max]; a constant wind of speed uniform in [wind_min, wind_max] from a
@@ -51,6 +52,8 @@ class Ranges:
     altitude_max: float = 700.0
     wind_min: float = 0.0
     wind_max: float = 3.0
+    zones_weights: tuple[float, ...] = ()
+    """Relative weights of the zone counts zones_min, zones_min + 1, ..., zones_max; empty: uniform."""
     source: str = "<default>"
 
     def problems(self, scenario: Scenario) -> list[str]:
@@ -67,6 +70,8 @@ class Ranges:
         n = len(scenario.zones)
         if not self.zones_min <= n <= self.zones_max:
             out.append(f"no_fly_zones: {n} zones outside [{self.zones_min}, {self.zones_max}]")
+        elif self.zones_weights and self.zones_weights[n - self.zones_min] == 0:
+            out.append(f"no_fly_zones: {n} zones, a count of weight 0 in zones_weights")
         for i, z in enumerate(scenario.zones):
             if not self.radius_min <= z.radius <= self.radius_max:
                 out.append(
@@ -103,6 +108,9 @@ def load_ranges(name_or_path: str | Path | None = None) -> Ranges:
     for key, value in data.items():
         if key not in allowed:
             fail(src, key, f"unknown key (allowed: {', '.join(sorted(allowed))})")
+        if key == "zones_weights":
+            values[key] = _weights(src, value)
+            continue
         values[key] = number(src, key, value)
         if values[key] < 0:
             fail(src, key, f"must be >= 0, got {values[key]:g}")
@@ -121,6 +129,13 @@ def load_ranges(name_or_path: str | Path | None = None) -> Ranges:
     ):
         if getattr(r, lo) > getattr(r, hi):
             fail(src, lo, f"must be <= {hi} ({getattr(r, lo):g} > {getattr(r, hi):g})")
+    if r.zones_weights and len(r.zones_weights) != r.zones_max - r.zones_min + 1:
+        fail(
+            src,
+            "zones_weights",
+            f"needs one weight per zone count {r.zones_min}..{r.zones_max} "
+            f"({r.zones_max - r.zones_min + 1}), got {len(r.zones_weights)}",
+        )
     if r.zones_max > MAX_ZONES:
         fail(src, "zones_max", f"at most {MAX_ZONES} (the sampler's zone slots), got {r.zones_max}")
     if r.side_min <= 2 * r.target_margin:
@@ -130,6 +145,16 @@ def load_ranges(name_or_path: str | Path | None = None) -> Ranges:
     if r.wind_max >= 7.5:
         fail(src, "wind_max", "must be below the airspeed (7.5 m/s)")
     return r
+
+
+def _weights(src: str, value) -> tuple[float, ...]:
+    """`zones_weights` as a tuple of finite numbers >= 0 with a positive sum."""
+    if not isinstance(value, list) or not value:
+        fail(src, "zones_weights", f"must be a non-empty list of numbers, got {type(value).__name__}")
+    weights = tuple(number(src, f"zones_weights[{i}]", w) for i, w in enumerate(value))
+    if min(weights) < 0 or sum(weights) <= 0:
+        fail(src, "zones_weights", "must be >= 0 with a positive sum")
+    return weights
 
 
 def sample_params(key, ranges: Ranges, template: env.EnvParams | None = None) -> env.EnvParams:
@@ -142,7 +167,11 @@ def sample_params(key, ranges: Ranges, template: env.EnvParams | None = None) ->
     k_side, k_target, k_count, k_zones, k_alt, k_wind = jax.random.split(key, 6)
     side = jax.random.uniform(k_side, (2,), minval=r.side_min, maxval=r.side_max)
     target = jax.random.uniform(k_target, (2,), minval=r.target_margin, maxval=side - r.target_margin)
-    count = jax.random.randint(k_count, (), r.zones_min, r.zones_max + 1)
+    if r.zones_weights:
+        p = jnp.asarray(r.zones_weights, jnp.float32) / sum(r.zones_weights)
+        count = r.zones_min + jax.random.choice(k_count, len(r.zones_weights), p=p)
+    else:  # uniform: the draw every run before zones_weights made (the same numbers)
+        count = jax.random.randint(k_count, (), r.zones_min, r.zones_max + 1)
 
     def zone(k):
         k_r, k_c = jax.random.split(k)
