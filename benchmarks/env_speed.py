@@ -111,6 +111,7 @@ def write_doc(rows, us, us_cpu, n_gym, model, cores, affinity, args):
     path = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
     table = "\n".join(f"| {n:,} | {sps:,.0f} | {cpu:,.0f} |" for n, sps, cpu in rows)
     load = os.getloadavg()[0]
+    at_1000 = next(cpu for n, _, cpu in rows if n == 1_000)
     section = f"""## Environment
 
 Measured {time.strftime("%Y-%m-%d")} by `taskset -c 0 .venv/bin/python benchmarks/env_speed.py --write` (scenario
@@ -133,8 +134,9 @@ One Gymnasium `ParafoilEnv.step`: **{us:.0f} µs wall, {us_cpu:.0f} µs CPU** (m
 steps of full episodes: one jitted dispatch with the state packed in one float32 vector,
 plus the host copy).
 
-Target: > 10^7 vectorised steps/s on one core: **not reached** (about 3-4.5 x 10^6 per
-CPU-second here). Where the time goes (`vmap` over 10^5 states, measured on the same busy
+Target: > 10^7 vectorised steps/s on one core: **{"reached" if at_1000 >= 1e7 else "not reached"}** ({at_1000 / 1e6:.1f} x 10^6
+per CPU-second at 1000 envs on this machine; 2.8 x 10^6 on the AMD EPYC VM of 2026-12-20, 4.5 x
+10^6 on the Intel Xeon VM of 2026-12-15, the same step). Where the time goes (`vmap` over 10^5 states, measured on the same busy
 machine): the first version ran at ~0.7 x 10^6 steps/s. XLA's loop fusion recomputed every
 shared sin/cos/sqrt in each consumer (the crash check's 9 sub-points, each of the
 observation's outputs), and the observation's batched `argsort` is slow on CPU. Generating
@@ -147,6 +149,7 @@ stacking 32 trivial (N,) arrays into (N, 32) runs at ~2.5 x 10^7/s). Next steps 
 matters: a cheaper exact zone test (under `vmap` every env pays for every chord and zone,
 so skipping far zones needs a different formulation, e.g. the arc's closest approach in
 closed form when there is no wind), and a feature-major observation layout.
+
 """
     text = path.read_text(encoding="utf-8") if path.exists() else "# Benchmarks\n\n"
     if "## Environment" in text:
