@@ -792,7 +792,7 @@ def test_training_benchmark_as_its_file_says():
         round(bench["update_bound_ms"], 3),
         round(bench["td3_update_ms"], 3),
     ]
-    assert number("docs/design.md", "costs ~0.5 ms on one core ({} ms,") == round(bench["td3_update_ms"], 2)
+    assert number("docs/design.md", "costs ~0.2-0.6 ms on one core ({} ms,") == round(bench["td3_update_ms"], 2)
 
 
 def test_command_latency_as_its_file_says():
@@ -863,7 +863,7 @@ def test_run_lengths_as_the_run_summaries_say():
     ]
     rate = number("docs/benchmarks.md", "At the training benchmark's {} ITD3 steps per CPU-second")
     lo, hi = numbers("docs/benchmarks.md", "that is {}-{} CPU-minutes of one core")
-    assert (lo, hi) == (round(min(ours) / rate / 60, 1), round(max(ours) / rate / 60, 1))
+    assert (lo, hi) == (round(min(ours) / rate / 60, 2), round(max(ours) / rate / 60, 2))
     first = _json("results/paper/logs/itd3-env1/seed_0/train_summary.json")["steps"]
     assert number("docs/benchmarks.md", "env1 ITD3 seed 0 took {} steps") == first
     warmup = load_config("itd3").warmup_steps
@@ -1033,3 +1033,44 @@ def test_the_disturbance_trained_generalist_as_measured():
     assert shown == [lr, cr, round(100 * (v["lr10"]["mean"] - 2 * v["avoidable_crash_rate"]["mean"]), 1)]
     steps = _json("results/logs/itd3-general-robust/seed_0/train_summary.json")
     assert number(doc, "{} s of wall\ntime pinned to core 1") == round(steps["wall_s"])
+
+
+def _avoidable_crashes_by_zone_count(bench: dict) -> dict[str, list[float]]:
+    """Per zone-count band, each seed's mean avoidable crash rate over its held-out scenarios (%)."""
+    bands = {"0-2": (0, 2), "3-4": (3, 4), "5-6": (5, 6)}
+    out = {}
+    for band, (lo, hi) in bands.items():
+        out[band] = []
+        for seed in sorted(bench["held_out"]):
+            rows = [r for r in bench["held_out"][seed]["per_scenario"] if lo <= r["zones"] <= hi]
+            out[band].append(round(100 * float(np.mean([r["avoidable_crash_rate"] for r in rows])), 1))
+    return out
+
+
+def test_the_dense_layouts_lever_as_its_benchmark_measured_it():
+    doc, bench = "docs/generalist.md", _json("results/generalist-dense/generalist.json")
+    for row in (ROOT / "results/generalist-dense/table.md").read_text().splitlines()[2:12]:
+        says(doc, row)  # the benchmark's own table, row by row
+    per = [round(100 * bench["held_out"][s]["lr10_of_avoidable_starts"], 1) for s in ("0", "1", "2")]
+    line = "The LR10 of the avoidable held-out starts: {}% (seed 0), {}% (seed 1), {}% (seed 2),"
+    assert numbers(doc, line) == per
+    val = bench["validation"]
+    scores = [round(100 * val["score"][s], 1) for s in ("0", "1", "2")]
+    assert numbers(doc, "the seeds scored {}, {} and {} against the shipped") == scores
+    assert val["baseline"]["model"] == "results/policies/itd3-general-robust/seed_2"
+    assert number(doc, "`itd3-general`'s {} on the same flights, so nothing was shipped") == round(
+        100 * val["baseline"]["score"], 1
+    )
+    assert max(scores) < round(100 * val["baseline"]["score"], 1)
+    recipe = _avoidable_crashes_by_zone_count(_json("results/generalist-robust/generalist.json"))
+    dense = _avoidable_crashes_by_zone_count(bench)
+    for label, got in (("shipped recipe", recipe), ("dense layouts more often", dense)):
+        shown = numbers(doc, f"| {label}, avoidable crashes, seeds 0 / 1 / 2 |" + " {} / {} / {}% |" * 3)
+        assert shown == [v for band in ("0-2", "3-4", "5-6") for v in got[band]], label
+    from parafoil_rl.sim import sampler
+
+    ranges = sampler.load_ranges(ROOT / "results/generalist-dense/ranges-dense.toml")
+    assert ranges.zones_weights == (1, 2, 3, 4, 5, 6, 7)
+    assert {f: getattr(ranges, f) for f in ("side_min", "side_max", "radius_max", "wind_max")} == {
+        f: getattr(sampler.load_ranges(), f) for f in ("side_min", "side_max", "radius_max", "wind_max")
+    }
