@@ -11,6 +11,7 @@ whole file takes seconds."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import math
 import re
@@ -1071,6 +1072,14 @@ def test_the_dense_layouts_lever_as_its_benchmark_measured_it():
 
     ranges = sampler.load_ranges(ROOT / "results/generalist-dense/ranges-dense.toml")
     assert ranges.zones_weights == (1, 2, 3, 4, 5, 6, 7)
-    assert {f: getattr(ranges, f) for f in ("side_min", "side_max", "radius_max", "wind_max")} == {
-        f: getattr(sampler.load_ranges(), f) for f in ("side_min", "side_max", "radius_max", "wind_max")
-    }
+    # every other range is the shipped one
+    assert dataclasses.replace(ranges, zones_weights=(), source="") == dataclasses.replace(
+        sampler.load_ranges(), source=""
+    )
+    share = round(100 * sum(ranges.zones_weights[5:]) / sum(ranges.zones_weights))
+    assert numbers(doc, "so that 5-6 zones make {}% of the training layouts instead of {}%") == [share, round(200 / 7)]
+    bands = [
+        sum(lo <= r["zones"] <= hi for r in bench["held_out"]["0"]["per_scenario"])
+        for lo, hi in ((0, 2), (3, 4), (5, 6))
+    ]
+    assert numbers(doc, "| 0-2 zones ({} scenarios) | 3-4 zones ({}) | 5-6 zones ({}) |") == bands

@@ -138,3 +138,20 @@ def test_demonstrations_over_a_distribution_go_with_runs_over_it_only(demos, ope
     other = agents.load_config("itd3", {**FULL_HEIGHT, "scenario_ranges": str(narrow)})
     with pytest.raises(ValueError, match="other scenario ranges"):
         demonstrations.load(stem, open_scenario, other, env.OBS_SIZE)
+
+
+def test_the_ranges_record_names_zone_weights_only_when_set(tmp_path):
+    """A manifest records the ranges as JSON; uniform ranges without `zones_weights`, as manifests
+    written before the field, so those still match; weighted ones with them, and a JSON round trip
+    compares equal."""
+    import json
+
+    from parafoil_rl.sim import sampler
+
+    assert "zones_weights" not in demonstrations._ranges_record(sampler.load_ranges())
+    path = tmp_path / "dense.toml"
+    path.write_text("zones_weights = [1, 2, 3, 4, 5, 6, 7]\n")
+    record = demonstrations._ranges_record(sampler.load_ranges(path))
+    assert record["zones_weights"] == [1, 2, 3, 4, 5, 6, 7]
+    assert json.loads(json.dumps(record)) == record
+    assert record != demonstrations._ranges_record(sampler.load_ranges())

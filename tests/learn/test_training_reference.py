@@ -81,13 +81,15 @@ def test_training_reproduces_the_reference_numbers(name):
 
 
 def _assert_reproduced(got: np.ndarray, expected: np.ndarray, name: str) -> None:
-    """Exact for integers, booleans and keys; floats within `SCALE_TOL` of the array's scale."""
+    """Exact for integers, booleans, keys and non-finite floats; finite floats within `SCALE_TOL`
+    of the array's scale (its largest finite magnitude)."""
     assert got.dtype == expected.dtype and got.shape == expected.shape, (name, got.dtype, got.shape)
     if not np.issubdtype(expected.dtype, np.floating):
         np.testing.assert_array_equal(got, expected, err_msg=name)
         return
-    np.testing.assert_array_equal(np.isnan(got), np.isnan(expected), err_msg=f"{name}: NaN positions")
-    finite = ~np.isnan(expected)
+    finite = np.isfinite(expected)  # NaN and inf where the recording has them, exactly
+    np.testing.assert_array_equal(got[~finite], expected[~finite], err_msg=f"{name}: non-finite entries")
+    assert np.isfinite(got[finite]).all(), f"{name}: a non-finite value where the recording has a number"
     if finite.any():
         scale = float(np.max(np.abs(expected[finite])))
         np.testing.assert_allclose(got[finite], expected[finite], rtol=0, atol=SCALE_TOL * scale, err_msg=name)

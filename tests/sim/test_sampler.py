@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -139,6 +140,31 @@ def test_zone_count_weights_set_how_often_each_count_is_drawn(tmp_path):
     assert any("weight 0" in p for p in r.problems(two))
 
 
+def test_uniform_or_equal_weights_draw_the_held_out_scenarios_as_recorded(tmp_path):
+    """The shipped ranges, and the same ranges with equal zones_weights, still draw the held-out
+    scenario the OCP tests fly (tests/data/heldout-2027-0010.toml): the uniform stream is unchanged."""
+    recorded = load_scenario(str(Path(__file__).resolve().parents[1] / "data" / "heldout-2027-0010.toml"))
+    path = tmp_path / "equal.toml"
+    path.write_text("zones_weights = [2, 2, 2, 2, 2, 2, 2]\n")
+    for ranges in (sampler.load_ranges(), sampler.load_ranges(path)):
+        assert ranges.zones_weights == ()
+        drawn = sampler.sample_scenarios(11, 2027, ranges, prefix="heldout")[10]
+        assert (drawn.area, drawn.target, drawn.zones, drawn.wind, drawn.altitude) == (
+            recorded.area,
+            recorded.target,
+            recorded.zones,
+            recorded.wind,
+            recorded.altitude,
+        )
+
+
+def test_tiny_weights_are_normalised_before_float32(tmp_path):
+    path = tmp_path / "tiny.toml"
+    path.write_text("zones_min = 5\nzones_weights = [0, 1e-50]\n")
+    counts = (np.asarray(_draw(200, 0, sampler.load_ranges(path)).zones)[:, :, 2] > 0).sum(1)
+    assert (counts == 6).all()  # the weight-0 count never, though 1e-50 underflows in float32
+
+
 def test_bad_ranges_files_are_refused(tmp_path):
     for text, field in (
         ("side_min = 900.0\n", "side_min"),
@@ -149,6 +175,7 @@ def test_bad_ranges_files_are_refused(tmp_path):
         ("zones_min = 5\nzones_weights = [0, 0]\n", "zones_weights"),
         ("zones_min = 5\nzones_weights = [1, 'a']\n", "zones_weights[1]"),
         ("zones_weights = 3\n", "zones_weights"),
+        ("zones_weights = []\n", "zones_weights"),
     ):
         path = tmp_path / "r.toml"
         path.write_text(text)

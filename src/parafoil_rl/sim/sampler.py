@@ -53,8 +53,22 @@ class Ranges:
     wind_min: float = 0.0
     wind_max: float = 3.0
     zones_weights: tuple[float, ...] = ()
-    """Relative weights of the zone counts zones_min, zones_min + 1, ..., zones_max; empty: uniform."""
+    """Relative weights of the zone counts zones_min, zones_min + 1, ..., zones_max; empty (or all
+    equal, which is the same distribution): uniform, drawn as before the field existed."""
     source: str = "<default>"
+
+    def __post_init__(self):
+        weights = tuple(float(w) for w in self.zones_weights)
+        if weights and len(weights) != self.zones_max - self.zones_min + 1:
+            fail(
+                self.source,
+                "zones_weights",
+                f"needs one weight per zone count {self.zones_min}..{self.zones_max} "
+                f"({self.zones_max - self.zones_min + 1}), got {len(weights)}",
+            )
+        if len(set(weights)) == 1:  # uniform: keep randint's draws (the same numbers as without it)
+            weights = ()
+        object.__setattr__(self, "zones_weights", weights)  # a hashable tuple: Ranges is static under jit
 
     def problems(self, scenario: Scenario) -> list[str]:
         """Where `scenario` lies outside these ranges: one line per field, naming the range."""
@@ -129,13 +143,6 @@ def load_ranges(name_or_path: str | Path | None = None) -> Ranges:
     ):
         if getattr(r, lo) > getattr(r, hi):
             fail(src, lo, f"must be <= {hi} ({getattr(r, lo):g} > {getattr(r, hi):g})")
-    if r.zones_weights and len(r.zones_weights) != r.zones_max - r.zones_min + 1:
-        fail(
-            src,
-            "zones_weights",
-            f"needs one weight per zone count {r.zones_min}..{r.zones_max} "
-            f"({r.zones_max - r.zones_min + 1}), got {len(r.zones_weights)}",
-        )
     if r.zones_max > MAX_ZONES:
         fail(src, "zones_max", f"at most {MAX_ZONES} (the sampler's zone slots), got {r.zones_max}")
     if r.side_min <= 2 * r.target_margin:
@@ -150,7 +157,8 @@ def load_ranges(name_or_path: str | Path | None = None) -> Ranges:
 def _weights(src: str, value) -> tuple[float, ...]:
     """`zones_weights` as a tuple of finite numbers >= 0 with a positive sum."""
     if not isinstance(value, list) or not value:
-        fail(src, "zones_weights", f"must be a non-empty list of numbers, got {type(value).__name__}")
+        got = "an empty list" if isinstance(value, list) else type(value).__name__
+        fail(src, "zones_weights", f"must be a non-empty list of numbers, got {got}")
     weights = tuple(number(src, f"zones_weights[{i}]", w) for i, w in enumerate(value))
     if min(weights) < 0 or sum(weights) <= 0:
         fail(src, "zones_weights", "must be >= 0 with a positive sum")
@@ -168,7 +176,8 @@ def sample_params(key, ranges: Ranges, template: env.EnvParams | None = None) ->
     side = jax.random.uniform(k_side, (2,), minval=r.side_min, maxval=r.side_max)
     target = jax.random.uniform(k_target, (2,), minval=r.target_margin, maxval=side - r.target_margin)
     if r.zones_weights:
-        p = jnp.asarray(r.zones_weights, jnp.float32) / sum(r.zones_weights)
+        total = sum(r.zones_weights)  # normalised in float64 first: tiny or huge weights stay finite
+        p = jnp.asarray([w / total for w in r.zones_weights], jnp.float32)
         count = r.zones_min + jax.random.choice(k_count, len(r.zones_weights), p=p)
     else:  # uniform: the draw every run before zones_weights made (the same numbers)
         count = jax.random.randint(k_count, (), r.zones_min, r.zones_max + 1)
