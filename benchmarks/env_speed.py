@@ -99,19 +99,24 @@ def main(argv=None):
         sps, sps_cpu = vector_speed(params, n, args.steps)
         rows.append((n, sps, sps_cpu))
         print(f"{n:>7} envs: {sps:,.0f} steps/s wall, {sps_cpu:,.0f} steps per CPU-second", flush=True)
+    # the goal for env2 (its wind and its zones) is a rate of its own, at 1000 envs
+    other = "env2" if args.scenario != "env2" else "env1"
+    _, other_cpu = vector_speed(env.make_params(other), 1_000, args.steps)
+    print(f"   1000 envs of {other}: {other_cpu:,.0f} steps per CPU-second", flush=True)
     us, us_cpu, n_gym = gym_step_cost(args.scenario)
     print(f"Gymnasium step: {us:.1f} us wall, {us_cpu:.1f} us CPU (mean over {n_gym} steps)")
     model, cores, affinity = machine()
     print(f"machine: {model}, {cores} cores ({affinity} usable by this process), jax {jax.__version__}")
     if args.write:
-        write_doc(rows, us, us_cpu, n_gym, model, cores, affinity, args)
+        write_doc(rows, (other, other_cpu), us, us_cpu, n_gym, model, cores, affinity, args)
 
 
-def write_doc(rows, us, us_cpu, n_gym, model, cores, affinity, args):
+def write_doc(rows, other, us, us_cpu, n_gym, model, cores, affinity, args):
     path = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
     table = "\n".join(f"| {n:,} | {sps:,.0f} | {cpu:,.0f} |" for n, sps, cpu in rows)
     load = os.getloadavg()[0]
     at_1000 = next(cpu for n, _, cpu in rows if n == 1_000)
+    env2_rate = other[1] if other[0] == "env2" else at_1000
     section = f"""## Environment
 
 Measured {time.strftime("%Y-%m-%d")} by `taskset -c 0 .venv/bin/python benchmarks/env_speed.py --write` (scenario
@@ -130,13 +135,16 @@ the single core delivers when it is not time-sliced.
 |---:|---:|---:|
 {table}
 
+At 1000 envs of {other[0]}: {other[1]:,.0f} env steps per CPU-second.
+
 One Gymnasium `ParafoilEnv.step`: **{us:.0f} µs wall, {us_cpu:.0f} µs CPU** (mean over {n_gym}
 steps of full episodes: one jitted dispatch with the state packed in one float32 vector,
 plus the host copy).
 
 Target: > 10^7 vectorised steps/s on one core: **{"reached" if at_1000 >= 1e7 else "not reached"}** ({at_1000 / 1e6:.1f} x 10^6
 per CPU-second at 1000 envs on this machine; 2.8 x 10^6 on the AMD EPYC VM of 2026-12-20, 4.5 x
-10^6 on the Intel Xeon VM of 2026-12-15, the same step). Where the time goes (`vmap` over 10^5 states, measured on the same busy
+10^6 on the Intel Xeon VM of 2026-12-15, the same step); for env2, >= 6 x 10^6:
+**{"reached" if env2_rate >= 6e6 else "not reached"}** ({env2_rate / 1e6:.1f} x 10^6). Where the time goes (`vmap` over 10^5 states, measured on the same busy
 machine): the first version ran at ~0.7 x 10^6 steps/s. XLA's loop fusion recomputed every
 shared sin/cos/sqrt in each consumer (the crash check's 9 sub-points, each of the
 observation's outputs), and the observation's batched `argsort` is slow on CPU. Generating
