@@ -1083,3 +1083,24 @@ def test_the_dense_layouts_lever_as_its_benchmark_measured_it():
         for lo, hi in ((0, 2), (3, 4), (5, 6))
     ]
     assert numbers(doc, "| 0-2 zones ({} scenarios) | 3-4 zones ({}) | 5-6 zones ({}) |") == bands
+
+
+def test_the_two_updates_per_step_lever_as_its_benchmark_measured_it():
+    doc, bench = "docs/generalist.md", _json("results/generalist-ups2/generalist.json")
+    for row in (ROOT / "results/generalist-ups2/table.md").read_text().splitlines()[2:10]:
+        says(doc, row)  # the benchmark's own table, row by row
+    per = [round(100 * bench["held_out"][s]["lr10_of_avoidable_starts"], 1) for s in ("0", "1")]
+    line = "The LR10 of the avoidable held-out starts with two updates per step: {}% (seed 0), {}% (seed 1)."
+    assert numbers(doc, line) == per
+    val = bench["validation"]
+    assert numbers(doc, "Validation scores {} and {}, against the shipped `itd3-general`'s {}.") == [
+        round(100 * val["score"]["0"], 1),
+        round(100 * val["score"]["1"], 1),
+        round(100 * val["baseline"]["score"], 1),
+    ]
+    got = _avoidable_crashes_by_zone_count(bench)
+    shown = numbers(doc, "| two updates per step |" + " {} / {}% |" * 3)
+    assert shown == [v for band in ("0-2", "3-4", "5-6") for v in got[band]]
+    for s in ("0", "1"):
+        config = _json(f"results/logs/itd3-general-ups2/seed_{s}/config.json")["config"]
+        assert config["updates_per_step"] == 2 and config["scenario_ranges"] == "default"
