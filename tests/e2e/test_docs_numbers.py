@@ -749,9 +749,13 @@ def test_benchmark_definitions():
 
 
 def _json(path: str) -> dict:
+    """A committed JSON file, or its gzipped copy when only that is there (`files.open_text`)."""
     import json
 
-    return json.loads((ROOT / path).read_text())
+    from parafoil_rl.files import open_text
+
+    with open_text(ROOT / path) as f:
+        return json.load(f)
 
 
 def test_shipped_defaults_as_their_evaluation_files_say():
