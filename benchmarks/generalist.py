@@ -641,7 +641,7 @@ def main(argv=None) -> int:
     for sc, z in zero_shot.items():
         rows += [
             (f"{sc}: generalist, {len(seeds)} seeds", z["generalist"]["aggregate"]),
-            (f"{sc}: generalist seed {best_seed} (shipped)", z["shipped_generalist"]["aggregate"]),
+            (f"{sc}: generalist seed {best_seed} (picked on validation)", z["shipped_generalist"]["aggregate"]),
             (f"{sc}: itd3-{sc}", z["specialist"]["aggregate"]),
         ]
     if "ocp" in result:
