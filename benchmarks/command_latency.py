@@ -38,6 +38,7 @@ COMMANDS = {
     "evaluate env2 --tests 1000 --shield": [
         "evaluate", "--model", "itd3-env2", "--scenario", "env2", "--tests", "1000", "--shield", "--out", "{tmp}/ev2",
     ],
+    "demo": ["demo", "--quiet", "--out", "{tmp}/report"],  # make demo's job: two workers, every shipped planner
 }  # fmt: skip
 
 

@@ -19,5 +19,4 @@ $PIN $PY benchmarks/shield_wind.py | tee results/bench/shield_wind.txt
 $PIN $PY benchmarks/onnx_latency.py --write
 $PIN $PY benchmarks/train_speed.py --json results/bench/train_speed.json
 $PY benchmarks/command_latency.py --baseline "${BASELINE:-HEAD~1}" --write   # unpinned: the commands as a user runs them
-BASELINE="${BASELINE:-HEAD~1}" bash benchmarks/demo_latency.sh                       # unpinned: two workers, as make demo runs
 uptime

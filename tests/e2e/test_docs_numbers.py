@@ -808,6 +808,7 @@ def test_command_latency_as_its_file_says():
         "export": "| `export --model itd3-env1` |",
         "scenarios show": "| `scenarios show env1` |",
         "evaluate env2 --tests 1000 --shield": "| `evaluate --model itd3-env2 --scenario env2 --tests 1000 --shield` |",
+        "demo": "| `demo --quiet` (every shipped planner, 1000 tests per scenario, shield on) |",
     }
     base = bench["baseline"]
     says(doc, f"benchmarks/command_latency.py --baseline {base} --write")
