@@ -51,8 +51,11 @@ def read_toml(path: Path, kind: str, error: type[ScenarioError] = ScenarioError,
 
 
 def fail(source: str, field_name: str, problem: str) -> NoReturn:
-    """Raise the one-line error that names the file, the field and the problem."""
-    raise ScenarioError(f"{source}: field '{field_name}': {problem}")
+    """Raise the one-line error that names the file, the field and the problem. A field name
+    from the file itself (an unknown key) may hold a newline or another control character: it is
+    shown escaped, so the message stays one line."""
+    shown = field_name if field_name.isprintable() else field_name.encode("unicode_escape").decode("ascii")
+    raise ScenarioError(f"{source}: field '{shown}': {problem}")
 
 
 def check_keys(source: str, where: str, table: Any, allowed: set[str], required: set[str]) -> dict:
