@@ -210,3 +210,29 @@ def test_paper_kind_ignores_the_precision_fields():
     b = paper_params()
     s = env.state_at(300.0, 175.0, -math.pi / 2, a)
     assert float(STEP(s, 0.3, a)[2]) == float(STEP(s, 0.3, b)[2])
+
+
+def test_wind_aware_mismatch_under_vmap_matches_float64():
+    """The mismatch is written per component (no stacked (x, y) pairs); under `vmap` and `jit`,
+    with wind, it stays within float32 rounding of the same formula in float64."""
+    rng = np.random.default_rng(4)
+    x, y = rng.uniform(0, 500, 500).astype(np.float32), rng.uniform(0, 500, 500).astype(np.float32)
+    z = rng.uniform(1, 500, 500).astype(np.float32)
+    target, wind = np.asarray([300.0, 400.0], np.float32), np.asarray([-2.0, 1.5], np.float32)
+    fast = jax.jit(jax.vmap(lambda x, y, z: reward.glide_mismatch(x, y, z, target, wind, 7.5, 3.7, True)))(x, y, z)
+    dx, dy = target[0] - x.astype(np.float64), target[1] - y.astype(np.float64)
+    dist = np.hypot(dx, dy)
+    w_par = (wind[0] * dx + wind[1] * dy) / dist
+    ground = np.sqrt(7.5**2 - (wind @ wind - w_par**2)) + w_par
+    np.testing.assert_allclose(np.asarray(fast), z / 3.7 * ground - dist, atol=2e-3)
+    assert np.abs(np.asarray(fast) - (z / 3.7 * 7.5 - dist)).max() > 10  # the wind term is in it
+
+
+def test_clearance_potential_sums_like_jnp_sum():
+    rng = np.random.default_rng(5)
+    terms = [jnp.asarray(rng.uniform(-5, 40, 1000).astype(np.float32)) for _ in range(8)]
+    ours = jax.jit(lambda t: reward.clearance_potential(t, 25.0, 3.0))(terms)
+    stacked = jnp.stack(terms, axis=-1)
+    ref = jax.jit(lambda c: -3.0 * jnp.sum(jnp.maximum(1.0 - c / 25.0, 0.0) ** 2, axis=-1))(stacked)
+    np.testing.assert_allclose(np.asarray(ours), np.asarray(ref), rtol=2e-6)  # XLA's FMAs: not bit for bit
+    assert np.count_nonzero(np.asarray(ours)) > 100

@@ -123,9 +123,11 @@ def path_crash_check(x, y, phi, control_rate, duration, wind, vehicle: VehiclePa
     sin(k alpha) / alpha = U_k(cos alpha) * sinc(alpha), U_k the Chebyshev polynomials of the
     second kind. The points are walked in a `fori_loop` whose carry XLA must materialise, so
     the shared sin/cos terms are computed once (unrolled, XLA's fusion recomputes them in every
-    consumer); the zones are unrolled (static count), so under `vmap` every operation is
-    elementwise over the batch. `zones` is (Z, 3) x, y, radius (radius <= 0 is padding);
-    `area` is (4,).
+    consumer). The carry is packed into one array of 8 values, flags as 0/1: XLA then emits each
+    iteration as a handful of kernels instead of one per carried value (about 40), and at 1000
+    envs launching a kernel costs more than its arithmetic. The zones are unrolled (static
+    count), so under `vmap` every operation is elementwise over the batch. `zones` is (Z, 3)
+    x, y, radius (radius <= 0 is padding); `area` is (4,).
     """
     rate = control_rate + vehicle.yaw_rate_bias
     alpha = rate * duration / (2.0 * n_sub)
@@ -137,8 +139,8 @@ def path_crash_check(x, y, phi, control_rate, duration, wind, vehicle: VehiclePa
     def outside(px, py):
         return (px < area[0]) | (px > area[1]) | (py < area[2]) | (py > area[3])
 
-    def body(k, carry):
-        ex, ey, u_prev, u, ax, ay, hit, left = carry
+    def body(k, packed):
+        ex, ey, u_prev, u, ax, ay, hit, left = (packed[i] for i in range(8))
         ex, ey = ex * ca - ey * sa, ex * sa + ey * ca  # direction phi + k alpha
         kf = (k + 1).astype(ca.dtype)
         bx = x + step_len * u * ex + dxw * kf
@@ -150,21 +152,15 @@ def path_crash_check(x, y, phi, control_rate, duration, wind, vehicle: VehiclePa
             s = jnp.clip((cax * abx + cay * aby) * inv, 0.0, 1.0)
             qx, qy = cax - s * abx, cay - s * aby
             r = zones[j, 2]
-            hit = hit | ((qx * qx + qy * qy < r * r) & (r > 0.0))
-        return ex, ey, u, 2.0 * ca * u - u_prev, bx, by, hit, left | outside(bx, by)
+            hit = jnp.maximum(hit, ((qx * qx + qy * qy < r * r) & (r > 0.0)).astype(ca.dtype))
+        left = jnp.maximum(left, outside(bx, by).astype(ca.dtype))
+        return jnp.stack([ex, ey, u, 2.0 * ca * u - u_prev, bx, by, hit, left])
 
     one = jnp.ones_like(ca)
     x = x * one
     y = y * one
-    carry = (
-        jnp.cos(phi) * one,
-        jnp.sin(phi) * one,
-        0.0 * one,
-        one,
-        x,
-        y,
-        jnp.zeros(jnp.shape(ca), bool),
-        outside(x, y),
+    packed = jnp.stack(
+        [jnp.cos(phi) * one, jnp.sin(phi) * one, 0.0 * one, one, x, y, 0.0 * one, outside(x, y).astype(ca.dtype)]
     )
-    carry = jax.lax.fori_loop(0, n_sub, body, carry)
-    return carry[6], carry[7]
+    packed = jax.lax.fori_loop(0, n_sub, body, packed)
+    return packed[6] > 0.5, packed[7] > 0.5

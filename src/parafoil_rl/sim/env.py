@@ -425,20 +425,24 @@ def _reward(state: EnvState, a, x1, y1, z1, error, crashed, landed, invalid, par
         terminal_reward(error, params.K, params.M),
     )
     # potential-based clearance shaping gamma Phi(s') - Phi(s), with Phi = 0 at a terminal state
-    phi_now = clearance_potential(clearances(state.x, state.y, params), rp.clearance_margin, rp.clearance_weight)
-    phi_next = clearance_potential(clearances(x1, y1, params), rp.clearance_margin, rp.clearance_weight)
+    phi_now = clearance_potential(clearance_terms(state.x, state.y, params), rp.clearance_margin, rp.clearance_weight)
+    phi_next = clearance_potential(clearance_terms(x1, y1, params), rp.clearance_margin, rp.clearance_weight)
     phi_next = jnp.where(crashed | landed, 0.0, phi_next)
     r = r + jnp.where(rp.precision, rp.shaping_gamma * phi_next - phi_now, 0.0)
     reward = jnp.where(crashed, params.M, jnp.where(landed, r + final, r))
     return jnp.where(invalid, params.M, reward)
 
 
-def clearances(x, y, params: EnvParams):
-    """Clearance (m) from (x, y) to every zone (padding zones: 1e6) and to the four edges."""
-    zone = jnp.sqrt((params.zones[:, 0] - x) ** 2 + (params.zones[:, 1] - y) ** 2) - params.zones[:, 2]
-    zone = jnp.where(params.zones[:, 2] > 0, zone, 1e6)
-    a = params.area
-    return jnp.concatenate([zone, jnp.stack([x - a[0], a[1] - x, y - a[2], a[3] - y])])
+def clearance_terms(x, y, params: EnvParams) -> list:
+    """Clearance (m) from (x, y) to every zone (padding zones: 1e6), then to the four edges: a
+    list of arrays shaped like x. Kept apart, not stacked: under `vmap` the reward's sum over a
+    stacked array goes to a library call (XNNPACK) that costs more than the rest of the reward."""
+    z, a = params.zones, params.area
+    zone = [
+        jnp.where(z[j, 2] > 0, jnp.sqrt((z[j, 0] - x) ** 2 + (z[j, 1] - y) ** 2) - z[j, 2], 1e6)
+        for j in range(z.shape[0])
+    ]
+    return zone + [x - a[0], a[1] - x, y - a[2], a[3] - y]
 
 
 def preview_reward(state: EnvState, action, params: EnvParams):
@@ -472,15 +476,17 @@ def _nearest_zones(x, y, c, s, zones_xyr, passthrough=()):
     insertion into N_ZONE_OBS sorted slots inside a `fori_loop` over the zones: under `vmap`
     it is elementwise over the batch (a batched sort is slow on CPU), and the loop makes XLA
     materialise the shared terms (c, s, passthrough) once: without it XLA's loop fusion
-    recomputes every shared subexpression (cos, sin, sqrt) in each of the outputs.
+    recomputes every shared subexpression (cos, sin, sqrt) in each of the outputs. The carry
+    is one packed array (c, s, the slots, passthrough), as in `dynamics.path_crash_check`, so
+    that an iteration is a few kernels rather than one per carried value.
     Padding zones (radius <= 0) get clearance 2 * OBS_SCALE and zero forward/left.
     """
     L = OBS_SCALE
-    inf = jnp.full(jnp.shape(x), jnp.inf, jnp.float32)
-    zero = jnp.zeros(jnp.shape(x), jnp.float32)
+    n_pass = len(passthrough)
 
-    def body(i, carry):
-        c, s, slots, extra = carry
+    def body(i, packed):
+        c, s = packed[0], packed[1]
+        slots = [tuple(packed[2 + 3 * k + m] for m in range(3)) for k in range(N_ZONE_OBS)]
         zx, zy, zr = zones_xyr[i, 0] - x, zones_xyr[i, 1] - y, zones_xyr[i, 2]
         active = zr > 0
         item = (
@@ -491,17 +497,17 @@ def _nearest_zones(x, y, c, s, zones_xyr, passthrough=()):
         new = []
         for slot in slots:  # one bubble pass: stable insertion (an equal clearance goes after)
             swap = item[0] < slot[0]
-            new.append(tuple(jnp.where(swap, a, b) for a, b in zip(item, slot)))
+            new.extend(jnp.where(swap, a, b) for a, b in zip(item, slot))
             item = tuple(jnp.where(swap, b, a) for a, b in zip(item, slot))
-        return c, s, tuple(new), extra
+        return jnp.stack([c, s, *new, *(packed[2 + 3 * N_ZONE_OBS + k] for k in range(n_pass))])
 
-    one = zero + 1.0
-    c, s, slots, extra = jax.lax.fori_loop(
-        0,
-        zones_xyr.shape[0],
-        body,
-        (c * one, s * one, tuple((inf, zero, zero) for _ in range(N_ZONE_OBS)), tuple(v * one for v in passthrough)),
-    )
+    one = jnp.ones(jnp.shape(x), jnp.float32)
+    empty = [one * jnp.inf, one * 0.0, one * 0.0] * N_ZONE_OBS
+    packed = jnp.stack([c * one, s * one, *empty, *(v * one for v in passthrough)])
+    packed = jax.lax.fori_loop(0, zones_xyr.shape[0], body, packed)
+    c, s = packed[0], packed[1]
+    slots = [tuple(packed[2 + 3 * k + m] for m in range(3)) for k in range(N_ZONE_OBS)]
+    extra = tuple(packed[2 + 3 * N_ZONE_OBS + k] for k in range(n_pass))
     feats = [v / L for clearance, fwd, left in slots for v in (fwd, left, clearance)]
     return feats, c, s, extra
 

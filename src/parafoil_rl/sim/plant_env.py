@@ -221,8 +221,10 @@ def _reward(flight: env.EnvState, x1, y1, z1, a, crashed, landed, params: env.En
         precision_terminal_reward(error, params.K, params.M, rp.precision_scale, rp.precision_weight),
         terminal_reward(error, params.K, params.M),
     )
-    phi_now = clearance_potential(env.clearances(flight.x, flight.y, params), rp.clearance_margin, rp.clearance_weight)
-    phi_next = clearance_potential(env.clearances(x1, y1, params), rp.clearance_margin, rp.clearance_weight)
+    phi_now = clearance_potential(
+        env.clearance_terms(flight.x, flight.y, params), rp.clearance_margin, rp.clearance_weight
+    )
+    phi_next = clearance_potential(env.clearance_terms(x1, y1, params), rp.clearance_margin, rp.clearance_weight)
     phi_next = jnp.where(crashed | landed, 0.0, phi_next)
     r = r + jnp.where(rp.precision, rp.shaping_gamma * phi_next - phi_now, 0.0)
     return jnp.where(crashed, params.M, jnp.where(landed, r + final, r)), error

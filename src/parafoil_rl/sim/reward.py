@@ -30,23 +30,31 @@ def glide_speed(x, y, target, wind, airspeed, wind_aware):
     The paper uses the airspeed v_xy. The wind-aware option uses the ground speed achieved
     when heading straight for the target: sqrt(v^2 - w_perp^2) + w_par.
     """
-    rel = target - jnp.stack([x, y], axis=-1)
-    dist = jnp.sqrt(jnp.sum(rel**2, axis=-1))
-    unit = rel / jnp.maximum(dist, 1e-6)[..., None]
-    w_par = jnp.sum(wind * unit, axis=-1)
-    w_perp2 = jnp.maximum(jnp.sum(wind**2, axis=-1) - w_par**2, 0.0)
+    return _glide_speed(
+        target[..., 0] - x, target[..., 1] - y, distance_to_target(x, y, target), wind, airspeed, wind_aware
+    )
+
+
+def _glide_speed(rx, ry, dist, wind, airspeed, wind_aware):
+    # written per component, not on stacked (x, y) pairs: under `vmap` a stack of two values
+    # makes XLA recompute its producers (the step's sin and cos) in a fusion of their own
+    ux, uy = rx / jnp.maximum(dist, 1e-6), ry / jnp.maximum(dist, 1e-6)
+    wx, wy = wind[..., 0], wind[..., 1]
+    w_par = wx * ux + wy * uy
+    w_perp2 = jnp.maximum(wx**2 + wy**2 - w_par**2, 0.0)
     ground = jnp.sqrt(jnp.maximum(airspeed**2 - w_perp2, 0.0)) + w_par
     return jnp.where(wind_aware, jnp.maximum(ground, 0.0), airspeed)
 
 
 def distance_to_target(x, y, target):
-    return jnp.sqrt((x - target[0]) ** 2 + (y - target[1]) ** 2)
+    return jnp.sqrt((x - target[..., 0]) ** 2 + (y - target[..., 1]) ** 2)
 
 
 def glide_mismatch(x, y, z, target, wind, airspeed, sink_rate, wind_aware):
     """Signed mismatch z / v_z * speed - D (positive: spare altitude to burn). The reward's d is its magnitude."""
-    speed = glide_speed(x, y, target, wind, airspeed, wind_aware)
-    return z / sink_rate * speed - distance_to_target(x, y, target)
+    dist = distance_to_target(x, y, target)
+    speed = _glide_speed(target[..., 0] - x, target[..., 1] - y, dist, wind, airspeed, wind_aware)
+    return z / sink_rate * speed - dist
 
 
 def shaping_reward(d_now, d_next, action, prev_action):
@@ -77,6 +85,12 @@ def precision_terminal_reward(landing_error, K, M, scale, weight):
 
 
 def clearance_potential(clearances, margin, weight):
-    """Phi = -weight * sum relu(1 - c / margin)^2 over the clearances c (m; last axis)."""
-    short = jnp.maximum(1.0 - clearances / margin, 0.0)
-    return -weight * jnp.sum(short**2, axis=-1)
+    """Phi = -weight * sum relu(1 - c / margin)^2 over the clearances c (m), a list of arrays
+    (`env.clearance_terms`). Summed left to right, term by term: the order of `jnp.sum` over
+    them stacked, without its reduction (equal to float32 rounding: XLA's fused multiply-adds
+    depend on how it groups the operations)."""
+    total = None
+    for c in clearances:
+        short = jnp.maximum(1.0 - c / margin, 0.0) ** 2
+        total = short if total is None else total + short
+    return -weight * total
