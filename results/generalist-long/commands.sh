@@ -1,0 +1,19 @@
+#!/bin/sh
+# Lever: the shipped generalist recipe (128 x 128 on the scenario distribution, trained under the
+# moderate disturbance scaled per flight by a level drawn in (0, 2)) with one change: 40000
+# episodes instead of 20000, at one update per environment step. Twice the steps and updates at the
+# same replay ratio (the exploration noise decays over the whole run, as in the recipe). Against
+# the two-updates-per-step lever, this separates the number of updates from the replay ratio.
+# From the repo root. 2026-12-24: seeds 0 and 1 side by side, one per core, nothing else heavy.
+set -e
+for s in 0 1; do
+    taskset -c $s parafoil-rl train --algo itd3 --scenario env1 --set scenario_ranges=default --set "hidden=[128, 128]" \
+        --disturbance moderate --disturbance-levels 0 2 --episodes 40000 --seeds $s \
+        --out runs/itd3-general-long-s$s --quiet &
+done
+wait
+# each seed's policy with its check case, and its logs
+bash benchmarks/commit_policies.sh itd3-general-long runs/itd3-general-long-s 0 1
+# Scored as the shipped recipe was (the held-out scenarios, zero-shot, validation over calm and moderate).
+taskset -c 0 .venv/bin/python benchmarks/generalist.py --model results/policies/itd3-general-long --ocp-scenarios 0 \
+    --val-conditions calm moderate --baseline results/policies/itd3-general-robust/seed_2 --out results/generalist-long
