@@ -142,21 +142,36 @@ steps of full episodes: one jitted dispatch with the state packed in one float32
 plus the host copy).
 
 Target: > 10^7 vectorised steps/s on one core: **{"reached" if at_1000 >= 1e7 else "not reached"}** ({at_1000 / 1e6:.1f} x 10^6
-per CPU-second at 1000 envs on this machine; 2.8 x 10^6 on the AMD EPYC VM of 2026-12-20, 4.5 x
-10^6 on the Intel Xeon VM of 2026-12-15, the same step); for env2, >= 6 x 10^6:
-**{"reached" if env2_rate >= 6e6 else "not reached"}** ({env2_rate / 1e6:.1f} x 10^6). Where the time goes (`vmap` over 10^5 states, measured on the same busy
-machine): the first version ran at ~0.7 x 10^6 steps/s. XLA's loop fusion recomputed every
-shared sin/cos/sqrt in each consumer (the crash check's 9 sub-points, each of the
-observation's outputs), and the observation's batched `argsort` is slow on CPU. Generating
-the sub-points by rotation recurrences in a `fori_loop` (which makes XLA materialise the
-shared terms) and replacing the sort by an insertion into sorted slots gave ~2.5-4x, with
-bit-identical results (tests pin both against the reference formulation). What remains:
-the crash check (8 chords x 4 zones with an exact point-to-segment distance, ~1.2 x 10^7/s
-alone) and the observation (34 outputs written batch-major, ~6 x 10^6/s alone; merely
-stacking 32 trivial (N,) arrays into (N, 32) runs at ~2.5 x 10^7/s). Next steps if it
-matters: a cheaper exact zone test (under `vmap` every env pays for every chord and zone,
-so skipping far zones needs a different formulation, e.g. the arc's closest approach in
-closed form when there is no wind), and a feature-major observation layout.
+per CPU-second at 1000 envs on this machine); for env2, >= 6 x 10^6:
+**{"reached" if env2_rate >= 6e6 else "not reached"}** ({env2_rate / 1e6:.1f} x 10^6). Before the rewrite
+below, the same step ran at 4.9 x 10^6 (env1) and 5.1 x 10^6 (env2) per CPU-second on the same VM
+(2026-12-24), 2.8 x 10^6 (env1) on the AMD EPYC VM of 2026-12-20 and 4.5 x 10^6 on the Intel
+Xeon VM of 2026-12-15.
+
+Where the time went, and what changed (measured with `jax.profiler` on this step: at 1000
+envs a compiled kernel costs more to launch than its arithmetic, so the step's cost was the
+number of kernels XLA splits it into, about 760 per step):
+- the crash check's loop over its 8 sub-points carried 8 arrays, and XLA emitted about 40
+  kernels per iteration, one per carried value; carrying them packed in one array (flags as
+  0/1) makes it 12;
+- the observation's insertion of the zones into 4 sorted slots, the same change: 50 kernels
+  per iteration down to about 40;
+- the reward's sum of the clearance terms was a reduction that XLA hands to a library call
+  (XNNPACK) costing ~50 ns per env-step alone; it is now summed term by term;
+- the wind-aware glide speed stacked (x, y) pairs, and XLA recomputed the step's sin and cos
+  in that stack's own kernel; it is now written per component.
+About 430 kernels per step remain. Shared terms still have to be materialised (a fully unrolled
+crash check is 2x slower: XLA's fusion recomputes the sub-points in every consumer).
+
+Results: env1 (no wind) steps bit for bit as before in this benchmark's program. XLA contracts
+multiply-adds into fused ones depending on how it groups the operations, so in other compiled
+programs, and on env2 (wind: the glide speed's terms), the values agree to float32 rounding,
+not bit for bit: an observation within 1.7e-6 and a reward within 2.5e-5 over 140 steps of 1000
+envs (`tests/sim/test_env.py` and `tests/sim/test_reward.py` hold them to float64 references).
+Closed-loop flights can amplify a last-bit difference: of the committed policies' check cases,
+3 landed 0.02-0.07 m away from where they had (re-recorded by
+`benchmarks/recheck_cases.py --write`), and `evaluate --model itd3-env2 --scenario env2
+--tests 1000 --shield` changed one flight of 1000 (LR10 95.7% -> 95.6%, the same crashes).
 
 """
     text = path.read_text(encoding="utf-8") if path.exists() else "# Benchmarks\n\n"

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 import time
 from typing import NamedTuple
 
@@ -650,6 +651,25 @@ def decision_times_us(policy, policy_params, params: env.EnvParams, states: env.
         jax.block_until_ready(decide(policy_params, params, s))
         out[i] = (time.process_time_ns() - t0) / 1e3
     return out
+
+
+def compile_decision_in_background(policy, policy_params, params: env.EnvParams, state: env.EnvState, shield: bool):
+    """Compile (and run once) the program `decision_times_us` will time, in a background thread;
+    returns a function that waits for it. XLA compiles without holding the GIL, so on a second
+    core this overlaps the flights' own compile (about 3 s of a cold `evaluate --shield` on env2).
+    `state` is one state shaped as the timed ones. A failure here is left to the timed call to
+    raise, in the caller's thread, with its own message."""
+
+    def work():
+        try:
+            decide = _stored_decision(policy, policy_params, params, state, shield)
+            jax.block_until_ready(decide(policy_params, params, state))
+        except Exception:  # noqa: BLE001  (reported by the timed call itself)
+            pass
+
+    thread = threading.Thread(target=work, name="compile-decision", daemon=True)
+    thread.start()
+    return thread.join
 
 
 def _stored_decision(policy, policy_params, params: env.EnvParams, state: env.EnvState, shield: bool):

@@ -92,10 +92,17 @@ def run_tests(planner, params, starts, labels, use_shield=False, timed=0, seed=1
     (plant_rollout.fly_on) and, with `timed` > 0, `decision_us`: CPU µs of that many single
     decisions drawn from these flights (the policy's decision: the plant's cost is not in it)."""
     keys = draw_disturbance_keys(params, len(starts), seed)
+    compiled = None
+    if timed and plant == "4dof" and len(starts):  # the timed program compiles beside the flights'
+        one = rollout.states_for(np.asarray(starts[:1]), params, None if keys is None else keys[:1])
+        one = jax.tree_util.tree_map(lambda a: a[0], one)
+        compiled = shield.compile_decision_in_background(planner.apply, planner.params, params, one, use_shield)
     result = rollout.to_numpy(
         plant_rollout.fly_on(plant, planner.apply, planner.params, params, starts, use_shield, keys)
     )
     out = scored(result, labels)
+    if compiled is not None:
+        compiled()
     if timed:
         states = shield.sample_decisions(result, timed, seed=0)
         out["decision_us"] = shield.decision_times_us(planner.apply, planner.params, params, states, use_shield)
