@@ -17,3 +17,8 @@ bash benchmarks/commit_policies.sh itd3-general-long runs/itd3-general-long-s 0 
 # Scored as the shipped recipe was (the held-out scenarios, zero-shot, validation over calm and moderate).
 taskset -c 0 .venv/bin/python benchmarks/generalist.py --model results/policies/itd3-general-long --ocp-scenarios 0 \
     --val-conditions calm moderate --baseline results/policies/itd3-general-robust/seed_2 --out results/generalist-long
+gzip -9n results/generalist-long/generalist.json   # 209 kB -> 20 kB; the docs tests read it gzipped
+# The seed picked on validation (1) on the held-out scenarios calm, shielded and in moderate wind,
+# toward shipping it (core 1, while other work ran on core 0).
+M=results/policies/itd3-general-long/seed_1 O=results/generalist-long/picked
+taskset -c 1 .venv/bin/python benchmarks/generalist.py --model $M --out $O --conditions calm calm_shielded moderate moderate_shielded

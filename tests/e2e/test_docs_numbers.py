@@ -1090,6 +1090,29 @@ def test_the_dense_layouts_lever_as_its_benchmark_measured_it():
     assert numbers(doc, "| 0-2 zones ({} scenarios) | 3-4 zones ({}) | 5-6 zones ({}) |") == bands
 
 
+def test_the_forty_thousand_episodes_lever_as_its_benchmark_measured_it():
+    doc, bench = "docs/generalist.md", _json("results/generalist-long/generalist.json")
+    for row in (ROOT / "results/generalist-long/table.md").read_text().splitlines()[2:11]:
+        says(doc, row)  # the benchmark's own table, row by row
+    per = [round(100 * bench["held_out"][s]["lr10_of_avoidable_starts"], 1) for s in ("0", "1")]
+    line = "The LR10 of the avoidable held-out starts at 40000 episodes: {}% (seed 0), {}% (seed 1)."
+    assert numbers(doc, line) == per
+    val = bench["validation"]
+    assert val["baseline"]["model"] == "results/policies/itd3-general-robust/seed_2"
+    shown = numbers(doc, "On validation the seeds scored {} and {}, against {} for the shipped `itd3-general` on the")
+    assert shown == [round(100 * val["score"][s], 1) for s in ("0", "1")] + [round(100 * val["baseline"]["score"], 1)]
+    got = _avoidable_crashes_by_zone_count(bench)
+    shown = numbers(doc, "| 40000 episodes |" + " {} / {}% |" * 3)
+    assert shown == [v for band in ("0-2", "3-4", "5-6") for v in got[band]]
+    walls = []
+    for s in ("0", "1"):
+        config = _json(f"results/logs/itd3-general-long/seed_{s}/config.json")["config"]
+        assert config["episodes"] == 40000 and config["updates_per_step"] == 1
+        assert config["scenario_ranges"] == "default" and config["hidden"] == [128, 128]
+        walls.append(round(_json(f"results/logs/itd3-general-long/seed_{s}/train_summary.json")["wall_s"]))
+    assert numbers(doc, "{}\ns and {} s of wall time, the two seeds side by side") == walls
+
+
 def test_the_two_updates_per_step_lever_as_its_benchmark_measured_it():
     doc, bench = "docs/generalist.md", _json("results/generalist-ups2/generalist.json")
     for row in (ROOT / "results/generalist-ups2/table.md").read_text().splitlines()[2:10]:
