@@ -22,3 +22,22 @@ gzip -9n results/generalist-long/generalist.json   # 209 kB -> 20 kB; the docs t
 # toward shipping it (core 1, while other work ran on core 0).
 M=results/policies/itd3-general-long/seed_1 O=results/generalist-long/picked
 taskset -c 1 .venv/bin/python benchmarks/generalist.py --model $M --out $O --conditions calm calm_shielded moderate moderate_shielded
+taskset -c 1 .venv/bin/python benchmarks/generalist.py --model $M --out $O --mpc 20 5 --mpc-from results/generalist-h128/conditions.json
+gzip -9n results/generalist-long/picked/conditions.json   # the docs tests read it gzipped
+# Shipped (2026-12-24): the shipped itd3-general kept as itd3-general-v3 (the same weights, its
+# manifest's shipped_name), then seed 1 shipped as itd3-general by the benchmark's own ship step.
+.venv/bin/python - <<'PY'
+import json, sys
+from pathlib import Path
+sys.path.insert(0, "benchmarks")
+import generalist
+from parafoil_rl.files import open_text
+from parafoil_rl.policy import checkpoint as ckpt
+from parafoil_rl.policy.store import load_planner
+zoo = Path("src/parafoil_rl/zoo")
+old = load_planner(str(zoo / "itd3-general"))
+kept = {k: v for k, v in old.manifest.items() if k not in ("arrays", "sha256", "arrays_sha256")}
+ckpt.save(zoo / "itd3-general-v3" / "policy", old.params, dict(kept, shipped_name="itd3-general-v3"))
+with open_text(Path("results/generalist-long/generalist.json")) as f:
+    generalist.ship("results/policies/itd3-general-long/seed_1", 1, json.load(f), zoo)
+PY

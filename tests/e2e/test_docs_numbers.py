@@ -902,11 +902,45 @@ def test_the_shipped_generalist_as_its_benchmark_measured_it():
     assert numbers(doc, line) == per
     from parafoil_rl.policy.store import load_planner
 
-    shipped = load_planner("itd3-general").manifest
-    assert shipped["hidden"] == [128, 128] and shipped["seed"] == bench["best_seed"]
-    assert shipped["config"]["disturbance"] == "moderate" and shipped["config"]["disturbance_level_max"] == 2.0
+    kept = load_planner("itd3-general-v3").manifest  # shipped as itd3-general until the fourth
+    assert kept["hidden"] == [128, 128] and kept["seed"] == bench["best_seed"]
+    assert kept["config"]["disturbance"] == "moderate" and kept["config"]["disturbance_level_max"] == 2.0
+    assert kept["config"]["episodes"] == 20000 and kept["shipped_name"] == "itd3-general-v3"
     v2 = load_planner("itd3-general-v2").manifest
     assert v2["seed"] == 0 and v2["config"]["disturbance"] == ""
+
+
+def test_the_fourth_generalist_ships_as_measured():
+    from parafoil_rl.policy.store import load_planner
+
+    doc, bench = "docs/generalist.md", _json("results/generalist-long/generalist.json")
+    val = bench["validation"]
+    best = str(bench["best_seed"])
+    assert best == "1" and val["score"][best] > val["baseline"]["score"]  # what lets it ship
+    assert numbers(
+        doc, "seed 1 of two, picked on validation over calm and `moderate` starts ({} against {} for the third"
+    ) == [
+        round(100 * val["score"][best], 1),
+        round(100 * val["baseline"]["score"], 1),
+    ]
+    shipped = load_planner("itd3-general").manifest
+    assert shipped["seed"] == 1 and shipped["config"]["episodes"] == 40000 and shipped["hidden"] == [128, 128]
+    assert shipped["config"]["disturbance"] == "moderate" and shipped["shipped_name"] == "itd3-general"
+    saved, avoidable = _conditions_in_doc(doc, "results/generalist-long/picked")
+    assert all(saved[k]["model"] == "results/policies/itd3-general-long/seed_1" for k in saved)
+    assert number(doc, "(0 of the {} avoidable starts this generalist flew;") == avoidable
+    assert number(doc, "it overrode {} decisions); the shield lifts") == saved["calm_shielded"]["overridden_steps"]
+    mpc = saved["moderate_mpc"]
+    assert mpc["mpc"]["reused_from"] == "itd3-general"  # the MPC's rows of the earlier run, same flights
+    cep = [round(mpc[k]["pooled"]["cep50_m"], 2) for k in ("generalist", "generalist_shielded", "mpc")]
+    ratios = [
+        round(mpc[k]["pooled"]["cep50_m"] / mpc["mpc"]["pooled"]["cep50_m"], 2)
+        for k in ("generalist", "generalist_shielded")
+    ]
+    assert numbers(doc, "its CEP50 is {} m unshielded and {} m shielded, the MPC's {} m ({}x and {}x;") == cep + ratios
+    summary = _json("results/logs/itd3-general-long/seed_1/train_summary.json")
+    assert number(doc, "{} s of wall time for seed 1") == round(summary["wall_s"])
+    assert number(doc, "so about {} CPU-minutes.") == round(summary["wall_s"] / 60)
 
 
 def test_the_second_generalist_as_its_benchmark_measured_it():
