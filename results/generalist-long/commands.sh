@@ -41,3 +41,6 @@ ckpt.save(zoo / "itd3-general-v3" / "policy", old.params, dict(kept, shipped_nam
 with open_text(Path("results/generalist-long/generalist.json")) as f:
     generalist.ship("results/policies/itd3-general-long/seed_1", 1, json.load(f), zoo)
 PY
+# The shipped generalist on the robust-shield cells (docs/shield.md), as the earlier ones were.
+taskset -c 1 .venv/bin/python benchmarks/robust_shield.py --tests 1000 --seed 2026 --planners itd3-general \
+    --out results/robust-shield/general-long

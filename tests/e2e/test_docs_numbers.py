@@ -1035,7 +1035,7 @@ def test_the_shielded_generalist_decision_as_measured():
     assert t["decisions"] == number(doc, "compiled, batch of one, {} decisions from its flights")
 
 
-@pytest.mark.parametrize("folder", ["general-h128", "general-robust"])
+@pytest.mark.parametrize("folder", ["general-h128", "general-robust", "general-long"])
 def test_the_later_generalists_under_the_robust_shield_as_measured(folder):
     import subprocess
     import sys
