@@ -30,14 +30,13 @@ def glide_speed(x, y, target, wind, airspeed, wind_aware):
     The paper uses the airspeed v_xy. The wind-aware option uses the ground speed achieved
     when heading straight for the target: sqrt(v^2 - w_perp^2) + w_par.
     """
-    return _glide_speed(
-        target[..., 0] - x, target[..., 1] - y, distance_to_target(x, y, target), wind, airspeed, wind_aware
-    )
+    return _glide_speed(x, y, target, distance_to_target(x, y, target), wind, airspeed, wind_aware)
 
 
-def _glide_speed(rx, ry, dist, wind, airspeed, wind_aware):
+def _glide_speed(x, y, target, dist, wind, airspeed, wind_aware):
     # written per component, not on stacked (x, y) pairs: under `vmap` a stack of two values
     # makes XLA recompute its producers (the step's sin and cos) in a fusion of their own
+    rx, ry = target[..., 0] - x, target[..., 1] - y
     ux, uy = rx / jnp.maximum(dist, 1e-6), ry / jnp.maximum(dist, 1e-6)
     wx, wy = wind[..., 0], wind[..., 1]
     w_par = wx * ux + wy * uy
@@ -53,7 +52,7 @@ def distance_to_target(x, y, target):
 def glide_mismatch(x, y, z, target, wind, airspeed, sink_rate, wind_aware):
     """Signed mismatch z / v_z * speed - D (positive: spare altitude to burn). The reward's d is its magnitude."""
     dist = distance_to_target(x, y, target)
-    speed = _glide_speed(target[..., 0] - x, target[..., 1] - y, dist, wind, airspeed, wind_aware)
+    speed = _glide_speed(x, y, target, dist, wind, airspeed, wind_aware)
     return z / sink_rate * speed - dist
 
 
