@@ -94,8 +94,7 @@ def run_tests(planner, params, starts, labels, use_shield=False, timed=0, seed=1
     keys = draw_disturbance_keys(params, len(starts), seed)
     compiled = None
     if timed and plant == "4dof" and len(starts):  # the timed program compiles beside the flights'
-        one = rollout.states_for(np.asarray(starts[:1]), params, None if keys is None else keys[:1])
-        one = jax.tree_util.tree_map(lambda a: a[0], one)
+        one = env.state_at(*np.asarray(starts[0]), params, None if keys is None else keys[0])
         compiled = shield.compile_decision_in_background(planner.apply, planner.params, params, one, use_shield)
     result = rollout.to_numpy(
         plant_rollout.fly_on(plant, planner.apply, planner.params, params, starts, use_shield, keys)
