@@ -15,25 +15,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
-import numpy as np
-
-from parafoil_rl.experiments import paper_cases
-from parafoil_rl.policy.store import load_planner
-from parafoil_rl.sim.scenario import load_scenario
+from parafoil_rl.experiments.reproduce import fly_check_case
 
 ROOT = Path(__file__).resolve().parents[1] / "results" / "policies"
-
-
-def fly_case(path: Path, case: dict):
-    manifest = json.loads(path.read_text(encoding="utf-8"))
-    scenario = load_scenario(manifest["scenario"]["name"])
-    planner = load_planner(path.parent, scenario)
-    start = (case["start"][0], case["start"][1], math.radians(case["heading_deg"]))
-    return paper_cases.fly_starts(planner.apply, planner.params, planner.params_for(scenario), np.asarray([start]))[0]
 
 
 def main(argv=None) -> int:
@@ -48,7 +35,7 @@ def main(argv=None) -> int:
         case = manifest.get("check_case")
         if not case:
             continue
-        flight = fly_case(path, case)
+        flight = fly_check_case(path, case)
         err = float(flight.landing_error)
         if flight.outcome != case["outcome"]:
             changed_outcome += 1

@@ -4,15 +4,12 @@ and `evaluate` on a group folder scores all of its seeds."""
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from parafoil_rl.experiments import paper_cases
-from parafoil_rl.policy.store import load_planner
-from parafoil_rl.sim.scenario import load_scenario
+from parafoil_rl.experiments.reproduce import fly_check_case
 
 ROOT = Path(__file__).resolve().parents[2] / "results" / "policies"
 POLICIES = sorted(ROOT.glob("*/seed_*/policy.json")) if ROOT.is_dir() else []
@@ -24,13 +21,9 @@ def test_policies_are_committed():
 
 @pytest.mark.parametrize("path", POLICIES, ids=lambda p: f"{p.parent.parent.name}/{p.parent.name}")
 def test_committed_policy_flies_its_check_case(path):
-    manifest = json.loads(path.read_text())
-    scenario = load_scenario(manifest["scenario"]["name"])
-    planner = load_planner(path.parent, scenario)
-    case = manifest["check_case"]
+    case = json.loads(path.read_text())["check_case"]
     assert case, f"{path}: no check case recorded"
-    start = (case["start"][0], case["start"][1], math.radians(case["heading_deg"]))
-    flight = paper_cases.fly_starts(planner.apply, planner.params, planner.params_for(scenario), np.asarray([start]))[0]
+    flight = fly_check_case(path, case)
     assert flight.outcome == case["outcome"]
     assert flight.landing_error == pytest.approx(case["landing_error_m"], abs=0.01)
 

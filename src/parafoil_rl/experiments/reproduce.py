@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import shutil
 from dataclasses import dataclass, field
@@ -685,6 +686,19 @@ def check_case(policy_stem: Path, scenario_name: str) -> dict[str, Any]:
         "outcome": "landed",
         "landing_error_m": float(err),
     }
+
+
+def fly_check_case(policy_json: Path, case: dict[str, Any]):
+    """The flight of the policy at `policy_json` from `case` (a `check_case` record), on the
+    scenario its manifest names: what tests/policy/test_committed_policies.py holds it to."""
+    from parafoil_rl.experiments import paper_cases
+    from parafoil_rl.policy.store import load_planner
+
+    manifest = json.loads(Path(policy_json).read_text(encoding="utf-8"))
+    scenario = load_scenario(manifest["scenario"]["name"])
+    planner = load_planner(Path(policy_json).parent, scenario)
+    start = (case["start"][0], case["start"][1], math.radians(case["heading_deg"]))
+    return paper_cases.fly_starts(planner.apply, planner.params, planner.params_for(scenario), np.asarray([start]))[0]
 
 
 @dataclass(frozen=True)
