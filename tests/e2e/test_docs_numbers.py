@@ -1124,20 +1124,32 @@ def test_the_dense_layouts_lever_as_its_benchmark_measured_it():
     assert numbers(doc, "| 0-2 zones ({} scenarios) | 3-4 zones ({}) | 5-6 zones ({}) |") == bands
 
 
-def test_the_forty_thousand_episodes_lever_as_its_benchmark_measured_it():
-    doc, bench = "docs/generalist.md", _json("results/generalist-long/generalist.json")
-    for row in (ROOT / "results/generalist-long/table.md").read_text().splitlines()[2:11]:
+def _two_seed_lever(folder: str, table_rows: int, lr10_line: str, band_label: str) -> tuple[str, dict]:
+    """(doc, benchmark results) of a lever scored on two seeds, after checking what docs/generalist.md
+    shows of it: the benchmark's own table row by row, each seed's LR10 of the avoidable held-out
+    starts in `lr10_line`, and each seed's avoidable crashes by zone count in the `band_label` row."""
+    doc, bench = "docs/generalist.md", _json(f"results/{folder}/generalist.json")
+    for row in (ROOT / f"results/{folder}/table.md").read_text().splitlines()[2:table_rows]:
         says(doc, row)  # the benchmark's own table, row by row
     per = [round(100 * bench["held_out"][s]["lr10_of_avoidable_starts"], 1) for s in ("0", "1")]
-    line = "The LR10 of the avoidable held-out starts at 40000 episodes: {}% (seed 0), {}% (seed 1)."
-    assert numbers(doc, line) == per
+    assert numbers(doc, lr10_line) == per
+    got = _avoidable_crashes_by_zone_count(bench)
+    shown = numbers(doc, f"| {band_label} |" + " {} / {}% |" * 3)
+    assert shown == [v for band in ("0-2", "3-4", "5-6") for v in got[band]]
+    return doc, bench
+
+
+def test_the_forty_thousand_episodes_lever_as_its_benchmark_measured_it():
+    doc, bench = _two_seed_lever(
+        "generalist-long",
+        11,
+        "The LR10 of the avoidable held-out starts at 40000 episodes: {}% (seed 0), {}% (seed 1).",
+        "40000 episodes",
+    )
     val = bench["validation"]
     assert val["baseline"]["model"] == "results/policies/itd3-general-robust/seed_2"
     shown = numbers(doc, "On validation the seeds scored {} and {}, against {} for the shipped `itd3-general` on the")
     assert shown == [round(100 * val["score"][s], 1) for s in ("0", "1")] + [round(100 * val["baseline"]["score"], 1)]
-    got = _avoidable_crashes_by_zone_count(bench)
-    shown = numbers(doc, "| 40000 episodes |" + " {} / {}% |" * 3)
-    assert shown == [v for band in ("0-2", "3-4", "5-6") for v in got[band]]
     walls = []
     for s in ("0", "1"):
         config = _json(f"results/logs/itd3-general-long/seed_{s}/config.json")["config"]
@@ -1148,21 +1160,18 @@ def test_the_forty_thousand_episodes_lever_as_its_benchmark_measured_it():
 
 
 def test_the_two_updates_per_step_lever_as_its_benchmark_measured_it():
-    doc, bench = "docs/generalist.md", _json("results/generalist-ups2/generalist.json")
-    for row in (ROOT / "results/generalist-ups2/table.md").read_text().splitlines()[2:10]:
-        says(doc, row)  # the benchmark's own table, row by row
-    per = [round(100 * bench["held_out"][s]["lr10_of_avoidable_starts"], 1) for s in ("0", "1")]
-    line = "The LR10 of the avoidable held-out starts with two updates per step: {}% (seed 0), {}% (seed 1)."
-    assert numbers(doc, line) == per
+    doc, bench = _two_seed_lever(
+        "generalist-ups2",
+        10,
+        "The LR10 of the avoidable held-out starts with two updates per step: {}% (seed 0), {}% (seed 1).",
+        "two updates per step",
+    )
     val = bench["validation"]
     assert numbers(doc, "Validation scores {} and {}, against the shipped `itd3-general`'s {}.") == [
         round(100 * val["score"]["0"], 1),
         round(100 * val["score"]["1"], 1),
         round(100 * val["baseline"]["score"], 1),
     ]
-    got = _avoidable_crashes_by_zone_count(bench)
-    shown = numbers(doc, "| two updates per step |" + " {} / {}% |" * 3)
-    assert shown == [v for band in ("0-2", "3-4", "5-6") for v in got[band]]
     for s in ("0", "1"):
         config = _json(f"results/logs/itd3-general-ups2/seed_{s}/config.json")["config"]
         assert config["updates_per_step"] == 2 and config["scenario_ranges"] == "default"
