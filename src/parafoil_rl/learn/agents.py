@@ -73,6 +73,14 @@ class AgentConfig:
     # OCP demonstrations (learn/demonstrations.py): a file of transitions written into the replay
     # buffer before training starts ("" = none). Flown on the run's scenario and starts.
     demonstrations: str = ""
+    # Prioritized replay (learn/priorities.py, Schaul et al. 2016): transitions drawn with
+    # probability ~ (|TD error| + priority_eps)^priority_alpha, the critic's loss weighted by
+    # importance-sampling weights whose exponent rises linearly from priority_beta to 1 over
+    # the episodes. Off: uniform replay, the paper's.
+    prioritized_replay: bool = False
+    priority_alpha: float = 0.6
+    priority_beta: float = 0.4
+    priority_eps: float = 1e-3
     seed: int = 0
 
     def validate(self) -> AgentConfig:
@@ -86,10 +94,11 @@ class AgentConfig:
         for name in ("episodes", "buffer_size", "batch_size", "policy_delay", "updates_per_step"):
             if getattr(self, name) < 1:
                 problems.append(f"{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("gamma", "tau", "noise_final_scale", "noise_decay_fraction", "start_altitude_min"):
+        names = ("gamma", "tau", "noise_final_scale", "noise_decay_fraction", "start_altitude_min")
+        for name in (*names, "priority_alpha", "priority_beta"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 problems.append(f"{name} must lie in [0, 1], got {getattr(self, name)}")
-        for name in ("critic_lr", "actor_lr"):
+        for name in ("critic_lr", "actor_lr", "priority_eps"):
             if not getattr(self, name) > 0:
                 problems.append(f"{name} must be > 0, got {getattr(self, name)}")
         for name in ("exploration_std", "target_noise", "target_noise_clip", "warmup_steps"):
@@ -345,6 +354,7 @@ class Batch(NamedTuple):
     reward: jax.Array
     done: jax.Array  # true terminal: landed or crashed; no bootstrap
     next_obs: jax.Array
+    weight: jax.Array | None = None  # prioritized replay: each transition's importance-sampling weight
 
 
 def _all_critics(critics, obs, action):
@@ -369,9 +379,12 @@ def update(key, state: LearnerState, batch: Batch, config: AgentConfig):
 
     def critic_loss(critics):
         q = _all_critics(critics, batch.obs, batch.action)
-        return jnp.mean(jnp.sum((q - target[None]) ** 2, axis=0)), jnp.mean(q[0])
+        per_sample = jnp.sum((q - target[None]) ** 2, axis=0)
+        if batch.weight is not None:
+            per_sample = batch.weight * per_sample
+        return jnp.mean(per_sample), (jnp.mean(q[0]), jnp.mean(jnp.abs(q - target[None]), axis=0))
 
-    (c_loss, q_mean), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critics)
+    (c_loss, (q_mean, td_abs)), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(state.critics)
     c_updates, critic_opt = critic_tx.update(c_grads, state.critic_opt, state.critics)
     critics = optax.apply_updates(state.critics, c_updates)
     state = state._replace(critics=critics, critic_opt=critic_opt, updates=state.updates + 1)
@@ -397,17 +410,21 @@ def update(key, state: LearnerState, batch: Batch, config: AgentConfig):
     state, (a_loss, actor_updated) = jax.lax.cond(
         state.updates % config.policy_delay == 0, actor_step, no_actor_step, state
     )
-    return state, UpdateInfo(critic_loss=c_loss, q_mean=q_mean, actor_loss=a_loss, actor_updated=actor_updated)
+    info = UpdateInfo(critic_loss=c_loss, q_mean=q_mean, actor_loss=a_loss, actor_updated=actor_updated, td_abs=td_abs)
+    return state, info
 
 
 class UpdateInfo(NamedTuple):
     """Diagnostics of one `update`: the critic loss, mean Q of the first critic on the batch, and
-    the actor loss (-mean Q(s, mu(s))) where the actor was updated (`actor_updated`), else 0."""
+    the actor loss (-mean Q(s, mu(s))) where the actor was updated (`actor_updated`), else 0;
+    `td_abs` (B,): each transition's |TD error| before the step, averaged over the critics
+    (what prioritized replay sets its priority from)."""
 
     critic_loss: jax.Array
     q_mean: jax.Array
     actor_loss: jax.Array
     actor_updated: jax.Array
+    td_abs: jax.Array | None = None
 
 
 def explore(key, config: AgentConfig, mean_action, r_predict, episode):

@@ -1,6 +1,8 @@
 """A fixed-size replay buffer as arrays, so adding and sampling run inside `jit`.
 
 Old transitions are overwritten first-in first-out once it is full (paper Section 5.2).
+Sampling is uniform, or with `prioritized` proportional to each transition's priority
+(learn/priorities.py: a new transition gets the largest priority seen so far).
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from parafoil_rl.learn import priorities
 from parafoil_rl.learn.agents import Batch
 
 
@@ -21,10 +24,15 @@ class ReplayBuffer(NamedTuple):
     next_obs: jax.Array
     size: jax.Array  # int32, number of valid transitions
     ptr: jax.Array  # int32, next slot to write
+    # prioritized replay only (None otherwise): the sum tree of the slots' priorities, and the
+    # largest priority given so far (what a new transition gets, so it is drawn soon)
+    priority: jax.Array | None = None
+    max_priority: jax.Array | None = None
 
 
-def init_buffer(capacity: int, obs_size: int) -> ReplayBuffer:
+def init_buffer(capacity: int, obs_size: int, prioritized: bool = False) -> ReplayBuffer:
     z = jnp.zeros
+    tree = priorities.init_tree(capacity) if prioritized else None
     return ReplayBuffer(
         obs=z((capacity, obs_size), jnp.float32),
         action=z((capacity,), jnp.float32),
@@ -33,12 +41,16 @@ def init_buffer(capacity: int, obs_size: int) -> ReplayBuffer:
         next_obs=z((capacity, obs_size), jnp.float32),
         size=jnp.int32(0),
         ptr=jnp.int32(0),
+        priority=tree,
+        max_priority=jnp.float32(1.0) if prioritized else None,
     )
 
 
 def add(buf: ReplayBuffer, obs, action, reward, done, next_obs) -> ReplayBuffer:
     i = buf.ptr
     capacity = buf.action.shape[0]
+    if buf.priority is not None:
+        buf = buf._replace(priority=priorities.update(buf.priority, i[None], buf.max_priority[None]))
     return buf._replace(
         obs=buf.obs.at[i].set(obs),
         action=buf.action.at[i].set(action),
@@ -56,3 +68,32 @@ def sample(key, buf: ReplayBuffer, batch_size: int) -> Batch:
     return Batch(
         obs=buf.obs[idx], action=buf.action[idx], reward=buf.reward[idx], done=buf.done[idx], next_obs=buf.next_obs[idx]
     )
+
+
+def mark_filled(buf: ReplayBuffer) -> ReplayBuffer:
+    """A prioritized `buf` whose first `size` slots were written directly (the demonstrations'
+    prefill) with the largest priority each, as `add` gives; an unprioritized one unchanged."""
+    if buf.priority is None:
+        return buf
+    capacity = buf.action.shape[0]
+    slots = jnp.arange(capacity)
+    filled = jnp.where(slots < buf.size, buf.max_priority, 0.0)
+    return buf._replace(priority=priorities.update(priorities.init_tree(capacity), slots, filled))
+
+
+def sample_prioritized(key, buf: ReplayBuffer, batch_size: int, beta) -> tuple[Batch, jax.Array]:
+    """A batch drawn by priority, its `weight` the importance-sampling weights at exponent
+    `beta`, and the slots drawn (whose priorities the training loop then sets from their TD errors)."""
+    capacity = buf.action.shape[0]
+    last = (buf.ptr - 1) % capacity  # the newest transition: always filled
+    idx = priorities.sample(key, buf.priority, batch_size, last)
+    w = priorities.importance_weights(buf.priority, idx, buf.size, beta)
+    batch = Batch(
+        obs=buf.obs[idx],
+        action=buf.action[idx],
+        reward=buf.reward[idx],
+        done=buf.done[idx],
+        next_obs=buf.next_obs[idx],
+        weight=w,
+    )
+    return batch, idx

@@ -18,7 +18,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from parafoil_rl.learn import agents
+from parafoil_rl.learn import agents, priorities
 from parafoil_rl.learn import buffer as replay
 from parafoil_rl.policy import networks as nets
 from parafoil_rl.sim import contract
@@ -82,6 +82,8 @@ def make_train(
         return jax.lax.cond(ts.episodes < config.episodes, live_step, _idle_step, ts)
 
     def run_chunk(ts):
+        if config.prioritized_replay:  # the tree's sums, exact again (priorities.rebuilt)
+            ts = ts._replace(buffer=ts.buffer._replace(priority=priorities.rebuilt(ts.buffer.priority)))
         return jax.lax.scan(scan_body, ts, None, length=chunk_steps)
 
     jit_init, jit_chunk = jax.jit(init), jax.jit(run_chunk, donate_argnums=0)
@@ -91,7 +93,7 @@ def make_train(
 
     def init_with_demonstrations(key):  # outside jit: the transitions are data, not constants of the program
         ts = jit_init(key)
-        return ts._replace(buffer=prefill(ts.buffer, demonstrations))
+        return ts._replace(buffer=replay.mark_filled(prefill(ts.buffer, demonstrations)))
 
     return init_with_demonstrations, jit_chunk
 
@@ -105,7 +107,7 @@ def _make_init(config: agents.AgentConfig, env, params, obs_size: int):
         f0 = jnp.float32(0.0)
         return TrainState(
             learner=agents.init_learner(k_learner, config, obs_size),
-            buffer=replay.init_buffer(config.buffer_size, obs_size),
+            buffer=replay.init_buffer(config.buffer_size, obs_size, config.prioritized_replay),
             env_state=env_state,
             obs=obs,
             key=k_run,
@@ -149,7 +151,7 @@ def _make_live_step(config: agents.AgentConfig, env, params, action_filter):
         next_obs, env_state, reward, done, info = env.step(None, ts.env_state, action, params)
         buffer = replay.add(ts.buffer, ts.obs, action, reward, done, next_obs)
         done = done | info["truncated"]  # ends the episode, but was stored as non-terminal
-        learner, upd = _learn(config, k_update, ts.learner, buffer, warm)
+        learner, upd, buffer = _learn(config, k_update, ts.learner, buffer, warm, ts.episodes)
         nonfinite = ~(
             jnp.isfinite(mean_action)
             & jnp.isfinite(action)
@@ -195,19 +197,55 @@ def _make_live_step(config: agents.AgentConfig, env, params, action_filter):
     return live_step
 
 
-def _learn(config: agents.AgentConfig, key, learner: agents.LearnerState, buffer: replay.ReplayBuffer, warm):
-    """`config.updates_per_step` gradient updates on batches of `buffer` (none during the warm-up)."""
+def _learn(config: agents.AgentConfig, key, learner: agents.LearnerState, buffer: replay.ReplayBuffer, warm, episode):
+    """`config.updates_per_step` gradient updates on batches of `buffer` (none during the warm-up):
+    (learner, the last update's info, buffer). With prioritized replay the batches are drawn by
+    priority and the drawn transitions' priorities set from their TD errors."""
     f0 = jnp.float32(0.0)
     no_info = agents.UpdateInfo(critic_loss=f0, q_mean=f0, actor_loss=f0, actor_updated=jnp.bool_(False))
+    if config.prioritized_replay:
+        return _learn_prioritized(config, key, learner, buffer, warm, episode, no_info)
 
     def learn(learner):
         def one_update(i, carry):
             ks, ku = jax.random.split(jax.random.fold_in(key, i))
-            return agents.update(ku, carry[0], replay.sample(ks, buffer, config.batch_size), config)
+            state, info = agents.update(ku, carry[0], replay.sample(ks, buffer, config.batch_size), config)
+            return state, info._replace(td_abs=None)
 
         return jax.lax.fori_loop(0, config.updates_per_step, one_update, (learner, no_info))
 
-    return jax.lax.cond(warm, lambda unchanged: (unchanged, no_info), learn, learner)
+    return (*jax.lax.cond(warm, lambda unchanged: (unchanged, no_info), learn, learner), buffer)
+
+
+def _learn_prioritized(config, key, learner, buffer: replay.ReplayBuffer, warm, episode, no_info):
+    """`_learn` by priority. The sum tree is only read inside the warm-up branch and changed
+    after it, every step (during the warm-up to the values it has): a branch that returns the
+    tree copies its 4 MB on every step, which halved the training speed."""
+    span = jnp.maximum(jnp.float32(config.episodes), 1.0)
+    beta = config.priority_beta + (1.0 - config.priority_beta) * jnp.clip(episode / span, 0.0, 1.0)
+    n, b = config.updates_per_step, config.batch_size
+
+    def learn(learner):
+        def one_update(i, c):
+            learner, _, slots, td = c
+            ks, ku = jax.random.split(jax.random.fold_in(key, i))
+            batch, drawn = replay.sample_prioritized(ks, buffer, b, beta)
+            learner, info = agents.update(ku, learner, batch, config)
+            return learner, info._replace(td_abs=None), slots.at[i].set(drawn), td.at[i].set(info.td_abs)
+
+        none = (jnp.zeros((n, b), jnp.int32), jnp.zeros((n, b), jnp.float32))
+        return jax.lax.fori_loop(0, n, one_update, (learner, no_info, *none))
+
+    def unchanged(learner):  # the warm-up: slot 0's priority kept as it is
+        return learner, no_info, jnp.zeros((n, b), jnp.int32), jnp.zeros((n, b), jnp.float32)
+
+    learner, info, slots, td = jax.lax.cond(warm, unchanged, learn, learner)
+    # the priorities after all the updates (a slot drawn in two of them takes its first value)
+    p = (td.reshape(-1) + config.priority_eps) ** config.priority_alpha
+    slots = slots.reshape(-1)
+    p = jnp.where(warm, priorities.leaf_values(buffer.priority, slots), p)
+    top = jnp.where(warm, buffer.max_priority, jnp.maximum(buffer.max_priority, jnp.max(p)))
+    return learner, info, buffer._replace(priority=priorities.update(buffer.priority, slots, p), max_priority=top)
 
 
 def _idle_step(ts: TrainState):

@@ -817,7 +817,12 @@ def _trimmed(state: SavedState, keep: bool) -> SavedState:
     b = state.buffer
     return state._replace(
         buffer=b._replace(
-            obs=b.obs[:n], action=b.action[:n], reward=b.reward[:n], done=b.done[:n], next_obs=b.next_obs[:n]
+            obs=b.obs[:n],
+            action=b.action[:n],
+            reward=b.reward[:n],
+            done=b.done[:n],
+            next_obs=b.next_obs[:n],
+            priority=b.priority if b.priority is None or keep else b.priority[:0],  # a dropped buffer: no tree
         )
     )
 
