@@ -64,3 +64,42 @@ def test_a_scenario_distribution_checkpoint_keeps_its_layout_and_resumes_exactly
 def test_the_shield_refuses_what_it_cannot_read(kw, words):
     with pytest.raises(ValueError, match=words):
         trainer.make_parafoil_train(tiny(shield=True, **kw), env.make_params("env1"))
+
+
+def test_a_zone_curriculum_moves_from_the_fewest_zones_to_the_ranges_weights():
+    params = env.make_params("env1")
+    draws, p = randomization.training_env(
+        params, trainer.training_distribution(tiny(scenario_ranges="default", zones_curriculum=0.5))
+    )
+    n = draws.ranges.zones_max - draws.ranges.zones_min + 1
+    np.testing.assert_allclose(np.asarray(draws.count_weights(0.0)), np.eye(n)[0])
+    np.testing.assert_allclose(np.asarray(draws.count_weights(0.25)), 0.5 * np.eye(n)[0] + 0.5 / n, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(draws.count_weights(0.9)), np.full(n, 1.0 / n), rtol=1e-6)
+    keys = jax.random.split(jax.random.PRNGKey(0), 200)
+
+    def counts(progress):
+        states = jax.vmap(lambda k: draws.reset_at(k, p, progress)[1])(keys)
+        return (np.asarray(states.params.zones)[:, :, 2] > 0).sum(1)
+
+    assert counts(0.0).max() == 0  # the start of the run: open layouts only
+    late = counts(1.0)
+    assert late.max() == 6 and np.mean(late) > 2.0  # the end: the ranges' own draw (uniform 0..6)
+    plain, _ = randomization.training_env(params, trainer.training_distribution(tiny(scenario_ranges="default")))
+    assert not hasattr(plain, "reset_at")  # no curriculum: the loop calls reset, the draws as before
+
+
+def test_the_training_loop_resets_through_the_curriculum():
+    """At the start of a long run the curriculum draws open layouts only: the loop's resets (the
+    first and every later one) go through `reset_at`; the same run without it draws zones."""
+
+    def zones_after_a_chunk(**kw):
+        cfg = tiny(scenario_ranges="default", **kw)
+        init, run = trainer.make_parafoil_train(cfg, env.make_params("env1"), 512)
+        state, log = run(init(jax.random.PRNGKey(0)))
+        assert int(state.episodes) >= 3
+        return int((np.asarray(state.env_state.params.zones)[:, 2] > 0).sum())
+
+    assert zones_after_a_chunk(zones_curriculum=1.0) == 0  # progress ~ 1e-5 of 10**6 episodes
+    assert zones_after_a_chunk() > 0
+    with pytest.raises(ValueError, match="zones_curriculum needs scenario_ranges"):
+        tiny(zones_curriculum=0.5)

@@ -70,6 +70,10 @@ class AgentConfig:
     # One planner for any scenario (docs/generalist.md): "" trains on the given scenario; "default"
     # (the shipped sim/scenario_ranges.toml) or a ranges file draws a new scenario every episode.
     scenario_ranges: str = ""
+    # A curriculum from sparse to dense layouts (sim/randomization.py): with scenario_ranges, the
+    # zone-count weights move from only the fewest zones to the ranges' own over this share of
+    # the episodes (0: none).
+    zones_curriculum: float = 0.0
     # OCP demonstrations (learn/demonstrations.py): a file of transitions written into the replay
     # buffer before training starts ("" = none). Flown on the run's scenario and starts.
     demonstrations: str = ""
@@ -95,7 +99,7 @@ class AgentConfig:
             if getattr(self, name) < 1:
                 problems.append(f"{name} must be >= 1, got {getattr(self, name)}")
         names = ("gamma", "tau", "noise_final_scale", "noise_decay_fraction", "start_altitude_min")
-        for name in (*names, "priority_alpha", "priority_beta"):
+        for name in (*names, "priority_alpha", "priority_beta", "zones_curriculum"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 problems.append(f"{name} must lie in [0, 1], got {getattr(self, name)}")
         for name in ("critic_lr", "actor_lr", "priority_eps"):
@@ -116,6 +120,8 @@ class AgentConfig:
                 problems.append(str(exc))
         if any(int(h) > 4096 for h in self.hidden) or len(self.hidden) > 16:
             problems.append(f"hidden must be at most 16 layers of at most 4096 units, got {list(self.hidden)}")
+        if self.zones_curriculum > 0.0 and not self.scenario_ranges:
+            problems.append("zones_curriculum needs scenario_ranges (a curriculum over the drawn layouts' zone counts)")
         if not 0.0 <= self.disturbance_level_min <= self.disturbance_level_max <= 10.0:
             problems.append(
                 "disturbance levels must satisfy 0 <= disturbance_level_min <= disturbance_level_max <= 10, "

@@ -98,12 +98,22 @@ def make_train(
     return init_with_demonstrations, jit_chunk
 
 
+def _reset(config: agents.AgentConfig, env):
+    """reset(key, params, episodes done) -> (obs, state): the env's `reset_at` at the run's progress
+    where it has one (a curriculum, sim.contract), else its `reset`."""
+    at = getattr(env, "reset_at", None)
+    if at is None:
+        return lambda key, params, episodes: env.reset(key, params)
+    span = jnp.float32(max(config.episodes, 1))
+    return lambda key, params, episodes: at(key, params, jnp.minimum(episodes / span, 1.0))
+
+
 def _make_init(config: agents.AgentConfig, env, params, obs_size: int):
     log_start = getattr(env, "log_start", _no_start)
 
     def init(key):
         k_learner, k_env, k_run = jax.random.split(key, 3)
-        obs, env_state = env.reset(k_env, params)
+        obs, env_state = _reset(config, env)(k_env, params, jnp.int32(0))
         f0 = jnp.float32(0.0)
         return TrainState(
             learner=agents.init_learner(k_learner, config, obs_size),
@@ -144,6 +154,7 @@ def _make_live_step(config: agents.AgentConfig, env, params, action_filter):
     """One env step: act, store, learn, and start a new episode where this one ended."""
     log_start = getattr(env, "log_start", _no_start)
     act = _make_act(config, env, params, action_filter)
+    reset = _reset(config, env)
 
     def live_step(ts: TrainState):
         key, k_act, k_rand, k_update, k_reset = jax.random.split(ts.key, 5)
@@ -176,7 +187,8 @@ def _make_live_step(config: agents.AgentConfig, env, params, action_filter):
             nonfinite=nonfinite,
         )
         # a new episode only where this one ended (a real branch: no reset, no scenario draw per step)
-        obs, env_state = jax.lax.cond(done, lambda: env.reset(k_reset, params), lambda: (next_obs, env_state))
+        fresh = lambda: reset(k_reset, params, ts.episodes + 1)  # noqa: E731
+        obs, env_state = jax.lax.cond(done, fresh, lambda: (next_obs, env_state))
         pick = lambda fresh, cur: jnp.where(done, fresh, cur)  # noqa: E731
         zero = jnp.zeros_like
         ts = TrainState(

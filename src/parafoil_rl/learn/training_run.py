@@ -111,6 +111,7 @@ def training_distribution(config: agents.AgentConfig) -> randomization.TrainingD
         disturbance=config.disturbance,
         disturbance_levels=(config.disturbance_level_min, config.disturbance_level_max),
         scenario_ranges=config.scenario_ranges,
+        zones_curriculum=config.zones_curriculum,
     )
 
 

@@ -23,6 +23,10 @@ The done / truncated convention, beside Gymnasium's `terminated` / `truncated`:
 - `info["outcome"]` (int32, the env's outcome code; 0 while running) and
   `info["landing_error"]` (float32, NaN when not applicable) are what the training log records.
 
+An env may also have `reset_at(key, params, progress)`: a reset that depends on how far
+training has gone (`progress`, the finished share of the run's episodes, in [0, 1]; a
+curriculum). The training loop calls it instead of `reset` where it exists.
+
 Sizes come from the spaces: the learner sizes its networks and buffer with
 `observation_space(params).shape[0]`, never from a module constant.
 """

@@ -41,6 +41,9 @@ class TrainingDistribution:
     scenario_ranges: str = ""
     """"" flies the given scenario; "default" (sim/scenario_ranges.toml) or a ranges file draws a new
     scenario every episode."""
+    zones_curriculum: float = 0.0
+    """With scenario ranges: the share of the run over which the zone-count weights move from
+    only the fewest zones (zones_min) to the ranges' own weights, linearly (0: no curriculum)."""
 
 
 def training_env(params: env.EnvParams, distribution: TrainingDistribution):
@@ -50,7 +53,8 @@ def training_env(params: env.EnvParams, distribution: TrainingDistribution):
     if distribution.disturbance:  # domain randomization: every training flight draws its own disturbance
         params = env.with_disturbance(params, distribution.disturbance, distribution.disturbance_levels)
     if distribution.scenario_ranges:
-        return ScenarioDraws(sampler.load_ranges(distribution.scenario_ranges)), params
+        ranges = sampler.load_ranges(distribution.scenario_ranges)
+        return ScenarioDraws(ranges, distribution.zones_curriculum), params
     return Flights(), params
 
 
@@ -92,12 +96,25 @@ class ScenarioDraws(Flights):
     """One planner for any scenario (docs/generalist.md): every `reset` draws a scenario from
     `ranges` (`sim.sampler`) around the template `params`, and the flight keeps it to its end."""
 
-    def __init__(self, ranges):
+    def __init__(self, ranges, zones_curriculum: float = 0.0):
         self.ranges = ranges
+        self.zones_curriculum = float(zones_curriculum)
+        if self.zones_curriculum > 0.0:  # a curriculum: training resets through `reset_at`
+            self.reset_at = self._reset_at
 
-    def draw(self, key, template: env.EnvParams) -> env.EnvParams:
+    def count_weights(self, progress):
+        """The zone-count weights at `progress` (share of the run done): all on zones_min at 0,
+        the ranges' own (or uniform) from `zones_curriculum` on, linear in between."""
+        r = self.ranges
+        n = r.zones_max - r.zones_min + 1
+        final = jnp.asarray(r.zones_weights or (1.0,) * n, jnp.float32)
+        final = final / jnp.sum(final)
+        f = jnp.clip(progress / self.zones_curriculum, 0.0, 1.0)
+        return (1.0 - f) * jnp.zeros((n,), jnp.float32).at[0].set(1.0) + f * final
+
+    def draw(self, key, template: env.EnvParams, count_weights=None) -> env.EnvParams:
         """A scenario of the ranges, with the template's exploring starts and disturbance."""
-        p = sampler.sample_params(key, self.ranges, template)
+        p = sampler.sample_params(key, self.ranges, template, count_weights)
         p = p._replace(start_altitude_low=p.altitude * (template.start_altitude_low / template.altitude))
         if p.disturbance is not None:  # the shear law's reference height is the start altitude
             p = p._replace(disturbance=p.disturbance._replace(shear_altitude=p.altitude))
@@ -105,6 +122,12 @@ class ScenarioDraws(Flights):
 
     def reset(self, key, params: env.EnvParams):
         drawn = self.draw(jax.random.fold_in(key, 1), params)
+        obs, state = env.reset(key, drawn)
+        return obs, EpisodeScenario(state, drawn)
+
+    def _reset_at(self, key, params: env.EnvParams, progress):
+        """`reset` with the curriculum's zone-count weights at `progress`."""
+        drawn = self.draw(jax.random.fold_in(key, 1), params, self.count_weights(progress))
         obs, state = env.reset(key, drawn)
         return obs, EpisodeScenario(state, drawn)
 

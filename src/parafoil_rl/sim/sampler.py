@@ -165,17 +165,21 @@ def _weights(src: str, value) -> tuple[float, ...]:
     return weights
 
 
-def sample_params(key, ranges: Ranges, template: env.EnvParams | None = None) -> env.EnvParams:
+def sample_params(key, ranges: Ranges, template: env.EnvParams | None = None, count_weights=None) -> env.EnvParams:
     """One scenario of the distribution as `EnvParams` (jit/vmap-able; `ranges` is static data).
 
     The vehicle and the reward come from `template` (default: env1's, the nominal vehicle and the
-    precision reward)."""
+    precision reward). `count_weights` (an array of zones_max - zones_min + 1 relative weights,
+    may be traced: a curriculum's) replaces the ranges' zone-count weights."""
     template = env.default_params if template is None else template
     r = ranges
     k_side, k_target, k_count, k_zones, k_alt, k_wind = jax.random.split(key, 6)
     side = jax.random.uniform(k_side, (2,), minval=r.side_min, maxval=r.side_max)
     target = jax.random.uniform(k_target, (2,), minval=r.target_margin, maxval=side - r.target_margin)
-    if r.zones_weights:
+    if count_weights is not None:
+        w = jnp.asarray(count_weights, jnp.float32)
+        count = r.zones_min + jax.random.choice(k_count, w.shape[0], p=w / jnp.sum(w))
+    elif r.zones_weights:
         total = sum(r.zones_weights)  # normalised in float64 first: tiny or huge weights stay finite
         p = jnp.asarray([w / total for w in r.zones_weights], jnp.float32)
         count = r.zones_min + jax.random.choice(k_count, len(r.zones_weights), p=p)
