@@ -345,7 +345,7 @@ def conditions_table(saved: dict) -> str:
         "|---|---:|---:|---:|---:|---:|---:|",
     ]
     for name in CONDITIONS:
-        if name in saved:
+        if "scenarios" in saved.get(name, {}):  # a condition only timed (--timing-only) has no flights
             c = saved[name]
             lines.append(_condition_row(name.replace("_", ", "), c, c["scenarios"] * c["starts"]))
     if "moderate_mpc" in saved:

@@ -44,3 +44,9 @@ PY
 # The shipped generalist on the robust-shield cells (docs/shield.md), as the earlier ones were.
 taskset -c 1 .venv/bin/python benchmarks/robust_shield.py --tests 1000 --seed 2026 --planners itd3-general \
     --out results/robust-shield/general-long
+# CPU per decision, side by side on one VM (2026-12-25, quiet, pinned to core 0, one after the other):
+# the shipped generalist's decision through the robust shield, then the MPC's solves on 10 moderate
+# flights (2 held-out scenarios x 5 starts) of the same benchmark.
+O=results/generalist-long/picked/timing
+taskset -c 0 .venv/bin/python benchmarks/generalist.py --model itd3-general --out $O --timing-only --conditions moderate_shielded
+taskset -c 0 .venv/bin/python benchmarks/generalist.py --model itd3-general --out $O --mpc 2 5
