@@ -403,7 +403,12 @@ def test_design_code_sizes():
     assert number(doc, "Why the checkpoints stay hand-written (about {} lines)") == pytest.approx(
         lines(src / "policy" / "checkpoint.py"), rel=0.25
     )
-    assert number(doc, "the training loop (~{} lines)") == pytest.approx(lines(src / "learn" / "buffer.py"), rel=0.25)
+    assert number(doc, "the training loop (~{} lines, with the draw by priority") == pytest.approx(
+        lines(src / "learn" / "buffer.py"), rel=0.25
+    )
+    assert number(doc, "`learn/priorities.py`, is another ~{}, see") == pytest.approx(
+        lines(src / "learn" / "priorities.py"), rel=0.25
+    )
     says(doc, "It is about a tenth of the source.")
     app = sum(lines(p) for p in (src / "app").rglob("*.py"))
     assert 0.07 <= app / sum(lines(p) for p in src.rglob("*.py")) <= 0.13
@@ -1175,3 +1180,25 @@ def test_the_two_updates_per_step_lever_as_its_benchmark_measured_it():
     for s in ("0", "1"):
         config = _json(f"results/logs/itd3-general-ups2/seed_{s}/config.json")["config"]
         assert config["updates_per_step"] == 2 and config["scenario_ranges"] == "default"
+
+
+def test_the_prioritized_replay_lever_as_its_benchmark_measured_it():
+    doc, bench = _two_seed_lever(
+        "generalist-per",
+        11,
+        "The LR10 of the avoidable held-out starts with prioritized replay: {}% (seed 0), {}% (seed 1).",
+        "prioritized replay, avoidable crashes, seeds 0 / 1",
+    )
+    val = bench["validation"]
+    assert val["baseline"]["model"] == "itd3-general"
+    shown = numbers(doc, "On validation the two seeds scored {} and {}, against {} for the shipped `itd3-general` on")
+    assert shown == [round(100 * val["score"][s], 1) for s in ("0", "1")] + [round(100 * val["baseline"]["score"], 1)]
+    assert max(shown[:2]) < shown[2]  # "so nothing was shipped"
+    walls = []
+    for s in ("0", "1"):
+        config = _json(f"results/logs/itd3-general-per/seed_{s}/config.json")["config"]
+        assert config["prioritized_replay"] is True and config["episodes"] == 20000
+        assert (config["priority_alpha"], config["priority_beta"], config["priority_eps"]) == (0.6, 0.4, 1e-3)
+        assert config["scenario_ranges"] == "default" and config["hidden"] == [128, 128]
+        walls.append(round(_json(f"results/logs/itd3-general-per/seed_{s}/train_summary.json")["wall_s"]))
+    assert numbers(doc, "{} s and {} s of wall time side by side, one per core, on the VM of 2026-12-25") == walls
