@@ -409,12 +409,14 @@ def _transition(state: EnvState, action, params: EnvParams, with_reward: bool):
     next_state = jax.tree_util.tree_map(lambda old, new: jnp.where(state.done, old, new), state, moved)
     if not with_reward:
         return next_state, None
-    reward = _reward(state, a, x1, y1, z1, error, crashed, landed, invalid, params)
+    reward = jnp.where(invalid, params.M, move_reward(state, a, x1, y1, z1, error, crashed, landed, params))
     return next_state, jnp.where(state.done, 0.0, reward)
 
 
-def _reward(state: EnvState, a, x1, y1, z1, error, crashed, landed, invalid, params: EnvParams):
-    """The step's reward (before a done state's 0): shaping, clearance shaping, the terminal reward."""
+def move_reward(state: EnvState, a, x1, y1, z1, error, crashed, landed, params: EnvParams):
+    """The reward of the move from `state` to (x1, y1, z1) under action `a` (before a done state's
+    0): shaping, clearance shaping, the terminal reward at landing error `error`, M on a crash.
+    The 6-DOF plant's env (sim/plant_env.py) pays its moves with it too."""
     d_now = jnp.abs(_mismatch(state.x, state.y, state.z, params))
     d_next = jnp.abs(_mismatch(x1, y1, z1, params))
     r = shaping_reward(d_now, d_next, a, state.prev_action)
@@ -429,8 +431,7 @@ def _reward(state: EnvState, a, x1, y1, z1, error, crashed, landed, invalid, par
     phi_next = clearance_potential(clearance_terms(x1, y1, params), rp.clearance_margin, rp.clearance_weight)
     phi_next = jnp.where(crashed | landed, 0.0, phi_next)
     r = r + jnp.where(rp.precision, rp.shaping_gamma * phi_next - phi_now, 0.0)
-    reward = jnp.where(crashed, params.M, jnp.where(landed, r + final, r))
-    return jnp.where(invalid, params.M, reward)
+    return jnp.where(crashed, params.M, jnp.where(landed, r + final, r))
 
 
 def clearance_terms(x, y, params: EnvParams) -> list:

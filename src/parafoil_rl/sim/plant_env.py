@@ -34,14 +34,7 @@ from parafoil_rl.sim import disturbance as disturbance_model
 from parafoil_rl.sim import env, estimator, inner_loop
 from parafoil_rl.sim import plant6dof as plant
 from parafoil_rl.sim.dynamics import points_leave_area, segments_hit_circles
-from parafoil_rl.sim.reward import (
-    clearance_potential,
-    distance_to_target,
-    glide_mismatch,
-    precision_terminal_reward,
-    shaping_reward,
-    terminal_reward,
-)
+from parafoil_rl.sim.reward import distance_to_target
 
 N_CONTROL = 20  # tracker updates (and RK4 steps) per decision: 0.05 s at dt = 1 s
 
@@ -206,30 +199,6 @@ def landing_cut(points):
     return landed, cut, frac
 
 
-def _reward(flight: env.EnvState, x1, y1, z1, a, crashed, landed, params: env.EnvParams):
-    """The reward of env.step for the move (x, y, z) -> (x1, y1, z1) with action a."""
-    v = params.vehicle
-
-    def mismatch(x, y, z):
-        return jnp.abs(glide_mismatch(x, y, z, params.target, params.wind, v.airspeed, v.sink_rate, params.wind_aware))
-
-    rp = params.reward
-    r = shaping_reward(mismatch(flight.x, flight.y, flight.z), mismatch(x1, y1, z1), a, flight.prev_action)
-    error = distance_to_target(x1, y1, params.target)
-    final = jnp.where(
-        rp.precision,
-        precision_terminal_reward(error, params.K, params.M, rp.precision_scale, rp.precision_weight),
-        terminal_reward(error, params.K, params.M),
-    )
-    phi_now = clearance_potential(
-        env.clearance_terms(flight.x, flight.y, params), rp.clearance_margin, rp.clearance_weight
-    )
-    phi_next = clearance_potential(env.clearance_terms(x1, y1, params), rp.clearance_margin, rp.clearance_weight)
-    phi_next = jnp.where(crashed | landed, 0.0, phi_next)
-    r = r + jnp.where(rp.precision, rp.shaping_gamma * phi_next - phi_now, 0.0)
-    return jnp.where(crashed, params.M, jnp.where(landed, r + final, r)), error
-
-
 def step(key, state: PlantEnvState, action, params: PlantEnvParams, n_rk: int = 1):
     """Advance one decision period on the plant. Returns (obs, next_state, reward, done, info),
     as env.step; a state already done stays as it is, with reward 0."""
@@ -243,7 +212,8 @@ def step(key, state: PlantEnvState, action, params: PlantEnvParams, n_rk: int = 
     hit_zone = segments_hit_circles(cut[:, :2], ep.zones[:, :2], ep.zones[:, 2])
     left_area = points_leave_area(cut[:, :2], ep.area)
     crashed = hit_zone | left_area
-    reward, error = _reward(fl, x1, y1, z1, a, crashed, landed, ep)
+    error = distance_to_target(x1, y1, ep.target)
+    reward = env.move_reward(fl, a, x1, y1, z1, error, crashed, landed, ep)
     phi1 = jnp.mod(-s1.yaw, 2 * jnp.pi)
     h = ep.vehicle.dt * frac
     turned = jnp.mod(phi1 - fl.heading + jnp.pi, 2 * jnp.pi) - jnp.pi
