@@ -63,15 +63,13 @@ def fly_plant(
     return rollout_plant(policy, policy_params, params, states, n)
 
 
-PLANTS = ("4dof", "6dof")  # the 4-DOF kinematic model (docs/model.md), the 6-DOF plant (docs/plant.md)
+PLANTS = plant_env.PLANTS
 SHIELD_REFUSED = "--plant 6dof: the shield predicts with the 4-DOF model; pass --no-shield"
 
 
 def check_plant(plant: str) -> str:
     """`plant` if it names a model to fly ("4dof" or "6dof"), else a ValueError naming --plant."""
-    if plant not in PLANTS:
-        raise ValueError(f"--plant must be one of {', '.join(PLANTS)}, got {plant!r}")
-    return plant
+    return plant_env.check_plant(plant, "--plant")
 
 
 def shield_for(plant: str, shield: bool | None, default: bool = True) -> bool:

@@ -229,7 +229,7 @@ def _learn(config: agents.AgentConfig, key, learner: agents.LearnerState, buffer
     return (*jax.lax.cond(warm, lambda unchanged: (unchanged, no_info), learn, learner), buffer)
 
 
-def _learn_prioritized(config, key, learner, buffer: replay.ReplayBuffer, warm, episode, no_info):
+def _learn_prioritized(config, key, learner, buf: replay.ReplayBuffer, warm, episode, no_info):
     """`_learn` by priority. The sum tree is only read inside the warm-up branch and changed
     after it, every step (during the warm-up to the values it has): a branch that returns the
     tree copies its 4 MB on every step, which halved the training speed."""
@@ -241,7 +241,7 @@ def _learn_prioritized(config, key, learner, buffer: replay.ReplayBuffer, warm, 
         def one_update(i, c):
             learner, _, slots, td = c
             ks, ku = jax.random.split(jax.random.fold_in(key, i))
-            batch, drawn = replay.sample_prioritized(ks, buffer, b, beta)
+            batch, drawn = replay.sample_prioritized(ks, buf, b, beta)
             learner, info = agents.update(ku, learner, batch, config)
             return learner, info._replace(td_abs=None), slots.at[i].set(drawn), td.at[i].set(info.td_abs)
 
@@ -255,9 +255,9 @@ def _learn_prioritized(config, key, learner, buffer: replay.ReplayBuffer, warm, 
     # the priorities after all the updates (a slot drawn in two of them takes its first value)
     p = (td.reshape(-1) + config.priority_eps) ** config.priority_alpha
     slots = slots.reshape(-1)
-    p = jnp.where(warm, priorities.leaf_values(buffer.priority, slots), p)
-    top = jnp.where(warm, buffer.max_priority, jnp.maximum(buffer.max_priority, jnp.max(p)))
-    return learner, info, buffer._replace(priority=priorities.update(buffer.priority, slots, p), max_priority=top)
+    p = jnp.where(warm, priorities.leaf_values(buf.priority, slots), p)
+    top = jnp.where(warm, buf.max_priority, jnp.maximum(buf.max_priority, jnp.max(p)))
+    return learner, info, buf._replace(priority=priorities.update(buf.priority, slots, p), max_priority=top)
 
 
 def _idle_step(ts: TrainState):

@@ -55,12 +55,10 @@ _plant_step = jax.jit(plant_env.step)
 def _flown(params: env.EnvParams, start, disturbance_key, plant: str):
     """What a flight on `plant` needs: the 4-DOF params the OCP plans with, the first state, the
     step (state, action) -> state, the state's 4-DOF face, and the flight's step budget."""
-    if plant == "6dof":
+    if plant_env.check_plant(plant) == "6dof":
         pp = plant_env.make_params(params)
         state = plant_env.state_at(start[0], start[1], start[2], pp, disturbance_key)
         return pp.env, state, lambda s, a: _plant_step(None, s, a, pp)[1], lambda s: s.flight, plant_env.max_steps(pp)
-    if plant != "4dof":
-        raise ValueError(f"plant must be '4dof' or '6dof', got {plant!r}")
     state = env.state_at(start[0], start[1], start[2], params, disturbance_key)
     return params, state, lambda s, a: _step(None, s, a, params)[1], lambda s: s, env.max_steps(params)
 

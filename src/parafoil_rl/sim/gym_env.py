@@ -49,7 +49,7 @@ _N_STATE = len(_STATE_FIELDS)
 # airspeed_scale, sink_scale, yaw_rate_bias, estimated wind (2), estimated sink rate, estimated yaw-rate bias
 _N_DISTURBED = 4 + 11 + 2
 _DONE, _OUTCOME, _ERROR = (_STATE_FIELDS.index(f) for f in ("done", "outcome", "landing_error"))
-PLANTS = ("4dof", "6dof")  # the model flown: the 4-DOF kinematic model, the 6-DOF plant (docs/plant.md)
+PLANTS = plant_env.PLANTS
 
 
 def _pack(state: env.EnvState) -> jax.Array:
@@ -121,8 +121,7 @@ class ParafoilFuncEnv(FuncEnv):
     """
 
     def __init__(self, scenario: str | Path | Scenario = "env1", disturbance=None, plant: str = "4dof"):
-        if plant not in PLANTS:
-            raise ValueError(f"plant must be one of {', '.join(PLANTS)}, got {plant!r}")
+        plant_env.check_plant(plant)
         self.scenario = _resolve(scenario)
         self.disturbance = disturbance_model.load_disturbance(disturbance)
         self.plant = plant

@@ -36,6 +36,16 @@ from parafoil_rl.sim import plant6dof as plant
 from parafoil_rl.sim.dynamics import points_leave_area, segments_hit_circles
 from parafoil_rl.sim.reward import distance_to_target
 
+PLANTS = ("4dof", "6dof")  # the model flown: the 4-DOF kinematic model (docs/model.md), this plant (docs/plant.md)
+
+
+def check_plant(plant: str, name: str = "plant") -> str:
+    """`plant` if it names a model to fly, else a ValueError naming `name` and the choices."""
+    if plant not in PLANTS:
+        raise ValueError(f"{name} must be one of {', '.join(PLANTS)}, got {plant!r}")
+    return plant
+
+
 N_CONTROL = 20  # tracker updates (and RK4 steps) per decision: 0.05 s at dt = 1 s
 
 
