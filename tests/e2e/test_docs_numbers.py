@@ -1191,7 +1191,8 @@ def test_the_prioritized_replay_lever_as_its_benchmark_measured_it():
     )
     val = bench["validation"]
     assert val["baseline"]["model"] == "itd3-general"
-    shown = numbers(doc, "On validation the two seeds scored {} and {}, against {} for the shipped `itd3-general` on")
+    line = "On validation the two seeds scored {} and {}, against {} for the shipped `itd3-general` on the same flights, so"
+    shown = numbers(doc, line)
     assert shown == [round(100 * val["score"][s], 1) for s in ("0", "1")] + [round(100 * val["baseline"]["score"], 1)]
     assert max(shown[:2]) < shown[2]  # "so nothing was shipped"
     walls = []
@@ -1202,3 +1203,26 @@ def test_the_prioritized_replay_lever_as_its_benchmark_measured_it():
         assert config["scenario_ranges"] == "default" and config["hidden"] == [128, 128]
         walls.append(round(_json(f"results/logs/itd3-general-per/seed_{s}/train_summary.json")["wall_s"]))
     assert numbers(doc, "{} s and {} s of wall time side by side, one per core, on the VM of 2026-12-25") == walls
+
+
+def test_the_zone_curriculum_lever_as_its_benchmark_measured_it():
+    doc, bench = _two_seed_lever(
+        "generalist-curriculum",
+        11,
+        "The LR10 of the avoidable held-out starts with the zone curriculum: {}% (seed 0), {}% (seed 1).",
+        "zone curriculum, avoidable crashes, seeds 0 / 1",
+    )
+    val = bench["validation"]
+    assert val["baseline"]["model"] == "itd3-general"
+    line = "On validation the two seeds scored {} and {}, against {} for the shipped `itd3-general` on the same flights (validation"
+    shown = numbers(doc, line)
+    scores = [100 * val["score"][s] for s in ("0", "1")] + [100 * val["baseline"]["score"]]
+    assert shown == pytest.approx(scores, abs=0.051)  # 59.15 printed as the benchmark prints it
+    assert max(shown[:2]) < shown[2]  # "so nothing was shipped"
+    walls = []
+    for s in ("0", "1"):
+        config = _json(f"results/logs/itd3-general-curriculum/seed_{s}/config.json")["config"]
+        assert config["zones_curriculum"] == 0.5 and config["episodes"] == 20000
+        assert config["prioritized_replay"] is False and config["scenario_ranges"] == "default"
+        walls.append(round(_json(f"results/logs/itd3-general-curriculum/seed_{s}/train_summary.json")["wall_s"]))
+    assert numbers(doc, "{} s and {} s of wall time, one per\ncore (seed 0 started") == walls
