@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from parafoil_rl.experiments.reproduce import fly_check_case
+from parafoil_rl.experiments.reproduce import check_case, fly_check_case
 
 ROOT = Path(__file__).resolve().parents[2] / "results" / "policies"
 POLICIES = sorted(ROOT.glob("*/seed_*/policy.json")) if ROOT.is_dir() else []
@@ -26,6 +26,17 @@ def test_committed_policy_flies_its_check_case(path):
     flight = fly_check_case(path, case)
     assert flight.outcome == case["outcome"]
     assert flight.landing_error == pytest.approx(case["landing_error_m"], abs=0.01)
+
+
+def test_a_check_case_is_recorded_as_the_test_flies_it():
+    """`check_case` picks the case from a batch of every paper case, then records the flight of
+    that case alone: the batch's program rounds differently, and this policy's case flew 0.016 m
+    apart in the two."""
+    path = ROOT / "itd3-general-curriculum" / "seed_0" / "policy.json"
+    record = check_case(path.with_suffix(""), "env1")
+    flight = fly_check_case(path, record)
+    assert (flight.outcome, flight.landing_error) == (record["outcome"], record["landing_error_m"])
+    assert record["landing_error_m"] == json.loads(path.read_text())["check_case"]["landing_error_m"]
 
 
 @pytest.mark.slow

@@ -678,27 +678,35 @@ def check_case(policy_stem: Path, scenario_name: str) -> dict[str, Any]:
     landed = [(f.landing_error, c) for f, c in zip(flights, cases) if f.landed]
     if not landed:
         return {}
-    err, case = min(landed, key=lambda t: t[0])
+    _, case = min(landed, key=lambda t: t[0])
+    # recorded as the test flies it, alone: a batch of every case is another compiled program,
+    # whose float32 rounding a closed-loop flight can carry beyond the test's 0.01 m
+    alone = _fly_start(planner, scenario, (case.x, case.y, math.radians(case.heading_deg)))
     return {
         "source": case.source,
         "start": [case.x, case.y],
         "heading_deg": case.heading_deg,
-        "outcome": "landed",
-        "landing_error_m": float(err),
+        "outcome": alone.outcome,
+        "landing_error_m": float(alone.landing_error),
     }
+
+
+def _fly_start(planner, scenario, start):
+    """The flight of `planner` on `scenario` from one start (x, y, heading in rad), as a batch of one."""
+    from parafoil_rl.experiments import paper_cases
+
+    return paper_cases.fly_starts(planner.apply, planner.params, planner.params_for(scenario), np.asarray([start]))[0]
 
 
 def fly_check_case(policy_json: Path, case: dict[str, Any]):
     """The flight of the policy at `policy_json` from `case` (a `check_case` record), on the
     scenario its manifest names: what tests/policy/test_committed_policies.py holds it to."""
-    from parafoil_rl.experiments import paper_cases
     from parafoil_rl.policy.store import load_planner
 
     manifest = json.loads(Path(policy_json).read_text(encoding="utf-8"))
     scenario = load_scenario(manifest["scenario"]["name"])
     planner = load_planner(Path(policy_json).parent, scenario)
-    start = (case["start"][0], case["start"][1], math.radians(case["heading_deg"]))
-    return paper_cases.fly_starts(planner.apply, planner.params, planner.params_for(scenario), np.asarray([start]))[0]
+    return _fly_start(planner, scenario, (case["start"][0], case["start"][1], math.radians(case["heading_deg"])))
 
 
 @dataclass(frozen=True)
