@@ -228,8 +228,10 @@ def test_vector_env_matches_single_and_functional_env(env):
 
 def test_vector_env_autoresets_on_the_next_step():
     v = _vec(2)
-    starts = np.array([[396.25, 150.0, math.pi / 2], [400.0, 300.0, 0.0]])  # env 0 leaves the area early
-    v.reset(options={"start": starts})
+    # env 0 leaves the area at step 14, env 1 at step 47: no reset (a random start) comes before
+    # env 0's end, so env 1 cannot end with it (with the two swapped, env 1's random second flight did, at times)
+    starts = np.array([[400.0, 300.0, 0.0], [396.25, 150.0, math.pi / 2]])
+    v.reset(seed=0, options={"start": starts})
     a = jnp.zeros((2, 1))
     for _ in range(200):
         o, r, term, trunc, info = v.step(a)
