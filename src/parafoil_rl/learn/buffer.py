@@ -65,8 +65,18 @@ def add(buf: ReplayBuffer, obs, action, reward, done, next_obs) -> ReplayBuffer:
 def sample(key, buf: ReplayBuffer, batch_size: int) -> Batch:
     """Uniform sample with replacement from the valid part of the buffer."""
     idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(buf.size, 1))
+    return _batch_at(buf, idx)
+
+
+def _batch_at(buf: ReplayBuffer, idx, weight=None) -> Batch:
+    """The transitions in slots `idx`, with their importance-sampling `weight` if any."""
     return Batch(
-        obs=buf.obs[idx], action=buf.action[idx], reward=buf.reward[idx], done=buf.done[idx], next_obs=buf.next_obs[idx]
+        obs=buf.obs[idx],
+        action=buf.action[idx],
+        reward=buf.reward[idx],
+        done=buf.done[idx],
+        next_obs=buf.next_obs[idx],
+        weight=weight,
     )
 
 
@@ -87,13 +97,4 @@ def sample_prioritized(key, buf: ReplayBuffer, batch_size: int, beta) -> tuple[B
     capacity = buf.action.shape[0]
     last = (buf.ptr - 1) % capacity  # the newest transition: always filled
     idx = priorities.sample(key, buf.priority, batch_size, last)
-    w = priorities.importance_weights(buf.priority, idx, buf.size, beta)
-    batch = Batch(
-        obs=buf.obs[idx],
-        action=buf.action[idx],
-        reward=buf.reward[idx],
-        done=buf.done[idx],
-        next_obs=buf.next_obs[idx],
-        weight=w,
-    )
-    return batch, idx
+    return _batch_at(buf, idx, priorities.importance_weights(buf.priority, idx, buf.size, beta)), idx

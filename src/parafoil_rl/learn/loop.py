@@ -98,14 +98,18 @@ def make_train(
     return init_with_demonstrations, jit_chunk
 
 
+def _progress(config: agents.AgentConfig, episodes):
+    """The share of the run's episodes done, in [0, 1] (a curriculum's and the priority exponent's clock)."""
+    return jnp.clip(episodes / jnp.float32(max(config.episodes, 1)), 0.0, 1.0)
+
+
 def _reset(config: agents.AgentConfig, env):
     """reset(key, params, episodes done) -> (obs, state): the env's `reset_at` at the run's progress
     where it has one (a curriculum, sim.contract), else its `reset`."""
     at = getattr(env, "reset_at", None)
     if at is None:
         return lambda key, params, episodes: env.reset(key, params)
-    span = jnp.float32(max(config.episodes, 1))
-    return lambda key, params, episodes: at(key, params, jnp.minimum(episodes / span, 1.0))
+    return lambda key, params, episodes: at(key, params, _progress(config, episodes))
 
 
 def _make_init(config: agents.AgentConfig, env, params, obs_size: int):
@@ -233,9 +237,9 @@ def _learn_prioritized(config, key, learner, buf: replay.ReplayBuffer, warm, epi
     """`_learn` by priority. The sum tree is only read inside the warm-up branch and changed
     after it, every step (during the warm-up to the values it has): a branch that returns the
     tree copies its 4 MB on every step, which halved the training speed."""
-    span = jnp.maximum(jnp.float32(config.episodes), 1.0)
-    beta = config.priority_beta + (1.0 - config.priority_beta) * jnp.clip(episode / span, 0.0, 1.0)
+    beta = config.priority_beta + (1.0 - config.priority_beta) * _progress(config, episode)
     n, b = config.updates_per_step, config.batch_size
+    nothing_drawn = (jnp.zeros((n, b), jnp.int32), jnp.zeros((n, b), jnp.float32))  # slots, |TD errors|
 
     def learn(learner):
         def one_update(i, c):
@@ -245,11 +249,10 @@ def _learn_prioritized(config, key, learner, buf: replay.ReplayBuffer, warm, epi
             learner, info = agents.update(ku, learner, batch, config)
             return learner, info._replace(td_abs=None), slots.at[i].set(drawn), td.at[i].set(info.td_abs)
 
-        none = (jnp.zeros((n, b), jnp.int32), jnp.zeros((n, b), jnp.float32))
-        return jax.lax.fori_loop(0, n, one_update, (learner, no_info, *none))
+        return jax.lax.fori_loop(0, n, one_update, (learner, no_info, *nothing_drawn))
 
     def unchanged(learner):  # the warm-up: slot 0's priority kept as it is
-        return learner, no_info, jnp.zeros((n, b), jnp.int32), jnp.zeros((n, b), jnp.float32)
+        return learner, no_info, *nothing_drawn
 
     learner, info, slots, td = jax.lax.cond(warm, unchanged, learn, learner)
     # the priorities after all the updates (a slot drawn in two of them takes its first value)

@@ -120,16 +120,14 @@ class ScenarioDraws(Flights):
             p = p._replace(disturbance=p.disturbance._replace(shear_altitude=p.altitude))
         return p
 
-    def reset(self, key, params: env.EnvParams):
-        drawn = self.draw(jax.random.fold_in(key, 1), params)
+    def reset(self, key, params: env.EnvParams, count_weights=None):
+        drawn = self.draw(jax.random.fold_in(key, 1), params, count_weights)
         obs, state = env.reset(key, drawn)
         return obs, EpisodeScenario(state, drawn)
 
     def _reset_at(self, key, params: env.EnvParams, progress):
         """`reset` with the curriculum's zone-count weights at `progress`."""
-        drawn = self.draw(jax.random.fold_in(key, 1), params, self.count_weights(progress))
-        obs, state = env.reset(key, drawn)
-        return obs, EpisodeScenario(state, drawn)
+        return self.reset(key, params, self.count_weights(progress))
 
     def step(self, key, state: EpisodeScenario, action, params: env.EnvParams):
         obs, moved, reward, done, info = env.step(key, state.state, action, state.params)
