@@ -1144,6 +1144,21 @@ def _two_seed_lever(folder: str, table_rows: int, lr10_line: str, band_label: st
     return doc, bench
 
 
+def _lever_runs(group: str) -> tuple[list[dict], list[int]]:
+    """Each of seeds 0 and 1's training config and wall seconds (rounded), from results/logs/GROUP/."""
+    configs, walls = [], []
+    for s in ("0", "1"):
+        configs.append(_json(f"results/logs/{group}/seed_{s}/config.json")["config"])
+        walls.append(round(_json(f"results/logs/{group}/seed_{s}/train_summary.json")["wall_s"]))
+    return configs, walls
+
+
+def _validation_scores(bench: dict) -> list[float]:
+    """Seeds 0 and 1's validation scores, then the baseline's, in percent (unrounded)."""
+    val = bench["validation"]
+    return [100 * val["score"][s] for s in ("0", "1")] + [100 * val["baseline"]["score"]]
+
+
 def test_the_forty_thousand_episodes_lever_as_its_benchmark_measured_it():
     doc, bench = _two_seed_lever(
         "generalist-long",
@@ -1151,16 +1166,13 @@ def test_the_forty_thousand_episodes_lever_as_its_benchmark_measured_it():
         "The LR10 of the avoidable held-out starts at 40000 episodes: {}% (seed 0), {}% (seed 1).",
         "40000 episodes",
     )
-    val = bench["validation"]
-    assert val["baseline"]["model"] == "results/policies/itd3-general-robust/seed_2"
+    assert bench["validation"]["baseline"]["model"] == "results/policies/itd3-general-robust/seed_2"
     shown = numbers(doc, "On validation the seeds scored {} and {}, against {} for the shipped `itd3-general` on the")
-    assert shown == [round(100 * val["score"][s], 1) for s in ("0", "1")] + [round(100 * val["baseline"]["score"], 1)]
-    walls = []
-    for s in ("0", "1"):
-        config = _json(f"results/logs/itd3-general-long/seed_{s}/config.json")["config"]
+    assert shown == [round(v, 1) for v in _validation_scores(bench)]
+    configs, walls = _lever_runs("itd3-general-long")
+    for config in configs:
         assert config["episodes"] == 40000 and config["updates_per_step"] == 1
         assert config["scenario_ranges"] == "default" and config["hidden"] == [128, 128]
-        walls.append(round(_json(f"results/logs/itd3-general-long/seed_{s}/train_summary.json")["wall_s"]))
     assert numbers(doc, "{}\ns and {} s of wall time, the two seeds side by side") == walls
 
 
@@ -1189,19 +1201,16 @@ def test_the_prioritized_replay_lever_as_its_benchmark_measured_it():
         "The LR10 of the avoidable held-out starts with prioritized replay: {}% (seed 0), {}% (seed 1).",
         "prioritized replay, avoidable crashes, seeds 0 / 1",
     )
-    val = bench["validation"]
-    assert val["baseline"]["model"] == "itd3-general"
+    assert bench["validation"]["baseline"]["model"] == "itd3-general"
     line = "On validation the two seeds scored {} and {}, against {} for the shipped `itd3-general` on the same flights, so"
     shown = numbers(doc, line)
-    assert shown == [round(100 * val["score"][s], 1) for s in ("0", "1")] + [round(100 * val["baseline"]["score"], 1)]
+    assert shown == [round(v, 1) for v in _validation_scores(bench)]
     assert max(shown[:2]) < shown[2]  # "so nothing was shipped"
-    walls = []
-    for s in ("0", "1"):
-        config = _json(f"results/logs/itd3-general-per/seed_{s}/config.json")["config"]
+    configs, walls = _lever_runs("itd3-general-per")
+    for config in configs:
         assert config["prioritized_replay"] is True and config["episodes"] == 20000
         assert (config["priority_alpha"], config["priority_beta"], config["priority_eps"]) == (0.6, 0.4, 1e-3)
         assert config["scenario_ranges"] == "default" and config["hidden"] == [128, 128]
-        walls.append(round(_json(f"results/logs/itd3-general-per/seed_{s}/train_summary.json")["wall_s"]))
     assert numbers(doc, "{} s and {} s of wall time side by side, one per core, on the VM of 2026-12-25") == walls
 
 
@@ -1212,17 +1221,13 @@ def test_the_zone_curriculum_lever_as_its_benchmark_measured_it():
         "The LR10 of the avoidable held-out starts with the zone curriculum: {}% (seed 0), {}% (seed 1).",
         "zone curriculum, avoidable crashes, seeds 0 / 1",
     )
-    val = bench["validation"]
-    assert val["baseline"]["model"] == "itd3-general"
+    assert bench["validation"]["baseline"]["model"] == "itd3-general"
     line = "On validation the two seeds scored {} and {}, against {} for the shipped `itd3-general` on the same flights (validation"
     shown = numbers(doc, line)
-    scores = [100 * val["score"][s] for s in ("0", "1")] + [100 * val["baseline"]["score"]]
-    assert shown == pytest.approx(scores, abs=0.051)  # 59.15 printed as the benchmark prints it
+    assert shown == pytest.approx(_validation_scores(bench), abs=0.051)  # 59.15 printed as the benchmark prints it
     assert max(shown[:2]) < shown[2]  # "so nothing was shipped"
-    walls = []
-    for s in ("0", "1"):
-        config = _json(f"results/logs/itd3-general-curriculum/seed_{s}/config.json")["config"]
+    configs, walls = _lever_runs("itd3-general-curriculum")
+    for config in configs:
         assert config["zones_curriculum"] == 0.5 and config["episodes"] == 20000
         assert config["prioritized_replay"] is False and config["scenario_ranges"] == "default"
-        walls.append(round(_json(f"results/logs/itd3-general-curriculum/seed_{s}/train_summary.json")["wall_s"]))
     assert numbers(doc, "{} s and {} s of wall time, one per\ncore (seed 0 started") == walls
